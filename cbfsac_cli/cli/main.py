@@ -1,0 +1,95 @@
+"""The `cbfsac` command line: global options, command groups, and one-line errors."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+from typer.core import TyperGroup
+
+from cbfsac_cli import __version__
+from cbfsac_cli.cli import config_cmd
+from cbfsac_cli.cli.state import AppState
+from cbfsac_cli.errors import CbfsacError
+
+HELP = """\
+cbfsac: safe, not timid, robot navigation.
+
+A Zeroing Control Barrier Function (ZCBF) filters a ground robot's low-level control (MPC or PD); a Soft
+Actor-Critic policy adapts the barrier's class-K parameter alpha at run time. Everything runs headless in
+PyBullet on BARN worlds; experience, policies and results live in one SQL store (SQLite by default).
+
+Typical session:
+
+\b
+  cbfsac db upgrade                               create / migrate the store
+  cbfsac worlds list test                         the project's 50 test worlds
+  cbfsac collect --controller mpc --worlds train  episodes -> replay buffer (+ SAC updates)
+  cbfsac eval --controller mpc --cbf sac --worlds test --trials 5
+  cbfsac report --out report/                     Table I, figures, HTML
+
+Config: defaults in configs/default.toml; overlay with --config FILE (repeatable) and --set key.path=value.
+"""
+
+class _Group(TyperGroup):
+    """Turns a CbfsacError raised by any command into one line on stderr and its exit code, no traceback."""
+
+    def invoke(self, ctx: typer.Context):  # noqa: ANN201 - the framework's signature
+        try:
+            return super().invoke(ctx)
+        except CbfsacError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(exc.exit_code) from None
+
+
+app = typer.Typer(cls=_Group, help=HELP, no_args_is_help=True, rich_markup_mode=None, add_completion=False,
+                  pretty_exceptions_enable=False)
+app.add_typer(config_cmd.app, name="config")
+
+
+def _register_optional_groups() -> None:
+    """Command groups whose modules exist (each lands with its issue)."""
+    from importlib import import_module
+
+    for name, module in (("db", "db"), ("worlds", "worlds")):
+        try:
+            mod = import_module(f"cbfsac_cli.cli.{module}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"cbfsac_cli.cli.{module}":
+                raise
+            continue
+        app.add_typer(mod.app, name=name)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"cbfsac {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main_options(
+    ctx: typer.Context,
+    db: str = typer.Option("sqlite:///cbfsac.db", "--db", envvar="CBFSAC_DB", metavar="URL",
+                           help="SQLAlchemy URL of the experience store (PostgreSQL works for many machines)."),
+    config: list[Path] = typer.Option([], "--config", metavar="FILE",
+                                      help="TOML overlay on configs/default.toml; repeatable, later wins."),
+    set_: list[str] = typer.Option([], "--set", metavar="KEY.PATH=VALUE",
+                                   help="Override one config value, e.g. --set sac.lr=1e-4; repeatable."),
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    ctx.obj = AppState(db_url=db, config_files=list(config), overrides=list(set_))
+
+
+_register_optional_groups()
+
+
+def main() -> None:
+    """Console-script entry point."""
+    try:
+        app()
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        sys.exit(130)

@@ -1,0 +1,29 @@
+"""What the global options resolve to, handed to every command through Typer's context object."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+from cbfsac_cli.config import Config, load_config
+
+
+@dataclass
+class AppState:
+    """Global options: the store URL, config overlays and --set overrides (config resolved on first use)."""
+
+    db_url: str
+    config_files: list[Path] = field(default_factory=list)
+    overrides: list[str] = field(default_factory=list)
+    robot: str | None = None
+
+    @cached_property
+    def config(self) -> Config:
+        return load_config(self.config_files, self.overrides, robot=self.robot)
+
+    def with_robot(self, robot: str | None) -> Config:
+        """The config for a command's own `--robot` choice (None keeps the global one)."""
+        if robot is None or robot == self.robot:
+            return self.config
+        return load_config(self.config_files, self.overrides, robot=robot)

@@ -1,0 +1,398 @@
+"""Typed configuration: every parameter of the paper, validated.
+
+The defaults live in ONE place, `configs/default.toml` (shipped with the package); its comments give each value's
+unit and source. This module only declares types, units and admissible ranges. A config is resolved as
+default.toml <- robot overlay (`--robot`) <- `--config FILE`... <- `--set key.path=value`..., and any error names
+the key, the file (or `--set`) and what was expected.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from cbfsac_cli.errors import ConfigError
+
+Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class Robot(_Section):
+    """Platform dimensions and motion limits (m, kg, s, rad)."""
+
+    name: str
+    length: Pos
+    width: Pos
+    height: Pos
+    mass: Pos
+    wheel_radius: Pos
+    track: Pos
+    wheelbase: Pos
+    r_v: Pos = Field(description="m, circumscribing radius of the safe set C")
+    v_min: NonNeg
+    v_max: Pos
+    a_max: Pos
+    omega_max: Pos
+    wheel_torque_limit: Pos
+    effective_track_factor: Annotated[float, Field(ge=1.0, le=2.0)]
+    omega_accel_max: Pos
+
+    @model_validator(mode="after")
+    def _speeds(self) -> Robot:
+        if self.v_min >= self.v_max:
+            raise ValueError(f"v_min ({self.v_min}) must be below v_max ({self.v_max})")
+        return self
+
+
+class Sensor(_Section):
+    """2-D LiDAR (deg, m)."""
+
+    fov_deg: Annotated[float, Field(gt=0, le=360)]
+    beams: Annotated[int, Field(ge=2, le=10000)]
+    range_min: NonNeg
+    range_max: Pos
+    noise_std: NonNeg
+    mount_x: float
+    mount_z: Pos
+
+    @model_validator(mode="after")
+    def _ranges(self) -> Sensor:
+        if self.range_min >= self.range_max:
+            raise ValueError(f"range_min ({self.range_min}) must be below range_max ({self.range_max})")
+        return self
+
+
+class Rates(_Section):
+    """Loop rates (Hz)."""
+
+    control_hz: Annotated[float, Field(gt=0, le=100)]
+    physics_hz: Annotated[float, Field(ge=100, le=2000)]
+
+    @property
+    def control_dt(self) -> float:
+        """s, one control cycle."""
+        return 1.0 / self.control_hz
+
+
+class MapCfg(_Section):
+    """Sensed occupancy map (m)."""
+
+    resolution: Annotated[float, Field(gt=0.005, le=0.5)]
+    margin: NonNeg
+
+
+class AlphaBounds(_Section):
+    """Class-K parameter alpha of one controller: bounds, baseline, rate bounds, alpha(0)."""
+
+    alpha_min: Pos
+    alpha_max: Pos
+    alpha_const: Pos
+    alpha_dot_min: float
+    alpha_dot_max: float
+    alpha_init: Pos
+
+    @model_validator(mode="after")
+    def _order(self) -> AlphaBounds:
+        if not self.alpha_min < self.alpha_max:
+            raise ValueError(f"alpha_min ({self.alpha_min}) must be below alpha_max ({self.alpha_max})")
+        if not self.alpha_dot_min < 0 < self.alpha_dot_max:
+            raise ValueError("alpha_dot_min must be < 0 < alpha_dot_max")
+        if not self.alpha_min <= self.alpha_init <= self.alpha_max:
+            raise ValueError("alpha_init must lie in [alpha_min, alpha_max]")
+        return self
+
+
+class ZCBF(_Section):
+    """Zeroing CBF h(x) = (d_o - r_v) exp(grad d_o . e_theta - v d1) and its per-controller alpha settings."""
+
+    d1: Pos = Field(description="s/m, needs v_max * d1 < 1")
+    mpc: AlphaBounds
+    pd: AlphaBounds
+
+    @model_validator(mode="after")
+    def _discrete_alpha(self) -> ZCBF:
+        # The MPC uses the discrete-time condition h_{k+1} >= (1 - alpha) h_k, meaningful only for alpha <= 1.
+        if self.mpc.alpha_max > 1.0:
+            raise ValueError("mpc.alpha_max must be <= 1 (discrete-time barrier condition)")
+        return self
+
+
+class MPC(_Section):
+    """Tracking MPC (paper VI-A)."""
+
+    horizon: Annotated[int, Field(ge=2, le=100)]
+    dt: Pos
+    q: Annotated[list[NonNeg], Field(min_length=6, max_length=6)]
+    p: Annotated[list[NonNeg], Field(min_length=2, max_length=2)]
+    m: Annotated[list[NonNeg], Field(min_length=6, max_length=6)]
+    sqp_iterations: Annotated[int, Field(ge=1, le=20)]
+    time_budget_ms: Pos
+    slack_weight: Pos
+
+
+class PD(_Section):
+    """PD tracking gains (paper VI-B)."""
+
+    k_s: NonNeg
+    k_v: NonNeg
+    k_y: NonNeg
+    k_theta: NonNeg
+
+
+class DWA(_Section):
+    """Dynamic Window Approach baseline (Fox et al. 1997)."""
+
+    predict_time: Pos
+    v_samples: Annotated[int, Field(ge=2, le=200)]
+    omega_samples: Annotated[int, Field(ge=2, le=400)]
+    heading_weight: NonNeg
+    clearance_weight: NonNeg
+    velocity_weight: NonNeg
+    path_weight: NonNeg
+    clearance_max: Pos
+
+
+class Planner(_Section):
+    """Receding-horizon planner Pi on the sensed map."""
+
+    horizon_s: Pos
+    replan_hz: Pos
+    inflation: NonNeg
+    search_resolution: Annotated[float, Field(gt=0.01, le=0.5)]
+    v_ref: Pos
+    a_ref: Pos
+    a_lat_max: Pos
+    proximity_cost: NonNeg
+
+
+class SAC(_Section):
+    """Soft Actor-Critic (paper V-B/V-C)."""
+
+    hidden: Annotated[list[Annotated[int, Field(ge=1, le=4096)]], Field(min_length=1, max_length=8)]
+    lr: Annotated[float, Field(gt=0, le=1)]
+    gamma: Annotated[float, Field(gt=0, le=1)]
+    tau: Annotated[float, Field(gt=0, le=1)]
+    batch_size: Annotated[int, Field(ge=1, le=1_000_000)]
+    replay_capacity: Annotated[int, Field(ge=1)]
+    updates_per_episode: Annotated[int, Field(ge=0)]
+    target_entropy: float
+    init_temperature: Pos
+    log_std_min: float
+    log_std_max: float
+
+
+class Reward(_Section):
+    """Reward R = mu_d d_o + mu_rho rho - mu_r alpha_dot^2 - mu_b b(alpha) - mu_h psi(h) (paper V-C)."""
+
+    mu_d: NonNeg
+    mu_rho: NonNeg
+    mu_r: NonNeg
+    mu_b: NonNeg
+    mu_h: NonNeg
+    collision: Annotated[float, Field(le=0)]
+
+
+class Train(_Section):
+    """Training protocol."""
+
+    retrain_every: Annotated[int, Field(ge=1)]
+    episodes_per_world: Annotated[int, Field(ge=1)]
+
+
+class Episode(_Section):
+    """Episode protocol (BARN Challenge)."""
+
+    start_x: float
+    start_y: float
+    start_yaw: Annotated[float, Field(ge=-math.pi, le=math.pi)]
+    goal_distance: Pos
+    success_radius: Pos
+    timeout_s: Pos
+
+
+class Config(_Section):
+    """The whole resolved configuration."""
+
+    robot: Robot
+    sensor: Sensor
+    rates: Rates
+    map: MapCfg
+    zcbf: ZCBF
+    mpc: MPC
+    pd: PD
+    dwa: DWA
+    planner: Planner
+    sac: SAC
+    reward: Reward
+    train: Train
+    episode: Episode
+
+    @model_validator(mode="after")
+    def _cross(self) -> Config:
+        if self.robot.v_max * self.zcbf.d1 >= 1.0:
+            raise ValueError(
+                f"zcbf.d1 * robot.v_max = {self.zcbf.d1 * self.robot.v_max:.3g} must be < 1 (paper: v d1 in (0, 1))"
+            )
+        return self
+
+    def alpha_bounds(self, controller: Literal["mpc", "pd"]) -> AlphaBounds:
+        """The alpha settings of `controller`."""
+        return self.zcbf.mpc if controller == "mpc" else self.zcbf.pd
+
+    def to_json(self) -> str:
+        """The resolved config as JSON (stored with every run)."""
+        return json.dumps(self.model_dump(), sort_keys=True)
+
+
+# --------------------------------------------------------------------------------------------- loading
+
+
+def _configs_dir() -> Path:
+    """The shipped configs/ directory (package data in a wheel, the checkout's configs/ in development)."""
+    try:
+        path = Path(str(resources.files("cbfsac_cli.resources.configs")))
+        if (path / "default.toml").is_file():
+            return path
+    except ModuleNotFoundError:
+        pass
+    return Path(__file__).resolve().parents[1] / "configs"
+
+
+def default_config_path() -> Path:
+    return _configs_dir() / "default.toml"
+
+
+def robot_overlay_path(robot: str) -> Path | None:
+    """configs/robots/<robot>.toml, or None for the default profile."""
+    path = _configs_dir() / "robots" / f"{robot}.toml"
+    return path if path.is_file() else None
+
+
+def available_robots() -> list[str]:
+    names = {p.stem for p in (_configs_dir() / "robots").glob("*.toml")}
+    return sorted(names | {"jackal"})
+
+
+@dataclass(frozen=True)
+class _Layer:
+    label: str  # what a user recognises: a file path or "--set"
+    data: dict[str, Any]
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {path} cannot be read: {exc.strerror}") from None
+
+
+def parse_set(expr: str) -> dict[str, Any]:
+    """`key.path=value` -> nested dict; the value is read as TOML (1.5, true, [1, 2], "s"), else as a string."""
+    key, sep, raw = expr.partition("=")
+    key = key.strip()
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"--set {expr!r}: expected key.path=value, e.g. --set sac.lr=1e-4")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # bare words are strings: --set robot.name=spot
+    nested: dict[str, Any] = {}
+    node = nested
+    parts = key.split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    return nested
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any], origin: dict[tuple[str, ...], str], label: str,
+           prefix: tuple[str, ...] = ()) -> None:
+    """Deep-merge `over` into `base`, recording which layer set each leaf; unknown keys are errors."""
+    for key, value in over.items():
+        path = (*prefix, key)
+        dotted = ".".join(path)
+        if key not in base:
+            raise ConfigError(f"{label}: unknown key '{dotted}'" + _suggest(key, base))
+        if isinstance(base[key], dict):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{label}: '{dotted}' is a section; expected a table of keys, got {value!r}")
+            _merge(base[key], value, origin, label, path)
+        else:
+            if isinstance(value, dict):
+                raise ConfigError(f"{label}: '{dotted}' is a value, not a section")
+            base[key] = value
+            origin[path] = label
+
+
+def _suggest(key: str, section: dict[str, Any]) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(key, list(section), n=1)
+    return f" (did you mean '{close[0]}'?)" if close else f" (known: {', '.join(sorted(section))})"
+
+
+def _leaf_origins(data: dict[str, Any], label: str, prefix: tuple[str, ...] = ()) -> dict[tuple[str, ...], str]:
+    out: dict[tuple[str, ...], str] = {}
+    for key, value in data.items():
+        path = (*prefix, key)
+        if isinstance(value, dict):
+            out.update(_leaf_origins(value, label, path))
+        out[path] = label
+    return out
+
+
+def _explain(exc: ValidationError, origin: dict[tuple[str, ...], str], order: list[str]) -> str:
+    """One line: which layer, which key, what was expected."""
+    err = exc.errors()[0]
+    loc = tuple(str(p) for p in err["loc"] if not isinstance(p, int))
+    dotted = ".".join(loc) or "config"
+    # A leaf error has its own origin; a section-level (cross-field) error blames the latest layer under it.
+    under = [origin[p] for p in origin if p[: len(loc)] == loc and len(p) > len(loc)]
+    label = origin.get(loc) if not under else max(under, key=order.index)
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "missing":
+        return f"{label}: '{dotted}' is missing"
+    given = err.get("input")
+    shown = "" if isinstance(given, dict) else f" (got {given!r})"
+    key = "" if not loc else f"'{dotted}': "
+    return f"{label}: {key}{msg}{shown}"
+
+
+def load_config(files: list[Path] | None = None, overrides: list[str] | None = None,
+                robot: str | None = None) -> Config:
+    """Resolve default.toml <- robot overlay <- files <- overrides into a validated Config."""
+    default_path = default_config_path()
+    merged = _read_toml(default_path)
+    origin = _leaf_origins(merged, str(default_path))
+    layers: list[_Layer] = []
+    if robot is not None and robot != "jackal":
+        overlay = robot_overlay_path(robot)
+        if overlay is None:
+            raise ConfigError(f"--robot {robot!r}: unknown robot profile (known: {', '.join(available_robots())})")
+        layers.append(_Layer(str(overlay), _read_toml(overlay)))
+    layers += [_Layer(str(p), _read_toml(Path(p))) for p in files or []]
+    layers += [_Layer(f"--set {expr}", parse_set(expr)) for expr in overrides or []]
+    for layer in layers:
+        _merge(merged, layer.data, origin, layer.label)
+    try:
+        return Config.model_validate(merged)
+    except ValidationError as exc:
+        order = [str(default_path)] + [layer.label for layer in layers]
+        raise ConfigError(_explain(exc, origin, order)) from None

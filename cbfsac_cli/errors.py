@@ -1,0 +1,30 @@
+"""Errors a user sees. The CLI prints `error: <message>` on one line and exits with `exit_code`, no traceback."""
+
+from __future__ import annotations
+
+
+class CbfsacError(Exception):
+    """A failure caused by the user's input or environment, with a message that says what to do."""
+
+    exit_code: int = 1
+
+    def __init__(self, message: str, exit_code: int | None = None) -> None:
+        super().__init__(message)
+        if exit_code is not None:
+            self.exit_code = exit_code
+
+
+class UsageError(CbfsacError):
+    """Bad input: unknown key, wrong type, unknown world id... exit code 2."""
+
+    exit_code = 2
+
+
+class ConfigError(UsageError):
+    """A config file or --set override is invalid."""
+
+
+class SchemaError(CbfsacError):
+    """The store's schema is not at the head revision; the message names `cbfsac db upgrade`."""
+
+    exit_code = 3

@@ -1,0 +1,90 @@
+"""The typed config: defaults resolve, and every bad value is a one-line error naming key and source."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cbfsac_cli.config import load_config, parse_set
+from cbfsac_cli.errors import ConfigError
+
+
+def test_defaults_hold_the_papers_values() -> None:
+    cfg = load_config()
+    assert (cfg.robot.length, cfg.robot.width, cfg.robot.height, cfg.robot.mass) == (0.508, 0.430, 0.250, 17.0)
+    assert cfg.robot.r_v == 0.333 and cfg.robot.v_max == 2.0 and cfg.robot.a_max == 3.0
+    assert cfg.robot.omega_max == 1.8
+    assert (cfg.sensor.fov_deg, cfg.sensor.beams, cfg.sensor.range_min, cfg.sensor.range_max) == (270, 720, 0.1, 30)
+    assert cfg.rates.control_hz == 10.0
+    assert (cfg.zcbf.mpc.alpha_min, cfg.zcbf.mpc.alpha_max, cfg.zcbf.mpc.alpha_const) == (0.025, 0.5, 0.5)
+    assert (cfg.zcbf.pd.alpha_min, cfg.zcbf.pd.alpha_max, cfg.zcbf.pd.alpha_const) == (1.5, 8.0, 4.0)
+    assert cfg.zcbf.mpc.alpha_init == cfg.zcbf.mpc.alpha_max and cfg.zcbf.pd.alpha_init == cfg.zcbf.pd.alpha_max
+    assert (cfg.zcbf.mpc.alpha_dot_min, cfg.zcbf.mpc.alpha_dot_max) == (-0.3, 0.3)
+    assert 0 < cfg.zcbf.d1 * cfg.robot.v_max < 1
+    assert (cfg.mpc.horizon, cfg.mpc.dt) == (15, 0.1)
+    assert cfg.sac.hidden == [256, 256] and cfg.sac.lr == 3e-4 and cfg.sac.gamma == 0.99
+    assert (cfg.sac.tau, cfg.sac.batch_size, cfg.sac.replay_capacity) == (0.005, 512, 50_000)
+    assert cfg.sac.updates_per_episode == 500 and cfg.sac.target_entropy == -1.0
+    r = cfg.reward
+    assert (r.mu_d, r.mu_rho, r.mu_r, r.mu_b, r.mu_h, r.collision) == (5, 12, 0.1, 20, 10, -100)
+    e = cfg.episode
+    assert (e.start_x, e.start_y, e.goal_distance, e.success_radius, e.timeout_s) == (-2.25, 3.0, 10, 1, 100)
+
+
+def test_robot_overlay_changes_limits_only() -> None:
+    spot = load_config(robot="spot")
+    assert spot.robot.name == "spot" and spot.robot.v_max < 2.0 and spot.robot.omega_max < 1.8
+    assert spot.robot.r_v == load_config().robot.r_v
+
+
+def test_unknown_robot_lists_known_ones() -> None:
+    with pytest.raises(ConfigError, match="unknown robot profile.*jackal.*spot"):
+        load_config(robot="hovercraft")
+
+
+def test_set_overrides_and_types() -> None:
+    cfg = load_config(overrides=["sac.lr=1e-4", "mpc.q=[1, 1, 1, 1, 1, 1]", "robot.name=bot"])
+    assert cfg.sac.lr == 1e-4 and cfg.mpc.q == [1.0] * 6 and cfg.robot.name == "bot"
+
+
+def test_overlay_file_later_wins(tmp_path: Path) -> None:
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text("[sac]\nlr = 1e-3\nbatch_size = 64\n")
+    b.write_text("[sac]\nlr = 2e-3\n")
+    cfg = load_config([a, b], ["sac.batch_size=32"])
+    assert (cfg.sac.lr, cfg.sac.batch_size) == (2e-3, 32)
+
+
+@pytest.mark.parametrize(
+    ("body", "expected"),
+    [
+        ("[sac]\nlrr = 1\n", r"bad\.toml: unknown key 'sac\.lrr' \(did you mean 'lr'\?\)"),
+        ("[sac]\nlr = 'fast'\n", r"bad\.toml: 'sac\.lr': Input should be a valid number \(got 'fast'\)"),
+        ("[sac]\ngamma = 1.5\n", r"bad\.toml: 'sac\.gamma': Input should be less than or equal to 1"),
+        ("[robot]\nv_min = 5.0\n", r"bad\.toml: 'robot': v_min \(5\.0\) must be below v_max"),
+        ("[zcbf]\nd1 = 0.6\n", r"bad\.toml: zcbf\.d1 \* robot\.v_max = 1\.2 must be < 1"),
+        ("[sac]\nbatch_size = 2.5\n", r"bad\.toml: 'sac\.batch_size': Input should be a valid integer"),
+        ("[robots]\nx = 1\n", r"bad\.toml: unknown key 'robots' \(did you mean 'robot'\?\)"),
+        ("[sac\n", r"bad\.toml is not valid TOML"),
+    ],
+)
+def test_bad_file_names_key_file_and_expectation(tmp_path: Path, body: str, expected: str) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(body)
+    with pytest.raises(ConfigError, match=expected) as info:
+        load_config([bad])
+    assert "\n" not in str(info.value)
+    assert info.value.exit_code == 2
+
+
+def test_bad_set_names_the_override() -> None:
+    with pytest.raises(ConfigError, match=r"--set zcbf\.mpc\.alpha_max=2: 'zcbf'"):
+        load_config(overrides=["zcbf.mpc.alpha_max=2"])
+    with pytest.raises(ConfigError, match="expected key.path=value"):
+        parse_set("nonsense")
+
+
+def test_missing_file() -> None:
+    with pytest.raises(ConfigError, match="not found"):
+        load_config([Path("/definitely/not/here.toml")])

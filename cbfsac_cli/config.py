@@ -35,6 +35,7 @@ class Robot(_Section):
     length: Pos
     width: Pos
     height: Pos
+    ground_clearance: Pos
     mass: Pos
     wheel_radius: Pos
     track: Pos
@@ -90,6 +91,8 @@ class MapCfg(_Section):
 
     resolution: Annotated[float, Field(gt=0.005, le=0.5)]
     margin: NonNeg
+    esdf_half_window: Pos
+    esdf_max_distance: Pos
 
 
 class AlphaBounds(_Section):
@@ -113,6 +116,13 @@ class AlphaBounds(_Section):
         return self
 
 
+class Filter(_Section):
+    """ZCBF-QP filter of the PD loop."""
+
+    method: Literal["closed_form", "clarabel", "cvxpy"]
+    slack_penalty: Pos
+
+
 class ZCBF(_Section):
     """Zeroing CBF h(x) = (d_o - r_v) exp(grad d_o . e_theta - v d1) and its per-controller alpha settings."""
 
@@ -120,12 +130,6 @@ class ZCBF(_Section):
     mpc: AlphaBounds
     pd: AlphaBounds
 
-    @model_validator(mode="after")
-    def _discrete_alpha(self) -> ZCBF:
-        # The MPC uses the discrete-time condition h_{k+1} >= (1 - alpha) h_k, meaningful only for alpha <= 1.
-        if self.mpc.alpha_max > 1.0:
-            raise ValueError("mpc.alpha_max must be <= 1 (discrete-time barrier condition)")
-        return self
 
 
 class MPC(_Section):
@@ -136,6 +140,7 @@ class MPC(_Section):
     q: Annotated[list[NonNeg], Field(min_length=6, max_length=6)]
     p: Annotated[list[NonNeg], Field(min_length=2, max_length=2)]
     m: Annotated[list[NonNeg], Field(min_length=6, max_length=6)]
+    barrier_form: Literal["discrete", "continuous"]
     sqp_iterations: Annotated[int, Field(ge=1, le=20)]
     time_budget_ms: Pos
     slack_weight: Pos
@@ -174,6 +179,8 @@ class Planner(_Section):
     a_ref: Pos
     a_lat_max: Pos
     proximity_cost: NonNeg
+    proximity_band: Pos
+    collision_radius: NonNeg
 
 
 class SAC(_Section):
@@ -190,6 +197,8 @@ class SAC(_Section):
     init_temperature: Pos
     log_std_min: float
     log_std_max: float
+    norm_d_max: Pos
+    norm_h_scale: Pos
 
 
 class Reward(_Section):
@@ -228,6 +237,7 @@ class Config(_Section):
     sensor: Sensor
     rates: Rates
     map: MapCfg
+    filter: Filter
     zcbf: ZCBF
     mpc: MPC
     pd: PD
@@ -240,6 +250,9 @@ class Config(_Section):
 
     @model_validator(mode="after")
     def _cross(self) -> Config:
+        if self.mpc.barrier_form == "discrete" and self.zcbf.mpc.alpha_max > 1.0:
+            # h_{k+1} >= (1 - alpha) h_k is meaningful only for alpha in (0, 1].
+            raise ValueError("zcbf.mpc.alpha_max must be <= 1 with mpc.barrier_form = 'discrete'")
         if self.robot.v_max * self.zcbf.d1 >= 1.0:
             raise ValueError(
                 f"zcbf.d1 * robot.v_max = {self.zcbf.d1 * self.robot.v_max:.3g} must be < 1 (paper: v d1 in (0, 1))"

@@ -79,8 +79,10 @@ def test_bad_file_names_key_file_and_expectation(tmp_path: Path, body: str, expe
 
 
 def test_bad_set_names_the_override() -> None:
-    with pytest.raises(ConfigError, match=r"--set zcbf\.mpc\.alpha_max=2: 'zcbf'"):
-        load_config(overrides=["zcbf.mpc.alpha_max=2"])
+    with pytest.raises(ConfigError, match=r"--set zcbf\.mpc\.alpha_max=2: zcbf\.mpc\.alpha_max must be <= 1"):
+        load_config(overrides=["mpc.barrier_form=discrete", "zcbf.mpc.alpha_max=2"])
+    with pytest.raises(ConfigError, match=r"--set zcbf\.mpc\.alpha_min=0\.6: 'zcbf\.mpc': alpha_min"):
+        load_config(overrides=["zcbf.mpc.alpha_min=0.6"])
     with pytest.raises(ConfigError, match="expected key.path=value"):
         parse_set("nonsense")
 

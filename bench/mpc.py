@@ -1,0 +1,240 @@
+"""Benchmark of the tracking MPC + ZCBF (cbfsac_cli.control.mpc): solve time, SQP iterations, control-cycle time.
+
+Closed loop on the ideal unicycle (RK4, no actuator lag) through an analytic field of discs, then a sweep of
+barrier form x SQP iterations in front of a wall, and the QP value-update vs. rebuild cost. Numbers on a shared
+machine are noisy: compare medians, not single runs. Prints a table, then exactly one JSON line.
+
+    .venv/bin/python bench/mpc.py [--seconds 20] [--one-core]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+from cbfsac_cli.control.mpc import MPCParams, TrackingMPC, predict_step
+from cbfsac_cli.control.mpc_qp import ClarabelQP
+from cbfsac_cli.control.mpc_reference import sample_reference
+from cbfsac_cli.control.unicycle import InputBounds, step
+from cbfsac_cli.geometry.field import FieldSample
+
+BOUNDS = InputBounds(a_min=-3.0, a_max=3.0, omega_max=1.8, v_min=0.0, v_max=2.0)
+R_V, D1 = 0.333, 0.3
+
+
+def make_params(form: str, iterations: int) -> MPCParams:
+    """The values of configs/default.toml [mpc] / [zcbf] / [robot] (copied here so the bench runs alone)."""
+    return MPCParams(
+        horizon=15,
+        dt=0.1,
+        q=(10.0, 10.0, 1.0, 1.0, 20.0, 5.0),
+        p=(0.5, 0.5),
+        m=(20.0, 20.0, 2.0, 2.0, 40.0, 10.0),
+        bounds=BOUNDS,
+        r_v=R_V,
+        d1=D1,
+        barrier_form=form,  # type: ignore[arg-type]
+        sqp_iterations=iterations,
+        time_budget_ms=50.0,
+        slack_weight=1.0e5,
+    )
+
+
+class Discs:
+    """d_o to the nearest disc (exact gradient and Hessian)."""
+
+    def __init__(self, centres: list[tuple[float, float]], radii: list[float]) -> None:
+        self.centres, self.radii = np.array(centres, dtype=float), np.array(radii, dtype=float)
+
+    def sample(self, x: float, y: float) -> FieldSample:
+        best = min(range(len(self.radii)), key=lambda i: math.dist((x, y), self.centres[i]) - self.radii[i])
+        dx, dy = x - self.centres[best, 0], y - self.centres[best, 1]
+        norm = math.hypot(dx, dy)
+        nx, ny = dx / norm, dy / norm
+        hess = np.array([[1.0 - nx * nx, -nx * ny], [-nx * ny, 1.0 - ny * ny]]) / norm
+        return FieldSample(norm - float(self.radii[best]), np.array([nx, ny]), hess)
+
+    def distance(self, xy: np.ndarray) -> np.ndarray:
+        norms = np.linalg.norm(xy[:, None, :] - self.centres[None], axis=2)
+        return (norms - self.radii[None]).min(axis=1)
+
+
+class Wall:
+    """d_o = x_wall - x: a wall across the path."""
+
+    def __init__(self, x_wall: float) -> None:
+        self.x_wall = x_wall
+
+    def sample(self, x: float, y: float) -> FieldSample:
+        return FieldSample(self.x_wall - x, np.array([-1.0, 0.0]), np.zeros((2, 2)))
+
+    def distance(self, xy: np.ndarray) -> np.ndarray:
+        return self.x_wall - xy[:, 0]
+
+
+class Line:
+    """r(t) = (v t, 0)."""
+
+    def __init__(self, v: float) -> None:
+        self.v = v
+
+    def position(self, t: float) -> np.ndarray:
+        return np.array([self.v * t, 0.0])
+
+    def velocity(self, t: float) -> np.ndarray:
+        return np.array([self.v, 0.0])
+
+    def acceleration(self, t: float) -> np.ndarray:
+        return np.zeros(2)
+
+    def theta_r(self, t: float) -> float:
+        return 0.0
+
+    def omega_r(self, t: float) -> float:
+        return 0.0
+
+
+class Wave:
+    """r(t) = (v t, A sin(k v t)): a curved path that weaves between obstacles."""
+
+    def __init__(self, v: float, amplitude: float, wavenumber: float) -> None:
+        self.v, self.amp, self.k = v, amplitude, wavenumber
+
+    def position(self, t: float) -> np.ndarray:
+        s = self.v * t
+        return np.array([s, self.amp * math.sin(self.k * s)])
+
+    def velocity(self, t: float) -> np.ndarray:
+        s = self.v * t
+        return self.v * np.array([1.0, self.amp * self.k * math.cos(self.k * s)])
+
+    def acceleration(self, t: float) -> np.ndarray:
+        s = self.v * t
+        return self.v**2 * np.array([0.0, -self.amp * self.k**2 * math.sin(self.k * s)])
+
+    def theta_r(self, t: float) -> float:
+        vel = self.velocity(t)
+        return math.atan2(vel[1], vel[0])
+
+    def omega_r(self, t: float) -> float:
+        vel, acc = self.velocity(t), self.acceleration(t)
+        return float((vel[0] * acc[1] - vel[1] * acc[0]) / (vel @ vel))
+
+
+def episode(mpc: TrackingMPC, traj, field, alpha: float | None, seconds: float, x0: np.ndarray) -> dict:
+    """Closed loop on the ideal unicycle; per-cycle timings and safety/tracking figures."""
+    x = x0.copy()
+    solve_ms, cycle_ms, iters, err, clearance, mismatch = [], [], [], [], [], []
+    violations, fallbacks, pred_unsafe, qp_iters, reasons = 0, 0, 0, [], {}
+    dt = mpc.params.dt
+    for i in range(round(seconds / dt)):
+        t0 = time.perf_counter()
+        ref = sample_reference(traj, i * dt, dt, mpc.params.horizon)
+        u, info = mpc.solve(x, ref, field, alpha, clock=time.perf_counter)
+        cycle_ms.append((time.perf_counter() - t0) * 1e3)
+        solve_ms.append(info.solve_time_ms)
+        iters.append(info.sqp_iterations)
+        violations += int(info.violated)
+        fallbacks += int(info.status != "ok")
+        qp_iters.append(info.qp_iterations)
+        if info.reason:
+            reasons[info.reason] = reasons.get(info.reason, 0) + 1
+        if field is not None:
+            pred_unsafe += int(np.nanmin(info.h) < 0.0)
+            clearance.append(float(field.distance(x[None, :2])[0] - R_V))
+        sim = [info.states[0]]
+        for uk in info.inputs:
+            sim.append(predict_step(sim[-1], uk, dt))
+        mismatch.append(float(np.max(np.abs(np.array(sim)[:, :2] - info.states[:, :2]))))
+        err.append(float(np.linalg.norm(x[:2] - ref.position[0])))
+        x = step(x, u, dt, "rk4")
+    return {
+        "solve_ms_median": float(np.median(solve_ms)),
+        "solve_ms_p99": float(np.percentile(solve_ms, 99)),
+        "cycle_ms_median": float(np.median(cycle_ms)),
+        "cycle_ms_p99": float(np.percentile(cycle_ms, 99)),
+        "sqp_iterations_mean": float(np.mean(iters)),
+        "qp_iterations_mean": float(np.mean(qp_iters)),
+        "fallback_reasons": reasons,
+        "tracking_error_mean_m": float(np.mean(err)),
+        "min_clearance_m": float(min(clearance)) if clearance else None,
+        "final_x_m": float(x[0]),
+        "violations": violations,
+        "fallbacks": fallbacks,
+        "predicted_h_negative_cycles": pred_unsafe,
+        "linearisation_mismatch_max_m": float(np.max(mismatch)),
+    }
+
+
+def qp_update_vs_rebuild(repeats: int = 200) -> dict:
+    """Median Clarabel time [ms] for one QP: value update on the fixed pattern vs. a new solver each time."""
+    mpc = TrackingMPC(make_params("continuous", 1))
+    data = mpc.first_qp(np.array([2.0, 0.0, 0.1, 1.5]), sample_reference(Line(1.5), 1.3, 0.1, 15), Wall(5.0), 0.3)
+    out = {}
+    for name, rebuild in (("update", False), ("rebuild", True)):
+        qp = ClarabelQP(15, rebuild=rebuild)
+        qp.solve(data)
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            qp.solve(data)
+            times.append((time.perf_counter() - t0) * 1e3)
+        out[f"qp_{name}_ms_median"] = float(np.median(times))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=20.0, help="length of the main episode [s]")
+    parser.add_argument("--one-core", action="store_true", help="pin this process to one CPU")
+    args = parser.parse_args()
+    if args.one_core and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    discs = Discs([(4.0, 0.9), (7.0, -0.9), (10.0, 0.9), (13.0, -0.9), (16.0, 0.0)], [0.3, 0.3, 0.3, 0.3, 0.25])
+    results: dict = {}
+    wave = Wave(v=1.2, amplitude=0.6, wavenumber=math.pi / 3.0)
+    start = np.array([0.0, 0.0, 0.5, 1.2])
+    for form in ("continuous", "discrete"):
+        mpc = TrackingMPC(make_params(form, 1))
+        results[f"episode_discs_{form}_alpha0.5"] = episode(mpc, wave, discs, 0.5, args.seconds, start)
+    mpc = TrackingMPC(make_params("continuous", 1))
+    results["episode_discs_nocbf"] = episode(mpc, wave, discs, None, args.seconds, start)
+    for form in ("continuous", "discrete"):
+        for iterations in (1, 2, 3):
+            for alpha in (0.025, 0.5):
+                mpc = TrackingMPC(make_params(form, iterations))
+                res = episode(mpc, Line(1.5), Wall(5.0), alpha, 6.0, np.array([0.0, 0.0, 0.0, 1.5]))
+                results[f"wall_{form}_sqp{iterations}_alpha{alpha}"] = res
+    results.update(qp_update_vs_rebuild())
+    cols = ["solve_ms_median", "solve_ms_p99", "cycle_ms_median", "qp_iterations_mean", "tracking_error_mean_m"]
+    cols += ["min_clearance_m", "final_x_m", "violations", "fallbacks", "linearisation_mismatch_max_m"]
+    print(f"{'case':40s} " + " ".join(f"{c[:14]:>14s}" for c in cols))
+    for name, res in results.items():
+        if isinstance(res, dict):
+            cells = [("-" if res[c] is None else f"{res[c]:.4g}") for c in cols]
+            print(f"{name:40s} " + " ".join(f"{c:>14s}" for c in cells))
+    print({k: round(v, 4) for k, v in results.items() if not isinstance(v, dict)})
+    main_case = results["episode_discs_continuous_alpha0.5"]
+    summary = {
+        "bench": "mpc",
+        "solve_ms_median": round(main_case["solve_ms_median"], 3),
+        "solve_ms_p99": round(main_case["solve_ms_p99"], 3),
+        "cycle_ms_median": round(main_case["cycle_ms_median"], 3),
+        "cycle_ms_p99": round(main_case["cycle_ms_p99"], 3),
+        "sqp_iterations": main_case["sqp_iterations_mean"],
+        "violations": main_case["violations"],
+        "fallbacks": main_case["fallbacks"],
+        "qp_update_ms_median": round(results["qp_update_ms_median"], 3),
+        "qp_rebuild_ms_median": round(results["qp_rebuild_ms_median"], 3),
+        "cases": {k: v for k, v in results.items() if isinstance(v, dict)},
+    }
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()

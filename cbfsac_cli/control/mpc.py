@@ -1,0 +1,448 @@
+"""Tracking MPC with the ZCBF at every stage of the horizon (paper VI-A, eq:ocp_no_cbf).
+
+Prediction model: the second-order unicycle (eq:unicycle_dynamics) discretised with the midpoint rule
+    p_{k+1} = p_k + dt (v_k + a_k dt/2) e(theta_k + omega_k dt/2),  theta_{k+1} = theta_k + omega_k dt,
+    v_{k+1} = v_k + a_k dt,
+exact for straight motion at constant a and second-order accurate on arcs (forward Euler cuts corners at 1.8 rad/s).
+
+Cost: sum_{k=1}^{N-1} ||x_k - x_r,k||^2_Q + sum_{k=0}^{N-1} ||u_k - u_r,k||^2_P + ||x_N - x_r,N||^2_M, on the state
+augmented with the tracking errors of eq:track_err, y_e = n_r . (p - r) (n_r = [-sin theta_r, cos theta_r]) and
+theta_e = theta - theta_r: Q and M weigh [x, y, theta, v, y_e, theta_e]. Both errors are linear in x given the
+reference, so they enter the QP as extra quadratic terms, not extra variables. u_0 is penalised too (the paper's
+input sum starts at k=1, which would leave u_0 free but for the dynamics).
+
+Barrier, per stage k = 0..N-1, with alpha constant over the horizon (updated by the caller each cycle), softened by a
+slack s_k >= 0 with penalty rho (s_k + s_k^2) so the QP is always feasible; s_k > 0 is reported as a violation:
+  * barrier_form "continuous" (the choice for the paper's MPC bounds alpha in [0.025, 0.5]): the OCP's own
+    L_f h(x_k) + L_g h(x_k) u_k + alpha h(x_k) >= 0, alpha in 1/s. Measured head-on at a wall at 1.5 m/s (bench/mpc.py):
+    alpha = 0.025 stops 2.7 m short of the robot-radius boundary ("overly conservative"), alpha = 0.5 stops 0.18 m
+    short and still holds with a 0.15 s actuator lag, matching the paper's description of its bounds.
+  * barrier_form "discrete": h(x_{k+1}) >= (1 - alpha) h(x_k), alpha in (0, 1] per step of dt. With the same bounds
+    alpha = 0.5 lets h halve every 0.1 s: it reaches the boundary exactly on the ideal model and crosses it by
+    0.13 m with the actuator lag; kept as an option (cheaper rows: h and grad h only).
+Nonlinear dynamics and the ESDF barrier are handled by sequential linearisation (SQP) around the previous solution
+shifted by one step, with a fixed number of iterations per cycle. 1 (real-time iteration) is the choice: in
+bench/mpc.py 2 and 3 iterations gave the same tracking error and clearances to 3 digits at 2-3x the time, because the
+shifted plan is already an accurate linearisation point (prediction-model mismatch of the plan ~1 cm).
+
+On a failed QP or a solve over the time budget the MPC falls back, never raises: the previous plan shifted by the
+cycles since it was made ("fallback_shift"), else braking to rest with omega = 0 ("fallback_brake").
+
+Pure: numpy/scipy/clarabel; elapsed time comes from an injected clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from cbfsac_cli.control import zcbf
+from cbfsac_cli.control.mpc_qp import NU, NX, ClarabelQP, QPData, QPSolution
+from cbfsac_cli.control.mpc_reference import Reference
+from cbfsac_cli.control.unicycle import InputBounds, speed_limited_accel
+from cbfsac_cli.geometry.field import DistanceField, FieldSample
+
+BarrierForm = Literal["discrete", "continuous"]
+MPCStatus = Literal["ok", "fallback_shift", "fallback_brake"]
+SLACK_TOL = 1e-5  # [m or m/s]: slacks below this are interior-point round-off, not a violation
+_FD_STEP = 1e-6  # [s]: step along the state velocity F for the Hessian-vector product of h
+
+
+@dataclass(frozen=True)
+class MPCParams:
+    """Everything the tracking MPC needs (no defaults here: they live in configs/default.toml).
+
+    horizon: N prediction steps [-]. dt: sampling time [s].
+    q, m: stage / terminal weights on [x, y, theta, v, y_e, theta_e] [1/m^2, 1/m^2, 1/rad^2, s^2/m^2, 1/m^2, 1/rad^2].
+    p: input weights on [a - a_r, omega - omega_r] [s^4/m^2, s^2/rad^2].
+    bounds: input box and speed range. r_v: robot radius [m]. d1: ZCBF speed weight [s/m].
+    barrier_form: "discrete" (alpha per step, in (0, 1]) or "continuous" (alpha in 1/s); see the module docstring.
+    sqp_iterations: linearisations per cycle [-]. time_budget_ms: over this the cycle falls back [ms].
+    slack_weight: rho, penalty on the barrier slack [-].
+    """
+
+    horizon: int
+    dt: float
+    q: tuple[float, float, float, float, float, float]
+    p: tuple[float, float]
+    m: tuple[float, float, float, float, float, float]
+    bounds: InputBounds
+    r_v: float
+    d1: float
+    barrier_form: BarrierForm
+    sqp_iterations: int
+    time_budget_ms: float
+    slack_weight: float
+
+
+@dataclass(frozen=True)
+class MPCInfo:
+    """What one MPC cycle did.
+
+    status: "ok" | "fallback_shift" | "fallback_brake"; reason: why it fell back ("" when ok).
+    sqp_iterations: QPs solved successfully this cycle. qp_iterations: interior-point iterations summed.
+    solve_time_ms: elapsed time of the cycle by the injected clock [ms] (None without a clock).
+    states: (N+1, 4) predicted states; inputs: (N, 2) predicted inputs.
+    h: (N+1,) ZCBF values at the predicted states [m] (NaN without a field).
+    slack_max: largest barrier slack (0 without the ZCBF); violated: slack_max > SLACK_TOL.
+    fallback_count: fallbacks since reset().
+    """
+
+    status: MPCStatus
+    reason: str
+    sqp_iterations: int
+    qp_iterations: int
+    solve_time_ms: float | None
+    states: np.ndarray
+    inputs: np.ndarray
+    h: np.ndarray
+    slack_max: float
+    violated: bool
+    fallback_count: int
+
+
+# ----------------------------------------------------------------------------------------------- prediction model
+def predict_step(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+    """Midpoint-rule unicycle step for (..., 4) states and (..., 2) inputs, dt [s]."""
+    speed = x[..., 3] + 0.5 * dt * u[..., 0]
+    heading = x[..., 2] + 0.5 * dt * u[..., 1]
+    return np.stack(
+        [
+            x[..., 0] + dt * speed * np.cos(heading),
+            x[..., 1] + dt * speed * np.sin(heading),
+            x[..., 2] + dt * u[..., 1],
+            x[..., 3] + dt * u[..., 0],
+        ],
+        axis=-1,
+    )
+
+
+def linearise_dynamics(x: np.ndarray, u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A (n,4,4), B (n,4,2), c (n,4)) with predict_step(x', u') ~ A x' + B u' + c around each (x_k, u_k)."""
+    n = x.shape[0]
+    speed = x[:, 3] + 0.5 * dt * u[:, 0]
+    heading = x[:, 2] + 0.5 * dt * u[:, 1]
+    cos_h, sin_h = np.cos(heading), np.sin(heading)
+    a = np.tile(np.eye(NX), (n, 1, 1))
+    a[:, 0, 2], a[:, 0, 3] = -dt * speed * sin_h, dt * cos_h
+    a[:, 1, 2], a[:, 1, 3] = dt * speed * cos_h, dt * sin_h
+    b = np.zeros((n, NX, NU))
+    b[:, 0, 0], b[:, 0, 1] = 0.5 * dt * dt * cos_h, -0.5 * dt * dt * speed * sin_h
+    b[:, 1, 0], b[:, 1, 1] = 0.5 * dt * dt * sin_h, 0.5 * dt * dt * speed * cos_h
+    b[:, 2, 1], b[:, 3, 0] = dt, dt
+    c = predict_step(x, u, dt) - np.einsum("kij,kj->ki", a, x) - np.einsum("kij,kj->ki", b, u)
+    return a, b, c
+
+
+def feasible_accel(v: float, a: float, dt: float, bounds: InputBounds) -> float:
+    """a [m/s^2] kept in the speed range where the box allows; the box [a_min, a_max] wins when both cannot hold."""
+    return float(np.clip(speed_limited_accel(v, a, dt, bounds), bounds.a_min, bounds.a_max))
+
+
+def rollout(
+    x0: np.ndarray, inputs: np.ndarray, dt: float, bounds: InputBounds
+) -> tuple[np.ndarray, np.ndarray]:
+    """(states (n+1, 4), inputs (n, 2)): inputs clipped to the box and to the speed range, then predicted."""
+    states = [np.asarray(x0, dtype=float)]
+    used = np.clip(np.asarray(inputs, dtype=float), bounds.lower, bounds.upper)
+    for k in range(used.shape[0]):
+        used[k, 0] = feasible_accel(float(states[-1][3]), float(used[k, 0]), dt, bounds)
+        states.append(predict_step(states[-1], used[k], dt))
+    return np.array(states), used
+
+
+# ----------------------------------------------------------------------------------------------- cost
+def stage_weights(params: MPCParams, theta_r: np.ndarray) -> np.ndarray:
+    """(N+1, 4, 4) W_k: Q (k = 1..N-1) or M (k = N) on [x, y, theta, v, y_e, theta_e] folded onto x; W_0 = 0.
+
+    y_e = n_r . (p - r) adds w_ye n_r n_r^T to the position block; theta_e = theta - theta_r adds to theta's weight.
+    """
+    n = params.horizon
+    weights = np.array([params.q] * (n - 1) + [params.m], dtype=float)  # rows k = 1..N
+    normal = np.column_stack([-np.sin(theta_r[1:]), np.cos(theta_r[1:])])
+    w = np.zeros((n + 1, NX, NX))
+    w[1:, 0, 0], w[1:, 1, 1] = weights[:, 0], weights[:, 1]
+    w[1:, :2, :2] += weights[:, 4, None, None] * np.einsum("ki,kj->kij", normal, normal)
+    w[1:, 2, 2] = weights[:, 2] + weights[:, 5]
+    w[1:, 3, 3] = weights[:, 3]
+    return w
+
+
+def aligned_reference_states(ref: Reference, theta0: float) -> np.ndarray:
+    """(N+1, 4) reference states with theta_r shifted by a multiple of 2 pi to lie within pi of theta0 at k=0."""
+    states = ref.states()
+    states[:, 2] += 2.0 * math.pi * round((theta0 - states[0, 2]) / (2.0 * math.pi))
+    return states
+
+
+# ----------------------------------------------------------------------------------------------- barrier rows
+def _taylor_sample(sample: FieldSample, delta: np.ndarray) -> FieldSample:
+    """The field sample moved by delta (2,) [m], from its own second-order expansion (no new ESDF query)."""
+    hd = sample.hess @ delta
+    d = sample.d + float(sample.grad @ delta) + 0.5 * float(delta @ hd)
+    return FieldSample(d=d, grad=sample.grad + hd, hess=sample.hess)
+
+
+def continuous_barrier_row(
+    x: np.ndarray, u: np.ndarray, sample: FieldSample, alpha: float, r_v: float, d1: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """(b_x (4,), b_u (2,), rhs): linearisation of psi = L_f h + L_g h u + alpha h >= 0 around (x, u), as
+    b_x x + b_u u >= rhs.
+
+    L_f h + L_g h u = grad h . F with F = f(x) + g u (the definition of the Lie derivatives), so
+    d psi/dx = Hess(h) F + J_F^T grad h + alpha grad h and d psi/du = L_g h = [dh/dv, dh/dtheta]. Hess(h) F is a
+    forward difference of grad h along F, the field moved by its own second-order Taylor expansion: no extra ESDF
+    query, and d_o's third derivatives (which h's Hessian would need and an ESDF cannot give) are neglected.
+    """
+    grad = zcbf.grad_h(x, sample, r_v, d1)
+    lg = np.array([grad[3], grad[2]])
+    cos_t, sin_t, v = math.cos(x[2]), math.sin(x[2]), float(x[3])
+    flow = np.array([v * cos_t, v * sin_t, u[1], u[0]])
+    psi = float(grad @ flow) + alpha * zcbf.h(x, sample, r_v, d1)
+    step = _FD_STEP * flow
+    ahead = zcbf.grad_h(x + step, _taylor_sample(sample, step[:2]), r_v, d1)
+    b_x = (ahead - grad) * (1.0 / _FD_STEP) + alpha * grad  # Hess(h) F + alpha grad h
+    b_x[2] += v * (cos_t * grad[1] - sin_t * grad[0])  # + J_F^T grad h: F depends on theta and v only
+    b_x[3] += cos_t * grad[0] + sin_t * grad[1]
+    return b_x, lg, float(-psi + b_x @ x + lg @ u)
+
+
+# ----------------------------------------------------------------------------------------------- the controller
+class TrackingMPC:
+    """Receding-horizon tracking MPC with an optional ZCBF constraint at every stage (see module docstring)."""
+
+    def __init__(self, params: MPCParams) -> None:
+        self.params = params
+        self._qp = ClarabelQP(params.horizon, time_limit_s=params.time_budget_ms * 1e-3)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous plan (start of an episode) and the fallback count."""
+        self._plan: tuple[np.ndarray, np.ndarray] | None = None
+        self._plan_age = 0
+        self._fallback_count = 0
+        self._samples: dict[tuple[float, float], FieldSample] = {}
+
+    @property
+    def fallback_count(self) -> int:
+        return self._fallback_count
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        ref: Reference,
+        field: DistanceField | None,
+        alpha: float | None,
+        clock: Callable[[], float] | None = None,
+    ) -> tuple[np.ndarray, MPCInfo]:
+        """One control cycle: u0 = [a, omega] (2,) to apply now, and what the MPC did.
+
+        x0: [x, y, theta, v] measured state. ref: reference at t0 + k dt, k = 0..N. field/alpha: the sensed
+        distance field and the class-K parameter; either None means no ZCBF ("--cbf none"). clock: seconds,
+        e.g. time.perf_counter, for the time budget and solve_time_ms.
+        """
+        start = clock() if clock is not None else 0.0
+        x0 = np.asarray(x0, dtype=float)
+        use_cbf = field is not None and alpha is not None
+        ref_states = aligned_reference_states(ref, float(x0[2]))
+        weights = stage_weights(self.params, ref_states[:, 2])
+        x_lin, u_lin = self._initial_guess(x0, ref)
+        best: QPSolution | None = None
+        sqp_done, qp_iters, reason = 0, 0, ""
+        for _ in range(self.params.sqp_iterations):
+            data = self._qp_data(
+                x0, ref_states, ref.inputs(), weights, x_lin, u_lin, field if use_cbf else None, alpha
+            )
+            sol = self._qp.solve(data)
+            qp_iters += sol.iterations
+            if not sol.ok:
+                reason = f"QP {sol.status}"
+                break
+            best, sqp_done = sol, sqp_done + 1
+            x_lin, u_lin = sol.states, sol.inputs
+            if self._over_budget(clock, start):
+                break
+        if best is not None and self._over_budget(clock, start):
+            best, reason = None, "time budget exceeded"
+        if best is None:
+            return self._fallback(x0, field, reason, sqp_done, qp_iters, clock, start)
+        self._plan, self._plan_age = (best.states, best.inputs), 0
+        slack_max = float(np.max(best.slacks)) if use_cbf else 0.0
+        info = MPCInfo(
+            status="ok",
+            reason="",
+            sqp_iterations=sqp_done,
+            qp_iterations=qp_iters,
+            solve_time_ms=self._elapsed_ms(clock, start),
+            states=best.states,
+            inputs=best.inputs,
+            h=self._barrier_values(best.states, field),
+            slack_max=slack_max,
+            violated=slack_max > SLACK_TOL,
+            fallback_count=self._fallback_count,
+        )
+        return best.inputs[0].copy(), info
+
+    def first_qp(self, x0: np.ndarray, ref: Reference, field: DistanceField | None, alpha: float | None) -> QPData:
+        """The QP that solve() would build first for this cycle (for checks against another solver)."""
+        x0 = np.asarray(x0, dtype=float)
+        ref_states = aligned_reference_states(ref, float(x0[2]))
+        weights = stage_weights(self.params, ref_states[:, 2])
+        x_lin, u_lin = self._initial_guess(x0, ref)
+        use_cbf = field is not None and alpha is not None
+        return self._qp_data(x0, ref_states, ref.inputs(), weights, x_lin, u_lin, field if use_cbf else None, alpha)
+
+    # --------------------------------------------------------------------------------------- linearisation point
+    def _initial_guess(self, x0: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
+        """Previous plan shifted by the cycles since it was made (last input repeated), with x_0 := x0;
+        without a usable plan, the reference inputs rolled out from x0."""
+        p, n = self.params, self.params.horizon
+        shift = self._plan_age + 1
+        if self._plan is None or shift >= n:
+            return rollout(x0, ref.inputs(), p.dt, p.bounds)
+        states, inputs = self._plan
+        u_lin = np.vstack([inputs[shift:], np.repeat(inputs[-1:], shift, axis=0)])
+        tail = [states[-1]]
+        for _ in range(shift):
+            tail.append(predict_step(tail[-1], inputs[-1], p.dt))
+        x_lin = np.vstack([states[shift:], np.array(tail[1:])])
+        x_lin[:, 2] += 2.0 * math.pi * round((x0[2] - x_lin[0, 2]) / (2.0 * math.pi))
+        x_lin[0] = x0
+        return x_lin, u_lin
+
+    def _sample(self, field: DistanceField, x: float, y: float) -> FieldSample:
+        """Field sample at (x, y) [m], reused when the shifted plan asks for the same point again."""
+        key = (x, y)
+        if key not in self._samples:
+            self._samples[key] = field.sample(x, y)
+        return self._samples[key]
+
+    def _qp_data(
+        self,
+        x0: np.ndarray,
+        ref_states: np.ndarray,
+        ref_inputs: np.ndarray,
+        weights: np.ndarray,
+        x_lin: np.ndarray,
+        u_lin: np.ndarray,
+        field: DistanceField | None,
+        alpha: float | None,
+    ) -> QPData:
+        p, n = self.params, self.params.horizon
+        dyn_a, dyn_b, dyn_c = linearise_dynamics(x_lin[:-1], u_lin, p.dt)
+        bar_x, bar_xn, bar_u, rhs = np.zeros((n, NX)), np.zeros((n, NX)), np.zeros((n, NU)), -np.ones(n)
+        if field is not None and alpha is not None:
+            bar_x, bar_xn, bar_u, rhs = self._barrier_rows(x_lin, u_lin, field, alpha)
+        return QPData(
+            x0=x0,
+            dyn_a=dyn_a,
+            dyn_b=dyn_b,
+            dyn_c=dyn_c,
+            state_weight=weights,
+            state_ref=ref_states,
+            input_weight=np.asarray(p.p, dtype=float),
+            input_ref=ref_inputs,
+            bar_x=bar_x,
+            bar_xn=bar_xn,
+            bar_u=bar_u,
+            bar_rhs=rhs,
+            slack_weight=p.slack_weight,
+            u_min=p.bounds.lower,
+            u_max=p.bounds.upper,
+            v_min=p.bounds.v_min,
+            v_max=p.bounds.v_max,
+        )
+
+    def _barrier_rows(
+        self, x_lin: np.ndarray, u_lin: np.ndarray, field: DistanceField, alpha: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(b_x, b_x', b_u, rhs) of the linearised barrier at every stage, in the chosen barrier form."""
+        p, n = self.params, self.params.horizon
+        bar_x, bar_xn, bar_u, rhs = np.zeros((n, NX)), np.zeros((n, NX)), np.zeros((n, NU)), np.zeros(n)
+        if p.barrier_form == "continuous":
+            for k in range(n):
+                sample = self._sample(field, float(x_lin[k, 0]), float(x_lin[k, 1]))
+                bar_x[k], bar_u[k], rhs[k] = continuous_barrier_row(
+                    x_lin[k], u_lin[k], sample, alpha, p.r_v, p.d1
+                )
+            return bar_x, bar_xn, bar_u, rhs
+        # discrete: h(x_{k+1}) - (1 - alpha) h(x_k) >= 0, each h linearised with its gradient.
+        h_lin, grad_lin = np.zeros(n + 1), np.zeros((n + 1, NX))
+        for k in range(n + 1):
+            sample = self._sample(field, float(x_lin[k, 0]), float(x_lin[k, 1]))
+            h_lin[k] = zcbf.h(x_lin[k], sample, p.r_v, p.d1)
+            grad_lin[k] = zcbf.grad_h(x_lin[k], sample, p.r_v, p.d1)
+        affine = h_lin - np.einsum("ki,ki->k", grad_lin, x_lin)  # h(x) ~ grad . x + affine
+        bar_xn[:] = grad_lin[1:]
+        bar_x[:] = -(1.0 - alpha) * grad_lin[:-1]
+        rhs[:] = -affine[1:] + (1.0 - alpha) * affine[:-1]
+        return bar_x, bar_xn, bar_u, rhs
+
+    def _barrier_values(self, states: np.ndarray, field: DistanceField | None) -> np.ndarray:
+        """h at each predicted state [m]; the samples are kept for the next cycle's shifted linearisation."""
+        if field is None:
+            self._samples = {}
+            return np.full(states.shape[0], np.nan)
+        previous, self._samples = self._samples, {}
+        values = np.empty(states.shape[0])
+        for k, x in enumerate(states):
+            key = (float(x[0]), float(x[1]))
+            sample = previous.get(key) or self._sample(field, *key)
+            self._samples[key] = sample
+            values[k] = zcbf.h(x, sample, self.params.r_v, self.params.d1)
+        return values
+
+    # --------------------------------------------------------------------------------------- fallback
+    def _fallback(
+        self,
+        x0: np.ndarray,
+        field: DistanceField | None,
+        reason: str,
+        sqp_done: int,
+        qp_iters: int,
+        clock: Callable[[], float] | None,
+        start: float,
+    ) -> tuple[np.ndarray, MPCInfo]:
+        """Shifted previous plan while it lasts, else brake to rest; counted, never raises."""
+        p, n = self.params, self.params.horizon
+        self._fallback_count += 1
+        status: MPCStatus = "fallback_brake"
+        if self._plan is not None and self._plan_age + 1 < n:
+            self._plan_age += 1
+            states, inputs = self._plan
+            pad = self._plan_age
+            inputs = np.vstack([inputs[pad:], np.repeat(inputs[-1:], pad, axis=0)])
+            states = np.vstack([states[pad:], np.repeat(states[-1:], pad, axis=0)])
+            u0 = inputs[0].copy()
+            u0[0] = feasible_accel(float(x0[3]), float(u0[0]), p.dt, p.bounds)
+            status = "fallback_shift"
+        else:
+            self._plan = None
+            brake = np.column_stack([np.full(n, p.bounds.a_min), np.zeros(n)])
+            states, inputs = rollout(x0, brake, p.dt, p.bounds)
+            u0 = inputs[0].copy()
+        info = MPCInfo(
+            status=status,
+            reason=reason,
+            sqp_iterations=sqp_done,
+            qp_iterations=qp_iters,
+            solve_time_ms=self._elapsed_ms(clock, start),
+            states=states,
+            inputs=inputs,
+            h=self._barrier_values(states, field),
+            slack_max=0.0,
+            violated=False,
+            fallback_count=self._fallback_count,
+        )
+        return u0, info
+
+    def _over_budget(self, clock: Callable[[], float] | None, start: float) -> bool:
+        return clock is not None and (clock() - start) * 1e3 > self.params.time_budget_ms
+
+    @staticmethod
+    def _elapsed_ms(clock: Callable[[], float] | None, start: float) -> float | None:
+        return None if clock is None else (clock() - start) * 1e3

@@ -1,0 +1,97 @@
+"""Second-order unicycle (paper eq:unicycle_dynamics).
+
+State x = [x, y, theta, v] [m, m, rad, m/s]; input u = [a, omega] [m/s^2, rad/s].
+x_dot = f(x) + g(x) u, f = [v cos(theta), v sin(theta), 0, 0]; g maps a -> v_dot and omega -> theta_dot.
+
+Pure: numpy only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+STATE_DIM = 4
+INPUT_DIM = 2
+
+# Constant input matrix: column 0 (a) drives v (index 3), column 1 (omega) drives theta (index 2).
+_G = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class InputBounds:
+    """Box on u = [a, omega] and the speed range the robot may reach.
+
+    a_min, a_max: linear acceleration limits [m/s^2] (a_min < 0 < a_max).
+    omega_max: |omega| limit [rad/s].
+    v_min, v_max: speed limits [m/s] (the Jackal drives forward only: v_min = 0).
+    """
+
+    a_min: float
+    a_max: float
+    omega_max: float
+    v_min: float
+    v_max: float
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower corner of the input box [a_min, -omega_max]."""
+        return np.array([self.a_min, -self.omega_max])
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper corner of the input box [a_max, omega_max]."""
+        return np.array([self.a_max, self.omega_max])
+
+
+def f(x: np.ndarray) -> np.ndarray:
+    """Drift f(x) (4,) [m/s, m/s, rad/s, m/s^2]."""
+    return np.array([x[3] * np.cos(x[2]), x[3] * np.sin(x[2]), 0.0, 0.0])
+
+
+def g(x: np.ndarray) -> np.ndarray:
+    """Input matrix g(x) (4, 2); constant for this model."""
+    return _G.copy()
+
+
+def dynamics(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """x_dot = f(x) + g(x) u (4,)."""
+    return np.array([x[3] * np.cos(x[2]), x[3] * np.sin(x[2]), u[1], u[0]])
+
+
+def clip_input(u: np.ndarray, bounds: InputBounds) -> np.ndarray:
+    """u clipped to the input box [a_min, a_max] x [-omega_max, omega_max]."""
+    return np.clip(np.asarray(u, dtype=float), bounds.lower, bounds.upper)
+
+
+def speed_limited_accel(v: float, a: float, dt: float, bounds: InputBounds) -> float:
+    """The acceleration [m/s^2] that keeps v + a dt inside [v_min, v_max] (so the robot never reverses)."""
+    return float(np.clip(a, (bounds.v_min - v) / dt, (bounds.v_max - v) / dt))
+
+
+def wrap_angle(theta: float | np.ndarray) -> float | np.ndarray:
+    """Angle wrapped to [-pi, pi) [rad]."""
+    return (np.asarray(theta) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def step(x: np.ndarray, u: np.ndarray, dt: float, method: str = "rk4") -> np.ndarray:
+    """State after holding u for dt [s] ("euler" or "rk4"); theta wrapped to [-pi, pi).
+
+    u is applied as given (clip it first with `clip_input`); with a constant u the unicycle arc has no closed
+    form in v(t), so RK4 is the accurate choice and Euler the cheap one used inside rollouts.
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if method == "euler":
+        nxt = x + dt * dynamics(x, u)
+    elif method == "rk4":
+        k1 = dynamics(x, u)
+        k2 = dynamics(x + 0.5 * dt * k1, u)
+        k3 = dynamics(x + 0.5 * dt * k2, u)
+        k4 = dynamics(x + dt * k3, u)
+        nxt = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    else:
+        raise ValueError(f"unknown integration method {method!r} (use 'euler' or 'rk4')")
+    nxt[2] = float(wrap_angle(nxt[2]))
+    return nxt

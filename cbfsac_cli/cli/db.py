@@ -1,0 +1,86 @@
+"""`cbfsac db ...`: create or migrate the experience store, and show what it holds."""
+
+from __future__ import annotations
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cbfsac_cli.store import StoreStats, make_engine, store_stats, upgrade
+from cbfsac_cli.store.engine import display_url
+from cbfsac_cli.store.schema import open_store
+
+app = typer.Typer(help="Create, migrate and inspect the experience store (--db URL).", no_args_is_help=True)
+
+
+def run_upgrade(url: str) -> tuple[str | None, str | None]:
+    """Migrate the store at `url` to head (creating it when new); (revision before, revision after)."""
+    engine = make_engine(url)
+    try:
+        return upgrade(engine)
+    finally:
+        engine.dispose()
+
+
+def upgrade_message(url: str, before: str | None, after: str | None) -> str:
+    """One line saying what `db upgrade` did."""
+    where = display_url(url)
+    if before == after:
+        return f"store {where} is already at revision {after}"
+    return f"store {where}: {before or 'empty'} -> {after}"
+
+
+def collect_stats(url: str) -> StoreStats:
+    """Stats of the store at `url`; raises SchemaError (naming `cbfsac db upgrade`) unless it is at head."""
+    engine = open_store(url)  # raises SchemaError for a missing, empty or old store
+    try:
+        return store_stats(engine)
+    finally:
+        engine.dispose()
+
+
+def _policy_line(stats: StoreStats) -> str:
+    """One line describing the newest policy."""
+    policy = stats.latest_policy
+    if policy is None:
+        return "none"
+    return (
+        f"v{policy.version}: controller {policy.controller or '-'}, {policy.transitions_seen:,} transitions"
+        f" seen, saved {policy.created_at:%Y-%m-%d %H:%M} UTC"
+    )
+
+
+def stats_tables(stats: StoreStats) -> list[Table]:
+    """The rich tables `db stats` prints: store summary, row counts, world sets."""
+    summary = Table(title=f"store {stats.url}", show_header=False)
+    summary.add_column("what", style="cyan")
+    summary.add_column("value")
+    summary.add_row("schema revision", f"{stats.revision} (code head {stats.head})")
+    summary.add_row("latest policy", _policy_line(stats))
+    counts = Table(title="rows per table")
+    counts.add_column("table", style="cyan")
+    counts.add_column("rows", justify="right")
+    for name, count in stats.row_counts.items():
+        counts.add_row(name, f"{count:,}")
+    sets = Table(title="world sets")
+    sets.add_column("set", style="cyan")
+    sets.add_column("worlds", justify="right")
+    for name, count in stats.world_sets:
+        sets.add_row(name, str(count))
+    return [summary, counts, sets]
+
+
+@app.command("upgrade")
+def upgrade_command(ctx: typer.Context) -> None:
+    """Create the store or migrate it to the schema this version of cbfsac needs."""
+    url: str = ctx.obj.db_url
+    before, after = run_upgrade(url)
+    Console().print(upgrade_message(url, before, after))
+
+
+@app.command("stats")
+def stats_command(ctx: typer.Context) -> None:
+    """Show row counts per table, world sets, the latest policy and the schema revision."""
+    console = Console()
+    for table in stats_tables(collect_stats(ctx.obj.db_url)):
+        console.print(table)

@@ -1,0 +1,98 @@
+"""Policy versions: serialised SAC weights (opaque bytes here) with their lineage and training metrics."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any, Literal
+
+from sqlalchemy import Engine, Row, select
+
+from cbfsac_cli.errors import UsageError
+from cbfsac_cli.store._json import jsonable
+from cbfsac_cli.store.engine import write_scope
+from cbfsac_cli.store.models import Policy
+from cbfsac_cli.store.runs import _utc
+
+_P = Policy.__table__
+_META_COLUMNS = [c for c in _P.c if c.name != "weights"]
+
+
+@dataclass(frozen=True)
+class PolicyMeta:
+    """Everything about a policy version but its weights."""
+
+    version: int
+    parent_version: int | None
+    created_at: datetime
+    transitions_seen: int
+    controller: str | None
+    metrics: dict[str, Any] | None
+    run_id: int | None
+
+
+def _meta(row: Row[Any]) -> PolicyMeta:
+    """A policies row (without weights) as PolicyMeta."""
+    fields = dict(row._mapping)
+    fields["created_at"] = _utc(fields["created_at"])
+    return PolicyMeta(**fields)
+
+
+def save_policy(
+    engine: Engine,
+    blob: bytes,
+    parent: int | None,
+    transitions_seen: int,
+    controller: str | None,
+    metrics: Mapping[str, Any] | None,
+    run_id: int | None = None,
+) -> int:
+    """Store new weights; returns the new version (1, 2, ... never reused). `parent` must exist."""
+    values: dict[str, Any] = {"parent_version": parent, "created_at": datetime.now(UTC)}
+    values |= {"transitions_seen": int(transitions_seen), "controller": controller, "run_id": run_id}
+    values["weights"] = bytes(blob)
+    values["metrics"] = None if metrics is None else jsonable(metrics)
+    with write_scope(engine) as conn:
+        known = select(_P.c.version).where(_P.c.version == parent)
+        if parent is not None and conn.execute(known).first() is None:
+            raise UsageError(f"parent policy version {parent} does not exist")
+        return int(conn.execute(_P.insert().values(**values)).inserted_primary_key[0])
+
+
+def load_policy(
+    engine: Engine, version: int | Literal["latest"] = "latest", *, controller: str | None = None
+) -> tuple[int, bytes, PolicyMeta]:
+    """(version, weights, meta) of `version`, or of the newest one (for `controller` when given).
+
+    Raises UsageError when no such policy exists.
+    """
+    query = select(*_META_COLUMNS, _P.c.weights)
+    if version == "latest":
+        if controller is not None:
+            query = query.where(_P.c.controller == controller)
+        query = query.order_by(_P.c.version.desc()).limit(1)
+    else:
+        query = query.where(_P.c.version == int(version))
+    with engine.connect() as conn:
+        row = conn.execute(query).first()
+    if row is None:
+        which = f"for controller {controller!r} " if controller and version == "latest" else ""
+        raise UsageError(f"no policy {version} {which}in the store: run `cbfsac train` first")
+    fields = dict(row._mapping)
+    weights = fields.pop("weights")
+    fields["created_at"] = _utc(fields["created_at"])
+    return int(fields["version"]), bytes(weights), PolicyMeta(**fields)
+
+
+def list_policies(engine: Engine) -> list[PolicyMeta]:
+    """Every version's metadata (no weights), oldest first."""
+    with engine.connect() as conn:
+        return [_meta(row) for row in conn.execute(select(*_META_COLUMNS).order_by(_P.c.version))]
+
+
+def latest_policy(engine: Engine) -> PolicyMeta | None:
+    """Metadata of the newest version, None when none was saved."""
+    with engine.connect() as conn:
+        row = conn.execute(select(*_META_COLUMNS).order_by(_P.c.version.desc()).limit(1)).first()
+    return None if row is None else _meta(row)

@@ -1,0 +1,296 @@
+"""The replay buffer D: writing transition tuples and sampling SAC mini-batches from the newest N_d.
+
+Capacity N_d is enforced by what is sampled, not by deleting: `sample_batch(..., newest=N_d)` only draws
+from the id window (max_id - N_d, max_id]. Ids come from an autoincrement key and are dense within one
+SQLite store (AUTOINCREMENT never reuses an id, one writer at a time), so that window is exactly the newest
+N_d tuples. Where ids have gaps (rows deleted inside the window, PostgreSQL sequences after a rollback) the
+window holds fewer than N_d rows, and sampling stays uniform over the rows that exist (see `sample_ids`).
+`evict_older_than_newest` deletes what lies below the window, to bound disk use.
+
+No ORDER BY RANDOM(): it sorts the whole table (~150 ms on 1 M rows); drawing ids here and fetching them with
+`WHERE id IN (...)` costs a few index lookups.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from itertools import chain
+from typing import Any, NamedTuple
+
+import numpy as np
+from sqlalchemy import Connection, Engine, delete, func, select, update
+
+from cbfsac_cli.errors import UsageError
+from cbfsac_cli.store.engine import write_scope
+from cbfsac_cli.store.models import NEXT_STATE_FIELDS, STATE_FIELDS, Episode, Transition
+
+_T = Transition.__table__
+_E = Episode.__table__
+N_STATE = len(STATE_FIELDS)
+#: Column order of one inserted transition row.
+_INSERT_COLUMNS: tuple[str, ...] = (
+    "episode_id",
+    "step",
+    *STATE_FIELDS,
+    "alpha_dot",
+    "reward",
+    *NEXT_STATE_FIELDS,
+    "done",
+    "truncated",
+)
+#: Rows per INSERT statement on SQLite: 40 x 24 = 960 parameters, under SQLite's historical 999 limit.
+_CHUNK_ROWS = 40
+_SAMPLE_COLUMNS = [*[_T.c[n] for n in STATE_FIELDS], _T.c.alpha_dot, _T.c.reward]
+_SAMPLE_COLUMNS += [*[_T.c[n] for n in NEXT_STATE_FIELDS], _T.c.done]
+
+
+class Batch(NamedTuple):
+    """A mini-batch of B tuples zeta = (s, a, r, s', d); float64 except `done`.
+
+    s, s_next: (B, 9) in STATE_FIELDS order; a: (B,) alpha_dot [1/s^2]; r: (B,); done: (B,) bool, d_t.
+    """
+
+    s: np.ndarray
+    a: np.ndarray
+    r: np.ndarray
+    s_next: np.ndarray
+    done: np.ndarray
+
+
+class EpisodeTransitions(NamedTuple):
+    """All stored tuples of one episode in step order, with the truncation flag and step index."""
+
+    step: np.ndarray
+    s: np.ndarray
+    a: np.ndarray
+    r: np.ndarray
+    s_next: np.ndarray
+    done: np.ndarray
+    truncated: np.ndarray
+
+
+def transition_rows(
+    s: np.ndarray,
+    a: np.ndarray,
+    r: np.ndarray,
+    s_next: np.ndarray,
+    done: np.ndarray,
+    truncated: np.ndarray,
+) -> list[tuple[Any, ...]]:
+    """Validated rows (s, a, r, s_next, done, truncated) as tuples; raises ValueError on bad shapes/values.
+
+    Non-finite values are refused: SQLite stores NaN as NULL, which the NOT NULL columns reject anyway.
+    """
+    s, s_next = np.asarray(s, dtype=np.float64), np.asarray(s_next, dtype=np.float64)
+    n = s.shape[0] if s.ndim == 2 else -1
+    if s.shape != (n, N_STATE) or s_next.shape != (n, N_STATE):
+        raise ValueError(f"s and s_next must be (T, {N_STATE}), got {s.shape} and {s_next.shape}")
+    vectors = [np.asarray(x).reshape(-1) for x in (a, r, done, truncated)]
+    if any(v.shape != (n,) for v in vectors):
+        raise ValueError(f"a, r, done, truncated must be ({n},), got {[v.shape for v in vectors]}")
+    reals = np.column_stack([s, vectors[0].astype(np.float64), vectors[1].astype(np.float64), s_next])
+    if not np.isfinite(reals).all():
+        raise ValueError("transitions hold NaN or inf values")
+    flags = zip(vectors[2].astype(bool).tolist(), vectors[3].astype(bool).tolist(), strict=True)
+    return [(*row, d, tr) for row, (d, tr) in zip(reals.tolist(), flags, strict=True)]
+
+
+@lru_cache(maxsize=8)
+def _values_sql(rows: int) -> str:
+    """A qmark-style INSERT of `rows` transitions in one statement (multi-row VALUES)."""
+    group = "(" + ", ".join("?" * len(_INSERT_COLUMNS)) + ")"
+    return f"INSERT INTO transitions ({', '.join(_INSERT_COLUMNS)}) VALUES {', '.join([group] * rows)}"
+
+
+def insert_rows(conn: Connection, episode_id: int, first_step: int, rows: list[tuple[Any, ...]]) -> None:
+    """Insert `transition_rows` output as steps first_step.. of an episode, in the caller's transaction.
+
+    SQLite: multi-row VALUES statements of `_CHUNK_ROWS` rows through one DBAPI executemany. SQLAlchemy's
+    per-row parameter processing cost ~3x SQLite's own work (measured ~20 k rows/s), one row per statement
+    ~110 k rows/s and 40 rows per statement ~175 k rows/s of CPU. Other drivers get a Core executemany,
+    which SQLAlchemy batches for them.
+    """
+    params = [(episode_id, first_step + i, *row) for i, row in enumerate(rows)]
+    if not params:
+        return
+    if conn.dialect.paramstyle != "qmark":
+        conn.execute(_T.insert(), [dict(zip(_INSERT_COLUMNS, row, strict=True)) for row in params])
+        return
+    whole = len(params) - len(params) % _CHUNK_ROWS
+    chunks = [tuple(chain.from_iterable(params[k : k + _CHUNK_ROWS])) for k in range(0, whole, _CHUNK_ROWS)]
+    if chunks:
+        conn.exec_driver_sql(_values_sql(_CHUNK_ROWS), chunks)
+    if whole < len(params):
+        conn.exec_driver_sql(_values_sql(len(params) - whole), tuple(chain.from_iterable(params[whole:])))
+
+
+def insert_episode_transitions(
+    engine: Engine,
+    episode_id: int,
+    s: np.ndarray,
+    a: np.ndarray,
+    r: np.ndarray,
+    s_next: np.ndarray,
+    done: np.ndarray,
+    truncated: np.ndarray,
+) -> int:
+    """Append T tuples to an existing episode in ONE transaction; returns T.
+
+    Steps are numbered from the episode's current `n_transitions`, which grows by T in the same transaction.
+    Prefer `record_episode`, which writes the episode row, its tuples and its trace together.
+    """
+    rows = transition_rows(s, a, r, s_next, done, truncated)
+    with write_scope(engine) as conn:
+        offset = conn.execute(select(_E.c.n_transitions).where(_E.c.id == episode_id)).scalar_one_or_none()
+        if offset is None:
+            raise UsageError(f"episode {episode_id} does not exist")
+        insert_rows(conn, episode_id, offset, rows)
+        conn.execute(update(_E).where(_E.c.id == episode_id).values(n_transitions=offset + len(rows)))
+    return len(rows)
+
+
+# Sampling talks to the DBAPI cursor directly: at 512 rows x 21 values, SQLAlchemy's statement and row
+# handling cost as much as SQLite's own lookups (measured ~8 -> ~4 ms CPU per batch). Only integer
+# literals are ever inlined into these statements, so nothing can be injected.
+_SAMPLE_NAMES = ", ".join(column.name for column in _SAMPLE_COLUMNS)
+_WINDOW_SQL = "SELECT (SELECT min(id) FROM transitions), (SELECT max(id) FROM transitions)"
+
+
+def _query(cursor: Any, sql: str) -> list[tuple[Any, ...]]:
+    """All rows of one statement, as tuples."""
+    cursor.execute(sql)
+    return [row if isinstance(row, tuple) else tuple(row) for row in cursor.fetchall()]
+
+
+def _id_window(cursor: Any, newest: int) -> tuple[int, int]:
+    """(lo, hi): the inclusive id range of the newest `newest` ids; raises UsageError when D is empty."""
+    first, last = _query(cursor, _WINDOW_SQL)[0]
+    if last is None:
+        raise UsageError("the replay buffer is empty: run `cbfsac collect` first")
+    return max(int(first), int(last) - int(newest) + 1), int(last)
+
+
+def _in_list(ids: np.ndarray) -> str:
+    """Ids as a comma-separated list of integer literals."""
+    return ",".join(str(i) for i in ids.astype(np.int64).tolist())
+
+
+def _sample_rows(
+    cursor: Any, names: str, batch_size: int, newest: int, rng: np.random.Generator
+) -> list[tuple[Any, ...]]:
+    """Rows of a uniform random `batch_size`-subset of the newest-id window, in no particular order.
+
+    `names` lists the columns to read. Fast path: draw distinct ids in the window, fetch them by
+    `WHERE id IN (...)`; with dense ids every drawn id exists and that is all.
+    """
+    if batch_size <= 0 or newest <= 0:
+        raise ValueError("batch_size and newest must be positive")
+    lo, hi = _id_window(cursor, newest)
+    width = hi - lo + 1
+    if width < batch_size:
+        raise UsageError(f"the replay buffer holds {width} transitions, fewer than a batch of {batch_size}")
+    drawn = lo + rng.choice(width, size=batch_size, replace=False)
+    rows = _query(cursor, f"SELECT {names} FROM transitions WHERE id IN ({_in_list(drawn)})")
+    if len(rows) == batch_size:
+        return rows
+    # Gaps: top up from the ids that exist. Drawn positions are exchangeable over the window, so the rows
+    # found are a uniform subset of the existing ids; a uniform top-up from the rest keeps the set uniform.
+    existing = np.asarray([row[0] for row in _query(cursor, f"SELECT id FROM transitions WHERE id >= {lo}")])
+    found = _query(cursor, f"SELECT id FROM transitions WHERE id IN ({_in_list(drawn)})")
+    rest = np.setdiff1d(existing, np.asarray([row[0] for row in found]))
+    missing = batch_size - len(rows)
+    if rest.size < missing:
+        raise UsageError(f"the replay buffer holds {existing.size} transitions, fewer than {batch_size}")
+    extra = rng.choice(rest, size=missing, replace=False)
+    return rows + _query(cursor, f"SELECT {names} FROM transitions WHERE id IN ({_in_list(extra)})")
+
+
+def _with_cursor(engine: Engine, names: str, batch_size: int, newest: int, rng: np.random.Generator) -> list:
+    """`_sample_rows` on a pooled connection's DBAPI cursor."""
+    with engine.connect() as conn:
+        cursor = conn.connection.cursor()
+        try:
+            return _sample_rows(cursor, names, batch_size, newest, rng)
+        finally:
+            cursor.close()
+
+
+def sample_ids(engine: Engine, batch_size: int, newest: int, rng: np.random.Generator) -> np.ndarray:
+    """Ids of `batch_size` distinct tuples drawn uniformly from the newest `newest` (N_d), ascending.
+
+    Same draw as `sample_batch` for the same generator state. Raises UsageError when fewer than
+    `batch_size` tuples are eligible (including an empty buffer).
+    """
+    rows = _with_cursor(engine, "id", batch_size, newest, rng)
+    return np.sort(np.asarray([row[0] for row in rows], dtype=np.int64))
+
+
+def sample_batch(engine: Engine, batch_size: int, newest: int, rng: np.random.Generator) -> Batch:
+    """A uniform mini-batch, without repeats, of the newest `newest` = N_d tuples (rows in no set order).
+
+    Raises UsageError when fewer than `batch_size` tuples are eligible (including an empty buffer).
+    """
+    rows = _with_cursor(engine, _SAMPLE_NAMES, batch_size, newest, rng)
+    width = len(_SAMPLE_COLUMNS)
+    data = np.fromiter(chain.from_iterable(rows), dtype=np.float64, count=len(rows) * width)
+    data = data.reshape(len(rows), width)
+    return Batch(
+        s=data[:, :N_STATE],
+        a=data[:, N_STATE],
+        r=data[:, N_STATE + 1],
+        s_next=data[:, N_STATE + 2 : 2 * N_STATE + 2],
+        done=data[:, -1].astype(bool),
+    )
+
+
+def count_transitions(engine: Engine) -> int:
+    """Number of stored tuples."""
+    with engine.connect() as conn:
+        return int(conn.execute(select(func.count()).select_from(_T)).scalar_one())
+
+
+def max_transition_id(engine: Engine) -> int:
+    """The newest tuple's id, 0 for an empty buffer; the asynchronous trainer's bookmark."""
+    with engine.connect() as conn:
+        return int(conn.execute(select(func.max(_T.c.id))).scalar_one() or 0)
+
+
+def transitions_since(engine: Engine, after_id: int) -> int:
+    """How many tuples have an id above `after_id` (new since the bookmark); compare it with N_r."""
+    with engine.connect() as conn:
+        query = select(func.count()).select_from(_T).where(_T.c.id > after_id)
+        return int(conn.execute(query).scalar_one())
+
+
+def evict_older_than_newest(engine: Engine, keep: int) -> int:
+    """Delete tuples below the newest-`keep` id window (the one sampling uses); returns rows deleted.
+
+    Episode rows keep their `n_transitions` (what was recorded); only the buffer is trimmed.
+    """
+    if keep < 0:
+        raise ValueError("keep must be >= 0")
+    with write_scope(engine) as conn:
+        last = conn.execute(select(func.max(_T.c.id))).scalar_one()
+        if last is None:
+            return 0
+        return int(conn.execute(delete(_T).where(_T.c.id <= int(last) - keep)).rowcount)
+
+
+def episode_transitions(engine: Engine, episode_id: int) -> EpisodeTransitions:
+    """Every stored tuple of one episode, in step order (empty arrays when it has none)."""
+    columns = [_T.c.step, *[_T.c[n] for n in STATE_FIELDS], _T.c.alpha_dot, _T.c.reward]
+    columns += [*[_T.c[n] for n in NEXT_STATE_FIELDS], _T.c.done, _T.c.truncated]
+    query = select(*columns).where(_T.c.episode_id == episode_id).order_by(_T.c.step)
+    with engine.connect() as conn:
+        rows = [tuple(row) for row in conn.execute(query)]
+    data = np.asarray(rows, dtype=np.float64).reshape(-1, len(columns))
+    k = 1 + N_STATE
+    return EpisodeTransitions(
+        step=data[:, 0].astype(np.int64),
+        s=data[:, 1:k],
+        a=data[:, k],
+        r=data[:, k + 1],
+        s_next=data[:, k + 2 : k + 2 + N_STATE],
+        done=data[:, -2].astype(bool),
+        truncated=data[:, -1].astype(bool),
+    )

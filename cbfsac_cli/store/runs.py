@@ -1,0 +1,104 @@
+"""Runs: one row per command that writes to the store: what ran, with which config, how it ended."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import Engine, Row, select, update
+
+from cbfsac_cli.errors import UsageError
+from cbfsac_cli.store._json import jsonable
+from cbfsac_cli.store.engine import write_scope
+from cbfsac_cli.store.models import Run
+
+_R = Run.__table__
+#: Values of `runs.status`.
+RUN_STATUSES: tuple[str, ...] = ("running", "done", "failed", "interrupted")
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """A run as plain data; times are timezone-aware UTC (ended_at None while running)."""
+
+    id: int
+    kind: str
+    command: str
+    config: dict[str, Any]
+    version: str
+    started_at: datetime
+    ended_at: datetime | None
+    status: str
+    notes: str | None
+
+
+def _utc(moment: datetime | None) -> datetime | None:
+    """SQLite hands back naive datetimes; everything stored is UTC, so say so."""
+    if moment is None or moment.tzinfo is not None:
+        return moment
+    return moment.replace(tzinfo=UTC)
+
+
+def _info(row: Row[Any]) -> RunInfo:
+    """A runs row as RunInfo."""
+    fields = dict(row._mapping)
+    fields["started_at"], fields["ended_at"] = _utc(fields["started_at"]), _utc(fields["ended_at"])
+    return RunInfo(**fields)
+
+
+def start_run(
+    engine: Engine,
+    kind: str,
+    command: str,
+    config: Mapping[str, Any] | str,
+    version: str,
+    notes: str | None = None,
+) -> int:
+    """Record the start of a run (status "running"); `config` is the resolved config (dict or JSON text)."""
+    if not kind or len(kind) > 32:
+        raise ValueError("run kind must be 1 to 32 characters")
+    resolved = json.loads(config) if isinstance(config, str) else jsonable(config)
+    values = {"kind": kind, "command": command, "config": resolved, "version": version}
+    values |= {"started_at": datetime.now(UTC), "status": "running", "notes": notes}
+    with write_scope(engine) as conn:
+        return int(conn.execute(_R.insert().values(**values)).inserted_primary_key[0])
+
+
+def end_run(engine: Engine, run_id: int, status: str = "done", notes: str | None = None) -> None:
+    """Mark a run finished now with `status` (one of RUN_STATUSES); `notes`, when given, replace the old."""
+    if status not in RUN_STATUSES:
+        raise ValueError(f"run status must be one of {RUN_STATUSES}, got {status!r}")
+    values: dict[str, Any] = {"ended_at": datetime.now(UTC), "status": status}
+    if notes is not None:
+        values["notes"] = notes
+    with write_scope(engine) as conn:
+        if conn.execute(update(_R).where(_R.c.id == run_id).values(**values)).rowcount == 0:
+            raise UsageError(f"run {run_id} does not exist")
+
+
+def find_run(
+    engine: Engine, run_id: int | None = None, *, kind: str | None = None, status: str | None = None
+) -> RunInfo | None:
+    """The run with `run_id`, else the newest run matching `kind`/`status`; None when there is none."""
+    query = select(_R)
+    if run_id is not None:
+        query = query.where(_R.c.id == run_id)
+    if kind is not None:
+        query = query.where(_R.c.kind == kind)
+    if status is not None:
+        query = query.where(_R.c.status == status)
+    with engine.connect() as conn:
+        row = conn.execute(query.order_by(_R.c.id.desc()).limit(1)).first()
+    return None if row is None else _info(row)
+
+
+def list_runs(engine: Engine, kind: str | None = None) -> list[RunInfo]:
+    """All runs (of one kind), oldest first."""
+    query = select(_R).order_by(_R.c.id)
+    if kind is not None:
+        query = query.where(_R.c.kind == kind)
+    with engine.connect() as conn:
+        return [_info(row) for row in conn.execute(query)]

@@ -1,0 +1,131 @@
+"""Sim + sensing throughput on a BARN world: physics steps/s, ms per scan, per map+ESDF update, per cycle.
+
+    .venv/bin/python bench/sim.py [--cycles 150] [--world 1]
+
+One "cycle" = the physics steps of one 0.1 s control cycle + contact checks + a 720-beam scan + true
+clearance (JackalSim.step), then the occupancy update and the local ESDF (what the runtime does each cycle).
+Timings are wall-clock on whatever machine runs it (shared cores make them noisy: take the medians).
+Prints a table, then ONE line of JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cbfsac_cli.geometry.esdf import local_esdf  # noqa: E402
+from cbfsac_cli.geometry.occupancy import MapParams, OccupancyGrid  # noqa: E402
+from cbfsac_cli.geometry.world import WorldGeometry  # noqa: E402
+from cbfsac_cli.sim.env import JackalSim, SimParams  # noqa: E402
+from cbfsac_cli.sim.lidar import LidarParams  # noqa: E402
+from cbfsac_cli.sim.robot import RobotProfile  # noqa: E402
+
+# The values of configs/default.toml (kept explicit: the bench takes no config).
+JACKAL = RobotProfile(
+    name="jackal", length=0.508, width=0.430, height=0.250, ground_clearance=0.065, mass=17.0,
+    wheel_radius=0.098, track=0.376, wheelbase=0.262, v_min=0.0, v_max=2.0, a_max=3.0, omega_max=1.8,
+    wheel_torque_limit=3.0, effective_track_factor=1.04, omega_accel_max=6.0,
+)
+LIDAR = LidarParams(fov_deg=270.0, beams=720, range_min=0.1, range_max=30.0, noise_std=0.0, mount_x=0.12,
+                    mount_z=0.30)
+SIM = SimParams(control_hz=10.0, physics_hz=240.0, timeout_s=100.0, success_radius=1.0)
+MAP = MapParams(resolution=0.05, margin=1.0, esdf_half_window=4.0, esdf_max_distance=2.0)
+GRIDS = Path("/work/shared/barn/grid_files")
+
+
+def load_world(index: int) -> tuple[WorldGeometry, str]:
+    """BARN world `index` when the data is here, else a random 150-cylinder corridor."""
+    path = GRIDS / f"grid_{index}.npy"
+    if path.is_file():
+        from cbfsac_cli.geometry.barn import world_geometry
+
+        return world_geometry(np.load(path)), f"barn:{index}"
+    rng = np.random.default_rng(index)
+    xy = rng.uniform([-4.4, 5.2], [-0.1, 9.5], size=(150, 2))
+    walls = np.array([[[-4.5, 0.0], [-4.5, 9.6]], [[0.0, 0.0], [0.0, 9.6]], [[-4.5, 0.0], [0.0, 0.0]]])
+    world = WorldGeometry(cylinders=xy, cylinder_radius=0.075, cylinder_height=1.0, walls=walls,
+                          wall_thickness=0.15, start=(-2.25, 3.0, math.pi / 2), goal=(-2.25, 13.0),
+                          bounds=(-4.5, 0.0, 0.0, 13.0))
+    return world, "random150"
+
+
+def _ms(samples: list[float]) -> float:
+    return 1e3 * statistics.median(samples)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cycles", type=int, default=150)
+    parser.add_argument("--world", type=int, default=1)
+    args = parser.parse_args()
+    world, name = load_world(args.world)
+
+    sim = JackalSim(world, JACKAL, LIDAR, SIM)
+    obs = sim.reset(0)
+    grid = OccupancyGrid(world.bounds, MAP.resolution, MAP.margin)
+    t_step, t_scan, t_map, t_esdf, t_cycle = [], [], [], [], []
+    resets = 0
+    for k in range(args.cycles):
+        # Weave forward at ~0.8 m/s through the open 2 m before the obstacle field; restart before it.
+        u = np.array([0.8 - obs.state.v if k % 25 else 0.0, 0.5 * math.sin(0.3 * k)])
+        t0 = time.perf_counter()
+        res = obs = sim.step(u)
+        t1 = time.perf_counter()
+        grid.update(res.scan.origin, res.scan.world_angles, res.scan.ranges, res.scan.range_max)
+        t2 = time.perf_counter()
+        local_esdf(grid.occupied, grid.origin, grid.resolution, np.array([res.state.x, res.state.y]),
+                   MAP.esdf_half_window, MAP.esdf_max_distance).sample(res.state.x, res.state.y)
+        t3 = time.perf_counter()
+        t_step.append(t1 - t0)
+        t_map.append(t2 - t1)
+        t_esdf.append(t3 - t2)
+        t_cycle.append(t3 - t0)
+        ts = time.perf_counter()
+        sim.lidar.scan(res.state.pose)
+        t_scan.append(time.perf_counter() - ts)
+        if res.status.value != "running" or res.state.y > world.start[1] + 1.8:
+            obs = sim.reset(0)  # not timed
+            grid = OccupancyGrid(world.bounds, MAP.resolution, MAP.margin)
+            resets += 1
+    sim.step(np.array([0.8, 0.3]))
+
+    # Bare physics steps/s: stepSimulation alone, the robot rolling in the open (same client, same world).
+    client = sim._client  # bench only: reaching into the sim to time the raw step
+    n_raw = 2400
+    t0 = time.perf_counter()
+    for _ in range(n_raw):
+        p.stepSimulation(physicsClientId=client)
+    steps_per_s = n_raw / (time.perf_counter() - t0)
+    sim.close()
+
+    figures = {
+        "world": name,
+        "cycles": args.cycles,
+        "resets": resets,
+        "physics_hz": SIM.physics_hz,
+        "physics_steps_per_s": round(steps_per_s),
+        "ms_per_sim_step_cycle": round(_ms(t_step), 3),
+        "ms_per_scan": round(_ms(t_scan), 3),
+        "ms_per_map_update": round(_ms(t_map), 3),
+        "ms_per_esdf": round(_ms(t_esdf), 3),
+        "ms_per_map_and_esdf": round(_ms(t_map) + _ms(t_esdf), 3),
+        "ms_per_full_cycle": round(_ms(t_cycle), 3),
+        "real_time_factor": round(0.1 / statistics.median(t_cycle), 1),
+    }
+    for key, value in figures.items():
+        print(f"{key:>24}: {value}")
+    print(json.dumps(figures))
+
+
+if __name__ == "__main__":
+    main()

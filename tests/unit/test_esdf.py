@@ -1,0 +1,101 @@
+"""The ESDF: grid values vs brute force, interpolant derivatives, windowing, and bias on a sensed map."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from _geometry_helpers import open_world
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from cbfsac_cli.geometry.esdf import SURFACE_OFFSET_CELLS, esdf_from_occupied, local_esdf
+from cbfsac_cli.geometry.occupancy import OccupancyGrid
+from cbfsac_cli.geometry.raycast import beam_angles, cast_world
+
+RES = 0.05
+ORIGIN = np.array([-1.0, 2.0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.bool_, st.tuples(st.integers(2, 14), st.integers(2, 14)),
+              elements=st.sampled_from([False, False, False, False, True])))
+def test_grid_values_match_brute_force(occupied: np.ndarray) -> None:
+    field = esdf_from_occupied(occupied, ORIGIN, RES, max_distance=0.3)
+    i, j = np.indices(occupied.shape)
+    centres = ORIGIN + (np.stack([i, j], -1).reshape(-1, 2) + 0.5) * RES
+    occ = centres[occupied.reshape(-1)]
+    if occ.shape[0]:
+        offset = SURFACE_OFFSET_CELLS * RES
+        brute = np.linalg.norm(centres[:, None] - occ[None], axis=2).min(axis=1) - offset
+        brute = np.where(occupied.reshape(-1), -offset, np.minimum(brute, 0.3))
+    else:
+        brute = np.full(centres.shape[0], 0.3)
+    np.testing.assert_allclose(field.distance(centres), brute, atol=1e-12)  # the interpolant passes nodes
+
+
+def _random_field(seed: int):
+    rng = np.random.default_rng(seed)
+    return esdf_from_occupied(rng.random((30, 30)) < 0.04, ORIGIN, RES, max_distance=2.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 50), u=st.floats(3.0, 26.0), v=st.floats(3.0, 26.0))
+def test_gradient_and_hessian_are_the_interpolant_derivatives(seed: int, u: float, v: float) -> None:
+    field = _random_field(seed)
+    x, y = ORIGIN + np.array([u, v]) * RES
+    s = field.sample(x, y)
+    eps = 1e-6
+    num_grad = np.array([field.distance(np.array([[x + eps, y]]))[0] - field.distance(np.array([[x - eps, y]]))[0],
+                         field.distance(np.array([[x, y + eps]]))[0] - field.distance(np.array([[x, y - eps]]))[0]])
+    assert math.isclose(s.d, field.distance(np.array([[x, y]]))[0], abs_tol=1e-12)
+    np.testing.assert_allclose(s.grad, num_grad / (2 * eps), atol=1e-4)  # C1: 2nd derivative jumps at faces
+    gx = (field.sample(x + eps, y).grad - field.sample(x - eps, y).grad) / (2 * eps)
+    gy = (field.sample(x, y + eps).grad - field.sample(x, y - eps).grad) / (2 * eps)
+    frac = (np.array([u, v]) - 0.5) % 1.0
+    if np.all(np.abs(frac - 0.5) < 0.49):  # the Hessian jumps across cell boundaries
+        np.testing.assert_allclose(s.hess, np.stack([gx, gy], axis=1), atol=1e-3)
+        np.testing.assert_allclose(s.hess, s.hess.T, atol=1e-12)
+
+
+def test_straight_wall_has_unit_gradient_and_exact_distance() -> None:
+    occupied = np.zeros((60, 40), dtype=bool)
+    occupied[:5, :] = True  # cells i < 5: x < -0.75, last occupied centre at x = -0.775
+    field = esdf_from_occupied(occupied, ORIGIN, RES, max_distance=5.0)
+    for x in (-0.6, -0.33, 0.1):
+        s = field.sample(x, 3.0)
+        assert math.isclose(s.d, x + 0.75 + (0.5 - SURFACE_OFFSET_CELLS) * RES, abs_tol=1e-12)
+        np.testing.assert_allclose(s.grad, [1.0, 0.0], atol=1e-12)
+        np.testing.assert_allclose(s.hess, np.zeros((2, 2)), atol=1e-9)
+
+
+def test_empty_map_is_saturated_and_window_matches_full_map_inside() -> None:
+    empty = esdf_from_occupied(np.zeros((10, 10), bool), ORIGIN, RES, max_distance=2.0)
+    assert np.all(empty.distance(np.array([[0.0, 0.0], [-0.8, 2.2]])) == 2.0)
+    rng = np.random.default_rng(1)
+    occupied = rng.random((200, 200)) < 0.01
+    full = esdf_from_occupied(occupied, ORIGIN, RES, max_distance=1.0)
+    centre = ORIGIN + np.array([5.0, 5.0])
+    local = local_esdf(occupied, ORIGIN, RES, centre, half_window=2.5, max_distance=1.0)
+    assert local.values.shape == (100, 100)
+    pts = centre + rng.uniform(-1.4, 1.4, size=(500, 2))  # >= max_distance inside the window edge
+    np.testing.assert_allclose(local.distance(pts), full.distance(pts), atol=1e-12)
+
+
+def test_sensed_esdf_is_within_a_cell_of_the_true_clearance() -> None:
+    world = open_world([[0.0, 1.5], [0.6, 2.2], [-0.7, 2.6]])
+    grid = OccupancyGrid(world.bounds, RES, 0.5)
+    for y in np.arange(0.0, 0.8, 0.2):
+        origin = np.array([0.0, y])
+        angles = beam_angles(270.0, 720) + math.pi / 2
+        grid.update(origin, angles, np.minimum(cast_world(origin, angles, world, 30.0), 30.0), 30.0)
+    field = esdf_from_occupied(grid.occupied, grid.origin, RES, max_distance=2.0)
+    rng = np.random.default_rng(0)
+    pts = rng.uniform([-0.9, 0.0], [0.9, 1.2], size=(400, 2))
+    true = np.hypot(*(pts[:, None] - world.cylinders[None]).transpose(2, 0, 1)).min(axis=1) - 0.075
+    keep = (true > 0.2) & (true < 1.5)
+    err = field.distance(pts[keep]) - true[keep]
+    assert keep.sum() > 100
+    assert np.max(np.abs(err)) < RES  # bias under one cell
+    assert -RES < np.mean(err) < 0.0  # slightly conservative on average

@@ -1,0 +1,89 @@
+"""PD tracking controller (paper VI-B) on the ideal unicycle, with and without an actuator lag."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from _control_helpers import JACKAL_BOUNDS, PD_GAINS
+
+from cbfsac_cli.control import unicycle
+from cbfsac_cli.control.pd import ReferencePoint, pd_control, reference_point, tracking_errors
+from cbfsac_cli.planning.trajectory import Trajectory
+
+DT = 0.1  # control period [s]
+SUBSTEPS = 10
+
+
+def _line(speed: float, duration: float) -> Trajectory:
+    t = np.linspace(0.0, duration, int(duration / 0.05) + 1)
+    return Trajectory.from_samples(0.0, t, np.column_stack([speed * t, np.zeros_like(t)]))
+
+
+def _circle(radius: float, speed: float, duration: float) -> Trajectory:
+    t = np.linspace(0.0, duration, int(duration / 0.05) + 1)
+    phi = speed * t / radius
+    return Trajectory.from_samples(0.0, t, np.column_stack([radius * np.sin(phi), radius * (1 - np.cos(phi))]))
+
+
+def _track(traj: Trajectory, x0: np.ndarray, duration: float, lag: bool) -> list[tuple[float, float, float]]:
+    """Closed loop; with lag the applied input is the previous cycle's command, rate-limited as the sim drive."""
+    x, applied, pending = x0.astype(float), np.zeros(2), np.zeros(2)
+    errors = []
+    for k in range(int(duration / DT)):
+        t = k * DT
+        ref = reference_point(traj, t)
+        errors.append(tracking_errors(x, ref))
+        u = pd_control(x, ref, PD_GAINS, JACKAL_BOUNDS)
+        if lag:  # one control period of delay, omega slewed at 6 rad/s^2 (DESIGN.md drive ramps)
+            u, pending = pending, u
+            u = np.array([u[0], applied[1] + np.clip(u[1] - applied[1], -6.0 * DT, 6.0 * DT)])
+        applied = u
+        for _ in range(SUBSTEPS):
+            a = unicycle.speed_limited_accel(x[3], u[0], DT / SUBSTEPS, JACKAL_BOUNDS)
+            x = unicycle.step(x, np.array([a, u[1]]), DT / SUBSTEPS)
+    return errors
+
+
+def _worst_after(errors: list, settle_s: float) -> np.ndarray:
+    return np.abs(np.array(errors[int(settle_s / DT) :])).max(axis=0)
+
+
+@pytest.mark.parametrize("lag", [False, True])
+def test_tracks_a_straight_line_from_an_offset_start(lag: bool) -> None:
+    traj = _line(speed=1.5, duration=14.0)
+    errors = _track(traj, np.array([0.0, 0.4, 0.3, 0.0]), duration=12.0, lag=lag)
+    s_e, y_e, theta_e = _worst_after(errors, settle_s=6.0)
+    assert s_e < 0.05 and y_e < 0.01 and theta_e < 0.01
+    assert abs(errors[0][1]) == pytest.approx(0.4)  # it did start off the line
+
+
+@pytest.mark.parametrize("lag", [False, True])
+def test_tracks_a_circle(lag: bool) -> None:
+    traj = _circle(radius=2.5, speed=1.5, duration=14.0)
+    errors = _track(traj, np.array([0.0, -0.3, 0.0, 1.5]), duration=12.0, lag=lag)
+    s_e, y_e, theta_e = _worst_after(errors, settle_s=5.0)
+    assert s_e < 0.02 and y_e < 0.02 and theta_e < 0.02
+
+
+def test_errors_are_in_the_reference_frame() -> None:
+    ref = ReferencePoint(position=np.zeros(2), theta=math.pi / 2, v=1.0, a=0.0, omega=0.0)
+    s_e, y_e, theta_e = tracking_errors(np.array([-0.5, 1.0, math.pi / 2 + 0.2, 1.0]), ref)
+    assert s_e == pytest.approx(1.0) and y_e == pytest.approx(0.5) and theta_e == pytest.approx(0.2)
+
+
+def test_commands_correct_toward_the_reference_and_respect_bounds() -> None:
+    ref = ReferencePoint(position=np.zeros(2), theta=0.0, v=1.0, a=0.0, omega=0.0)
+    left_and_behind = pd_control(np.array([-1.0, 0.5, 0.0, 0.5]), ref, PD_GAINS, JACKAL_BOUNDS)
+    assert left_and_behind[0] > 0.0 and left_and_behind[1] < 0.0  # speed up, turn right
+    far = pd_control(np.array([-50.0, 50.0, 3.0, 0.0]), ref, PD_GAINS, JACKAL_BOUNDS)
+    assert abs(far[0]) <= JACKAL_BOUNDS.a_max and abs(far[1]) <= JACKAL_BOUNDS.omega_max
+
+
+def test_feed_forward_alone_on_a_perfectly_tracked_circle() -> None:
+    traj = _circle(radius=2.0, speed=1.0, duration=10.0)
+    ref = reference_point(traj, 3.0)
+    x = np.array([*ref.position, ref.theta, ref.v])
+    u = pd_control(x, ref, PD_GAINS, JACKAL_BOUNDS)
+    assert u[1] == pytest.approx(0.5, abs=1e-3) and abs(u[0]) < 1e-2

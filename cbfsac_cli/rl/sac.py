@@ -1,0 +1,290 @@
+"""Soft Actor-Critic (Haarnoja et al. 2019) with twin critics, target networks and an automatic temperature.
+
+Losses (eq:sac_loss_functions), with beta the entropy temperature (named beta, not alpha, because alpha is
+the ZCBF gain this policy tunes):
+
+    y          = r + gamma (1 - d) [min_j Q_targ_j(s', a') - beta log pi(a'|s')],   a' ~ pi(.|s')
+    qf{i}_loss = mean (Q_i(s, a) - y)^2
+    actor_loss = mean [beta log pi(a~|s) - min_j Q_j(s, a~)],                       a~ ~ pi(.|s)
+    beta_loss  = mean [-beta (log pi(a~|s) + target_entropy)]
+
+d marks a TERMINAL next state only (collision, goal). A timeout is a truncation: log it with d = 0 so the
+critic bootstraps.
+
+States enter RAW (physical units, rl/state.py); the agent normalises them with its own StateNormaliser, so
+a checkpoint carries its normalisation. Actions are unit actions in [-1, 1]; rl/alpha_update.py maps them
+to alpha_dot.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from cbfsac_cli.rl import serialize
+from cbfsac_cli.rl.alpha_update import AlphaBounds
+from cbfsac_cli.rl.networks import Actor, QNetwork
+from cbfsac_cli.rl.state import StateNormalisation, StateNormaliser
+
+TensorLike = np.ndarray | torch.Tensor
+
+
+class Batch(NamedTuple):
+    """A mini-batch of transitions zeta = (s, a, r, s_next, done); numpy arrays or tensors.
+
+    s, s_next: (B, obs_dim) raw states; a: (B, act_dim) unit actions in [-1, 1]; r: (B,) rewards;
+    done: (B,) 1.0 where s_next is terminal (collision or goal), 0.0 otherwise (including timeouts).
+    """
+
+    s: TensorLike
+    a: TensorLike
+    r: TensorLike
+    s_next: TensorLike
+    done: TensorLike
+
+
+@dataclass(frozen=True)
+class SACParams:
+    """SAC hyper-parameters (paper/DESIGN values: (256, 256), 3e-4, 0.99, 0.005, -dim(A), 1.0).
+
+    hidden_sizes: widths of the actor's and each critic's hidden layers [-].
+    lr: Adam learning rate of actor, critics and temperature [-].
+    gamma: discount per control cycle [-], in (0, 1].
+    tau: Polyak factor of the target critics per update [-], in (0, 1].
+    target_entropy: entropy the temperature steers towards [nats]; the usual choice is -act_dim.
+    initial_beta: entropy temperature before training [-], > 0.
+    """
+
+    hidden_sizes: tuple[int, ...]
+    lr: float
+    gamma: float
+    tau: float
+    target_entropy: float
+    initial_beta: float
+
+    def __post_init__(self) -> None:
+        if not self.hidden_sizes or min(self.hidden_sizes) < 1:
+            raise ValueError(f"hidden_sizes must be positive widths, got {self.hidden_sizes}")
+        if not 0.0 < self.gamma <= 1.0 or not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"gamma and tau must lie in (0, 1], got {self.gamma}, {self.tau}")
+        if not self.lr > 0.0 or not self.initial_beta > 0.0:
+            raise ValueError(f"lr and initial_beta must be > 0, got {self.lr}, {self.initial_beta}")
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["hidden_sizes"] = list(self.hidden_sizes)
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SACParams:
+        return cls(**{**data, "hidden_sizes": tuple(int(w) for w in data["hidden_sizes"])})
+
+
+def polyak_update(params: Sequence[nn.Parameter], target_params: Sequence[nn.Parameter], tau: float) -> None:
+    """In place: target <- (1 - tau) target + tau source, for each pair (tau = 1 copies)."""
+    with torch.no_grad():
+        for source, target in zip(params, target_params, strict=True):
+            target.lerp_(source, tau)
+
+
+@contextmanager
+def frozen(*modules: nn.Module) -> Iterator[None]:
+    """Stop gradients into the modules' parameters (the actor step needs dQ/da, not dQ/dphi)."""
+    params = [p for m in modules for p in m.parameters()]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p in params:
+            p.requires_grad_(True)
+
+
+def _child_seeds(seed: int) -> tuple[int, int, int]:
+    """Independent seeds for weight init, update noise and acting noise, derived from one seed."""
+    init, update, act = np.random.SeedSequence(seed).generate_state(3, dtype=np.uint32)
+    return int(init), int(update), int(act)
+
+
+class SACAgent:
+    """Actor, twin critics with targets, temperature and their optimisers; see the module docstring."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        params: SACParams,
+        seed: int | None = None,
+        *,
+        normalisation: StateNormalisation | None = None,
+        alpha_bounds: AlphaBounds | None = None,
+    ) -> None:
+        self.obs_dim, self.act_dim, self.params = obs_dim, act_dim, params
+        # No seed: draw one from OS entropy (never the clock), and keep it so the run can be repeated.
+        self.seed = int(np.random.SeedSequence().generate_state(1)[0]) if seed is None else int(seed)
+        self.normalisation, self.alpha_bounds = normalisation, alpha_bounds
+        self.n_updates = 0
+        init_seed, update_seed, act_seed = _child_seeds(self.seed)
+        with torch.random.fork_rng(devices=[]):  # scoped: the global torch RNG is left untouched
+            torch.manual_seed(init_seed)
+            self.actor = Actor(obs_dim, act_dim, params.hidden_sizes)
+            self.qf1 = QNetwork(obs_dim, act_dim, params.hidden_sizes)
+            self.qf2 = QNetwork(obs_dim, act_dim, params.hidden_sizes)
+        self.qf1_target, self.qf2_target = copy.deepcopy(self.qf1), copy.deepcopy(self.qf2)
+        for p in [*self.qf1_target.parameters(), *self.qf2_target.parameters()]:
+            p.requires_grad_(False)
+        self.normaliser = StateNormaliser(normalisation, obs_dim)
+        self.log_beta = torch.tensor(math.log(params.initial_beta), requires_grad=True)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=params.lr)
+        self.q_optimizer = torch.optim.Adam([*self.qf1.parameters(), *self.qf2.parameters()], lr=params.lr)
+        self.beta_optimizer = torch.optim.Adam([self.log_beta], lr=params.lr)
+        self.update_generator = torch.Generator().manual_seed(update_seed)
+        self.act_generator = torch.Generator().manual_seed(act_seed)
+
+    @property
+    def beta(self) -> float:
+        """Current entropy temperature [-]."""
+        return float(self.log_beta.detach().exp())
+
+    def act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        """Unit action(s) in [-1, 1]: obs (obs_dim,) -> (act_dim,), or (B, obs_dim) -> (B, act_dim).
+
+        deterministic: tanh(mean) for evaluation and deployment; otherwise a sample for exploration.
+        """
+        x = torch.as_tensor(np.asarray(obs), dtype=torch.float32)
+        single = x.ndim == 1
+        with torch.inference_mode():  # cheaper than no_grad for the per-cycle call
+            z = self.normaliser(x.unsqueeze(0) if single else x)
+            if deterministic:
+                action = self.actor.deterministic(z)
+            else:
+                action, _ = self.actor.sample(z, self.act_generator)
+        out = action.numpy()
+        return out[0] if single else out
+
+    def _as_tensors(self, batch: Batch) -> Batch:
+        def t(x: TensorLike) -> torch.Tensor:
+            return torch.as_tensor(x, dtype=torch.float32)
+
+        s = t(batch.s).reshape(-1, self.obs_dim)
+        return Batch(
+            s=self.normaliser(s),
+            a=t(batch.a).reshape(-1, self.act_dim),
+            r=t(batch.r).reshape(-1),
+            s_next=self.normaliser(t(batch.s_next).reshape(-1, self.obs_dim)),
+            done=t(batch.done).reshape(-1),
+        )
+
+    @torch.no_grad()
+    def td_target(
+        self, r: torch.Tensor, s_next: torch.Tensor, done: torch.Tensor, beta: torch.Tensor
+    ) -> torch.Tensor:
+        """y = r + gamma (1 - done) [min_j Q_targ_j(s', a') - beta log pi(a'|s')]; s_next normalised."""
+        a_next, log_prob_next = self.actor.sample(s_next, self.update_generator)
+        q_next = torch.min(self.qf1_target(s_next, a_next), self.qf2_target(s_next, a_next))
+        return r + self.params.gamma * (1.0 - done) * (q_next - beta * log_prob_next)
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        """One gradient step on critics, actor and temperature, then the target update. Returns the losses."""
+        s, a, r, s_next, done = self._as_tensors(batch)
+        beta = self.log_beta.detach().exp()
+
+        y = self.td_target(r, s_next, done, beta)
+        q1, q2 = self.qf1(s, a), self.qf2(s, a)
+        qf1_loss, qf2_loss = F.mse_loss(q1, y), F.mse_loss(q2, y)
+        self.q_optimizer.zero_grad(set_to_none=True)
+        (qf1_loss + qf2_loss).backward()
+        self.q_optimizer.step()
+
+        a_pi, log_prob = self.actor.sample(s, self.update_generator)
+        with frozen(self.qf1, self.qf2):
+            q_pi = torch.min(self.qf1(s, a_pi), self.qf2(s, a_pi))
+        actor_loss = (beta * log_prob - q_pi).mean()
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_optimizer.step()
+
+        beta_loss = (-self.log_beta.exp() * (log_prob.detach() + self.params.target_entropy)).mean()
+        self.beta_optimizer.zero_grad(set_to_none=True)
+        beta_loss.backward()
+        self.beta_optimizer.step()
+
+        polyak_update(list(self.qf1.parameters()), list(self.qf1_target.parameters()), self.params.tau)
+        polyak_update(list(self.qf2.parameters()), list(self.qf2_target.parameters()), self.params.tau)
+        self.n_updates += 1
+        return {
+            "qf1_loss": qf1_loss.item(),
+            "qf2_loss": qf2_loss.item(),
+            "qf1_mean": q1.mean().item(),
+            "actor_loss": actor_loss.item(),
+            "beta_loss": beta_loss.item(),
+            "beta": float(beta),
+            "entropy": -log_prob.mean().item(),
+        }
+
+    def checkpoint(self) -> dict[str, Any]:
+        """Everything needed to resume training exactly: weights, targets, optimisers, temperature, RNGs.
+
+        The tensors are the live ones (not copies): serialise before the next update.
+        """
+        return {
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "params": self.params.to_dict(),
+            "seed": self.seed,
+            "normalisation": None if self.normalisation is None else self.normalisation.to_dict(),
+            "alpha_bounds": None if self.alpha_bounds is None else self.alpha_bounds.to_dict(),
+            "n_updates": self.n_updates,
+            "actor": self.actor.state_dict(),
+            "qf1": self.qf1.state_dict(),
+            "qf2": self.qf2.state_dict(),
+            "qf1_target": self.qf1_target.state_dict(),
+            "qf2_target": self.qf2_target.state_dict(),
+            "log_beta": self.log_beta.detach().clone(),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+            "q_optimizer": self.q_optimizer.state_dict(),
+            "beta_optimizer": self.beta_optimizer.state_dict(),
+            "update_generator": self.update_generator.get_state(),
+            "act_generator": self.act_generator.get_state(),
+        }
+
+    @classmethod
+    def from_checkpoint(cls, ckpt: dict[str, Any]) -> SACAgent:
+        """Rebuild an agent from `checkpoint()` output."""
+        norm, bounds = ckpt["normalisation"], ckpt["alpha_bounds"]
+        agent = cls(
+            ckpt["obs_dim"],
+            ckpt["act_dim"],
+            SACParams.from_dict(ckpt["params"]),
+            ckpt["seed"],
+            normalisation=None if norm is None else StateNormalisation.from_dict(norm),
+            alpha_bounds=None if bounds is None else AlphaBounds.from_dict(bounds),
+        )
+        for name in ("actor", "qf1", "qf2", "qf1_target", "qf2_target"):
+            getattr(agent, name).load_state_dict(ckpt[name])
+        with torch.no_grad():
+            agent.log_beta.copy_(ckpt["log_beta"])
+        for name in ("actor_optimizer", "q_optimizer", "beta_optimizer"):
+            getattr(agent, name).load_state_dict(ckpt[name])
+        agent.update_generator.set_state(ckpt["update_generator"])
+        agent.act_generator.set_state(ckpt["act_generator"])
+        agent.n_updates = int(ckpt["n_updates"])
+        return agent
+
+    def state_dict_bytes(self) -> bytes:
+        """The checkpoint as bytes (for the store's policy table)."""
+        return serialize.checkpoint_to_bytes(self.checkpoint())
+
+    @classmethod
+    def from_bytes(cls, blob: bytes) -> SACAgent:
+        """Inverse of `state_dict_bytes`."""
+        return cls.from_checkpoint(serialize.checkpoint_from_bytes(blob))

@@ -159,6 +159,7 @@ class DWA(_Section):
     """Dynamic Window Approach baseline (Fox et al. 1997)."""
 
     predict_time: Pos
+    rollout_dt: Pos
     v_samples: Annotated[int, Field(ge=2, le=200)]
     omega_samples: Annotated[int, Field(ge=2, le=400)]
     heading_weight: NonNeg
@@ -166,6 +167,9 @@ class DWA(_Section):
     velocity_weight: NonNeg
     path_weight: NonNeg
     clearance_max: Pos
+    clearance_margin: NonNeg
+    lookahead: Pos
+    goal_tolerance: Pos
 
 
 class Planner(_Section):
@@ -195,8 +199,6 @@ class SAC(_Section):
     updates_per_episode: Annotated[int, Field(ge=0)]
     target_entropy: float
     init_temperature: Pos
-    log_std_min: float
-    log_std_max: float
     norm_d_max: Pos
     norm_h_scale: Pos
 

@@ -9,7 +9,7 @@ import typer
 from typer.core import TyperGroup
 
 from cbfsac_cli import __version__
-from cbfsac_cli.cli import config_cmd
+from cbfsac_cli.cli import config_cmd, eval_cmd
 from cbfsac_cli.cli.state import AppState
 from cbfsac_cli.errors import CbfsacError
 
@@ -46,6 +46,7 @@ class _Group(TyperGroup):
 app = typer.Typer(cls=_Group, help=HELP, no_args_is_help=True, rich_markup_mode=None, add_completion=False,
                   pretty_exceptions_enable=False)
 app.add_typer(config_cmd.app, name="config")
+app.command("eval")(eval_cmd.eval_command)
 
 
 def _register_optional_groups() -> None:

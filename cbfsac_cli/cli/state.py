@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shlex
+import sys
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -27,3 +29,8 @@ class AppState:
         if robot is None or robot == self.robot:
             return self.config
         return load_config(self.config_files, self.overrides, robot=robot)
+
+
+def command_line() -> str:
+    """The command as the user typed it, stored with each run."""
+    return shlex.join(["cbfsac", *sys.argv[1:]])

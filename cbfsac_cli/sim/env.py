@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
+from cbfsac_cli.sim._pybullet import p
 
 from cbfsac_cli.geometry.clearance import footprint_clearance
 from cbfsac_cli.geometry.world import WorldGeometry

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from importlib import resources
 from string import Template
 
-import pybullet as p
+from cbfsac_cli.sim._pybullet import p
 
 #: Each wheel's share of the total mass [-] (a Jackal wheel is ~0.5 kg of 17 kg).
 WHEEL_MASS_FRACTION: float = 0.03

@@ -18,7 +18,7 @@ I/O edge: every PyBullet call passes physicsClientId; the body ids stay in sim/.
 from __future__ import annotations
 
 import numpy as np
-import pybullet as p
+from cbfsac_cli.sim._pybullet import p
 
 from cbfsac_cli.geometry.world import WorldGeometry
 from cbfsac_cli.sim.robot import CHASSIS_GROUP, GROUND_GROUP, OBSTACLE_GROUP, PLANE_LATERAL_FRICTION, WHEEL_GROUP

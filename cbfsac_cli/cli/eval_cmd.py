@@ -1,0 +1,170 @@
+"""`cbfsac eval`: run episodes of one controller / ZCBF mode over worlds and trials, record and summarise."""
+
+from __future__ import annotations
+
+import json
+from enum import StrEnum
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cbfsac_cli.cli.progress import EpisodeProgress
+from cbfsac_cli.cli.state import AppState, command_line
+from cbfsac_cli.config import available_robots
+from cbfsac_cli.errors import UsageError
+from cbfsac_cli.runtime import worlds as world_runtime
+from cbfsac_cli.store import episodes as episode_store
+from cbfsac_cli.store import policies, schema
+
+# The episode machinery (PyBullet, torch) is imported inside the commands: `cbfsac --help` stays fast.
+
+
+class ControllerName(StrEnum):
+    mpc = "mpc"
+    pd = "pd"
+    dwa = "dwa"
+
+
+class CbfMode(StrEnum):
+    none = "none"
+    const = "const"
+    sac = "sac"
+
+
+def resolve_policy(engine, spec: str | None) -> tuple[int, bytes]:  # noqa: ANN001 - an Engine
+    """`latest` or a version number -> (version, weights); UsageError when the store has none."""
+    if spec is None or spec == "latest":
+        meta = policies.latest_policy(engine)
+        if meta is None:
+            raise UsageError("the store holds no policy yet: train one with `cbfsac collect` (or `cbfsac train`)")
+        version = meta.version
+    else:
+        try:
+            version = int(spec)
+        except ValueError:
+            raise UsageError(f"--policy must be 'latest' or a version number, not {spec!r}") from None
+    loaded = policies.load_policy(engine, version)
+    return loaded[0], loaded[1]
+
+
+def eval_command(
+    ctx: typer.Context,
+    controller: ControllerName = typer.Option(ControllerName.mpc, "--controller", help="Low-level controller."),
+    cbf: CbfMode = typer.Option(CbfMode.const, "--cbf",
+                                help="ZCBF mode: none, const (alpha from config or --alpha) or sac (a policy)."),
+    alpha: float | None = typer.Option(None, "--alpha", help="The constant alpha (overrides zcbf.<ctrl>.alpha_const)."),
+    policy: str | None = typer.Option(None, "--policy", metavar="latest|VERSION",
+                                      help="Policy for --cbf sac (default latest)."),
+    worlds: str = typer.Option("test", "--worlds", metavar="SPEC", help="World spec: test, own:0-49, barn:all ..."),
+    trials: int = typer.Option(1, "--trials", min=1, help="Episodes per world."),
+    workers: int = typer.Option(1, "--workers", help="Worker processes (each its own PyBullet client)."),
+    seed: int = typer.Option(0, "--seed", help="Base seed; each (world, trial) derives its own."),
+    robot: str = typer.Option("jackal", "--robot", help=f"Robot profile: {', '.join(available_robots())}."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the newest identical eval run, skipping "
+                                "episodes it already recorded."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables."),
+    gui: bool = typer.Option(False, "--gui", help="Open the PyBullet window (needs --workers 1)."),
+) -> None:
+    """Evaluate a controller and ZCBF mode: every world x trial, in parallel, recorded as one eval run.
+
+    Ctrl-C keeps every finished episode; the same command with --resume runs only the missing ones.
+    """
+    state: AppState = ctx.obj
+    if workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
+    if gui and workers != 1:
+        raise UsageError("--gui needs --workers 1 (one window, in this process)")
+    if robot not in available_robots():
+        raise UsageError(f"--robot {robot!r}: unknown profile (known: {', '.join(available_robots())})")
+    if alpha is not None and cbf is not CbfMode.const:
+        raise UsageError("--alpha goes with --cbf const")
+    if policy is not None and cbf is not CbfMode.sac:
+        raise UsageError("--policy goes with --cbf sac")
+    if controller is ControllerName.dwa and cbf is not CbfMode.none:
+        cbf = CbfMode.none  # DWA has no ZCBF: it is the baseline row
+    cfg = state.with_robot(robot)
+    engine = schema.open_store(state.db_url, create=True)
+    world_list = world_runtime.resolve(worlds, lambda: engine)
+    blobs: dict[int, bytes] = {}
+    version = None
+    if cbf is CbfMode.sac:
+        version, blob = resolve_policy(engine, policy)
+        blobs[version] = blob
+    from cbfsac_cli.runtime import evaluate
+
+    row = evaluate.EvalRow(controller=controller.value, cbf=cbf.value, robot=robot, alpha=alpha,
+                           policy_version=version)
+    run_rows(state, engine, [row], world_list, trials, seed, workers, resume, as_json, gui, blobs, cfg.to_json())
+
+
+def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, workers: int,  # noqa: ANN001
+             resume: bool, as_json: bool, gui: bool, blobs: dict[int, bytes], config_json: str) -> None:
+    """Plan, run (with progress) and summarise an eval over `rows` (one row, or the whole matrix)."""
+    from cbfsac_cli.runtime import evaluate
+    from cbfsac_cli.runtime.pool import WorkerSetup
+
+    jobs = evaluate.plan_jobs(rows, world_list, trials, seed)
+    sig = evaluate.signature(rows, world_list, trials, seed)
+    plan = evaluate.open_eval_run(engine, jobs, sig, command_line(), config_json, resume)
+    console = Console(stderr=as_json)
+    labels = {(r.controller, r.cbf, r.robot): r.label for r in rows}
+    totals = {r.label: len(world_list) * trials for r in rows}
+    before = _done_before(engine, plan.run_id, labels)
+    setup = WorkerSetup(config_files=tuple(state.config_files), overrides=tuple(state.overrides), policies=blobs,
+                        gui=gui)
+    if plan.done_before:
+        console.print(f"resuming eval run {plan.run_id}: {plan.done_before} of {plan.total} episodes already done")
+    with EpisodeProgress(console, totals, before) as progress:
+        try:
+            evaluate.execute(engine, plan, setup, workers,
+                             lambda job, meta: progress.advance(labels[(job.controller, job.cbf, job.robot)],
+                                                                meta["outcome"] == "success"))
+        except KeyboardInterrupt:
+            progress.progress.stop()
+            console.print(f"interrupted: finished episodes are kept in eval run {plan.run_id}; "
+                          "rerun the same command with --resume to finish it")
+            raise typer.Exit(130) from None
+    frame = episode_store.episodes_frame(engine, [plan.run_id])
+    report_summary(console, frame, rows, plan.run_id, as_json)
+
+
+def _done_before(engine, run_id: int, labels) -> dict[str, tuple[int, int]]:  # noqa: ANN001
+    frame = episode_store.episodes_frame(engine, [run_id])
+    out: dict[str, tuple[int, int]] = {}
+    for (ctrl, mode, robot), group in frame.groupby(["controller", "cbf_mode", "robot"]):
+        label = labels.get((ctrl, mode, robot))
+        if label is not None:
+            out[label] = (int((group["outcome"] == "success").sum()), len(group))
+    return out
+
+
+def report_summary(console: Console, frame, rows, run_id: int, as_json: bool) -> None:  # noqa: ANN001
+    """Print the per-row summary (a rich table, or one JSON object)."""
+    from cbfsac_cli.runtime import evaluate
+
+    per_row = []
+    for r in rows:
+        sub = frame[(frame["controller"] == r.controller) & (frame["cbf_mode"] == r.cbf) & (frame["robot"] == r.robot)]
+        per_row.append({"row": r.label, **evaluate.summarise(sub)})
+    if as_json:
+        overall = evaluate.summarise(frame)
+        payload = {"eval_run_id": run_id, **overall}
+        if len(rows) > 1:
+            payload["rows"] = per_row
+        typer.echo(json.dumps(payload))
+        return
+    table = Table(title=f"eval run {run_id}")
+    for col in ("row", "episodes", "success", "collision", "timeout", "BARN score", "mean T (success) [s]",
+                "wall/episode [s]"):
+        table.add_column(col, justify="right")
+    for r in per_row:
+        table.add_row(r["row"], str(r["episodes"]), _fmt(r, "success_rate"), _fmt(r, "collision_rate"),
+                      _fmt(r, "timeout_rate"), _fmt(r, "mean_barn_score"), _fmt(r, "mean_sim_time_success", 1),
+                      _fmt(r, "mean_wall_time", 2))
+    console.print(table)
+
+
+def _fmt(row: dict, key: str, digits: int = 3) -> str:
+    value = row[key]
+    return "-" if value is None else f"{value:.{digits}f}"

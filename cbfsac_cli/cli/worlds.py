@@ -1,0 +1,145 @@
+"""`cbfsac worlds ...`: list, show and import world sets."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cbfsac_cli import __version__, worldset
+from cbfsac_cli.cli.state import AppState, command_line
+from cbfsac_cli.errors import UsageError
+from cbfsac_cli.geometry import barn
+from cbfsac_cli.geometry.world import METRIC_NAMES, World
+from cbfsac_cli.runtime import worlds as world_runtime
+from cbfsac_cli.store import runs, schema
+from cbfsac_cli.store import worlds as world_store
+
+app = typer.Typer(
+    help="World sets: the project's own 300 generated worlds (train/test split) and imported BARN sets.\n\n"
+    "World specs everywhere: SET:train, SET:test, SET:all, SET:3,7,12, SET:0-49; a bare train, test, all or id "
+    "list means the project's own set ('own').",
+    no_args_is_help=True,
+)
+
+_SHORT = {"distance_to_closest_obstacle": "dist", "average_visibility": "vis", "dispersion": "disp",
+          "characteristic_dimension": "char.dim", "tortuosity": "tort"}
+
+
+def _engine_factory(state: AppState):  # noqa: ANN202 - a zero-argument callable returning an Engine
+    return lambda: schema.open_store(state.db_url)
+
+
+def _split_of(worlds: list[World], splits: dict[str, list[int]] | None) -> dict[int, str]:
+    out: dict[int, str] = {}
+    for name, ids in (splits or {}).items():
+        for i in ids:
+            out[i] = name
+    return out
+
+
+def _record(world: World, split: str | None) -> dict[str, object]:
+    ot = barn.optimal_time(barn.challenge_path_m(world.path))
+    metrics = {name: (None if math.isnan(v) else round(float(v), 6)) for name, v in zip(METRIC_NAMES, world.metrics,
+                                                                                       strict=True)}
+    return {"set": world.set_name, "id": world.world_id, "split": split, "fill": world.fill,
+            "smoothing": world.smoothing, "optimal_time_s": round(ot, 4), **metrics}
+
+
+@app.command("list")
+def list_worlds(
+    ctx: typer.Context,
+    spec: str = typer.Argument("all", help="World spec, e.g. test, own:0-49, barn:all."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON array, one object per world."),
+) -> None:
+    """List worlds with their split and the five BARN difficulty metrics (cell units)."""
+    state: AppState = ctx.obj
+    worlds = world_runtime.resolve(spec, _engine_factory(state))
+    set_name = worlds[0].set_name
+    engine = None if set_name == worldset.OWN_SET else schema.open_store(state.db_url)
+    split_of = _split_of(worlds, world_runtime.set_splits(set_name, engine))
+    records = [_record(w, split_of.get(w.world_id)) for w in worlds]
+    if as_json:
+        typer.echo(json.dumps(records))
+        return
+    table = Table(title=f"{len(records)} worlds of set '{set_name}' ({spec})")
+    for col in ("id", "split", "fill", "s", *(_SHORT[m] for m in METRIC_NAMES), "OT [s]"):
+        table.add_column(col, justify="right")
+    for r in records:
+        metrics = ["-" if r[m] is None else f"{r[m]:.3f}" for m in METRIC_NAMES]
+        table.add_row(str(r["id"]), r["split"] or "-", "-" if r["fill"] is None else f"{r['fill']:.2f}",
+                      "-" if r["smoothing"] is None else str(r["smoothing"]), *metrics, f"{r['optimal_time_s']:.2f}")
+    Console().print(table)
+
+
+@app.command("show")
+def show(
+    ctx: typer.Context,
+    world_id: str = typer.Argument(..., metavar="ID", help="One world: 7 (own set) or SET:ID, e.g. barn:42."),
+    png: Path | None = typer.Option(None, "--png", metavar="FILE",
+                                    help="Also write a PNG with obstacles, start, goal and the A* path."),
+) -> None:
+    """Draw one world in the terminal (travel upward) and optionally as a PNG."""
+    from cbfsac_cli.report.world_plot import world_png, world_text
+
+    state: AppState = ctx.obj
+    worlds = world_runtime.resolve(world_id, _engine_factory(state))
+    if len(worlds) != 1:
+        raise UsageError(f"worlds show takes one world, {world_id!r} names {len(worlds)}")
+    world = worlds[0]
+    console = Console()
+    console.print(f"[bold]{world.key}[/bold]  fill {world.fill}  smoothing {world.smoothing}")
+    console.print(world_text(world), highlight=False)
+    metrics = ", ".join(f"{_SHORT[m]} {v:.3f}" for m, v in zip(METRIC_NAMES, world.metrics, strict=True))
+    console.print(f"metrics: {metrics}")
+    if png is not None:
+        console.print(f"wrote {world_png(world, png)}")
+
+
+def _ids_option(text: str | None, what: str) -> list[int]:
+    if not text:
+        return []
+    _, selector = worldset.parse_world_spec(text)
+    if isinstance(selector, str):
+        raise UsageError(f"--{what} takes world ids such as 0-39 or 3,7,12, not {text!r}")
+    return selector
+
+
+@app.command("import-barn")
+def import_barn(
+    ctx: typer.Context,
+    directory: Path = typer.Argument(..., metavar="DIR", help="A BARN directory with grid_files/ and path_files/."),
+    name: str = typer.Option(..., "--name", help="Name of the world set in the store, e.g. barn."),
+    train: str | None = typer.Option(None, "--train", metavar="IDS", help="Ids of a train split, e.g. 1-100."),
+    test: str | None = typer.Option(None, "--test", metavar="IDS", help="Ids of a test split."),
+    replace: bool = typer.Option(False, "--replace", help="Overwrite an existing set of this name."),
+) -> None:
+    """Import real BARN worlds (grid, path, metrics files) into the store as a named set.
+
+    Each world keeps its BARN file index as id (grid_42.npy is world 42). Every file is checked first; a bad
+    file stops the import with its name and nothing is stored.
+    """
+    state: AppState = ctx.obj
+    if name == worldset.OWN_SET:
+        raise UsageError(f"--name {name!r} is the project's own set; choose another name")
+    worlds = worldset.read_barn_dir(directory, set_name=name)
+    splits = {i: "train" for i in _ids_option(train, "train")}
+    for i in _ids_option(test, "test"):
+        if i in splits:
+            raise UsageError(f"world {i} is in both --train and --test")
+        splits[i] = "test"
+    engine = schema.open_store(state.db_url, create=True)
+    run_id = runs.start_run(engine, "import", command_line(), state.config.to_json(), __version__)
+    try:
+        count = world_store.save_world_set(engine, name, worlds, splits or None, replace=replace)
+    except BaseException:
+        runs.end_run(engine, run_id, "failed")
+        raise
+    runs.end_run(engine, run_id, "done")
+    Console().print(f"imported {count} worlds from {directory} as set '{name}'"
+                    + (f" ({sum(1 for s in splits.values() if s == 'train')} train, "
+                       f"{sum(1 for s in splits.values() if s == 'test')} test)" if splits else " (no split)"))

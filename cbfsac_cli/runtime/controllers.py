@@ -1,0 +1,140 @@
+"""The low-level controllers Lambda behind one interface for the episode loop: PD + ZCBF-QP, MPC, DWA.
+
+Each adapter answers two questions per control cycle:
+  nominal(...) -> u_Lambda, the controller's desired input (the `a`, `omega` of the SAC state s_t);
+  act(...)     -> the input sent to the robot and what the safety layer did (ControlStep).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from cbfsac_cli.config import Config
+from cbfsac_cli.control import pd as pd_mod
+from cbfsac_cli.control.mpc import TrackingMPC
+from cbfsac_cli.control.mpc_reference import sample_reference
+from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds
+from cbfsac_cli.geometry.field import DistanceField
+from cbfsac_cli.planning.trajectory import Trajectory
+from cbfsac_cli.runtime import params
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What the loop knows this cycle. x: [x, y, theta, v] measured; field: ESDF of the sensed map;
+    d_o, grad (2,), h: ZCBF inputs at x; lf, lg (2,): Lie derivatives of h; traj: the planner's r(t; t0);
+    t: simulated time [s]; goal: (2,) [m]."""
+
+    x: np.ndarray
+    field: DistanceField
+    d_o: float
+    grad: np.ndarray
+    h: float
+    lf: float
+    lg: np.ndarray
+    traj: Trajectory
+    t: float
+    goal: np.ndarray
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """u: input to apply [a, omega]; intervened: the ZCBF changed u_Lambda; infeasible: the barrier could not
+    be met (fallback or slack used); fallback: the solver fell back; solve_ms: controller/filter time [ms];
+    cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (MPC: minus its largest slack)."""
+
+    u: np.ndarray
+    intervened: bool = False
+    infeasible: bool = False
+    fallback: bool = False
+    solve_ms: float = float("nan")
+    cbf_constraint: float = float("nan")
+
+
+class Controller(Protocol):
+    name: str
+
+    def reset(self) -> None: ...
+
+    def nominal(self, p: Perception) -> np.ndarray: ...
+
+    def act(self, p: Perception, u_nominal: np.ndarray, alpha: float | None) -> ControlStep: ...
+
+
+class PDController:
+    """PD tracking (paper VI-B) filtered by the ZCBF-QP (eq:cbf_qp) when alpha is given."""
+
+    name = "pd"
+
+    def __init__(self, cfg: Config) -> None:
+        self.gains = params.pd_gains(cfg)
+        self.bounds = params.input_bounds(cfg)
+        self.filter = QPFilter(params.filter_params(cfg))
+        self.dt = cfg.rates.control_dt
+
+    def reset(self) -> None:
+        pass
+
+    def nominal(self, p: Perception) -> np.ndarray:
+        ref = pd_mod.reference_point(p.traj, p.t)
+        return pd_mod.pd_control(p.x, ref, self.gains, self.bounds)
+
+    def act(self, p: Perception, u_nominal: np.ndarray, alpha: float | None) -> ControlStep:
+        if alpha is None:
+            return ControlStep(u=u_nominal)
+        box = tightened_bounds(self.bounds, float(p.x[3]), self.dt)
+        start = time.perf_counter()
+        u, info = self.filter.certify(u_nominal, p.lf, p.lg, p.h, alpha, box)
+        solve_ms = (time.perf_counter() - start) * 1e3
+        return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible, solve_ms=solve_ms,
+                           cbf_constraint=info.constraint)
+
+
+class MPCController:
+    """Tracking MPC with the ZCBF at every stage (paper VI-A); alpha None solves without the barrier.
+
+    u_Lambda (the state's desired input) is the input the previous cycle's plan holds for now, or the
+    reference feed-forward at the first cycle: the MPC's intent before this cycle's alpha is applied.
+    """
+
+    name = "mpc"
+
+    def __init__(self, cfg: Config) -> None:
+        self.params = params.mpc_params(cfg)
+        self.mpc = TrackingMPC(self.params)
+        self._next_input: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.mpc.reset()
+        self._next_input = None
+
+    def nominal(self, p: Perception) -> np.ndarray:
+        if self._next_input is not None:
+            return self._next_input.copy()
+        ref = pd_mod.reference_point(p.traj, p.t)
+        return np.array([ref.a, ref.omega])
+
+    def act(self, p: Perception, u_nominal: np.ndarray, alpha: float | None) -> ControlStep:
+        ref = sample_reference(p.traj, p.t, self.params.dt, self.params.horizon)
+        field = p.field if alpha is not None else None
+        u, info = self.mpc.solve(p.x, ref, field, alpha, clock=time.perf_counter)
+        self._next_input = info.inputs[1].copy() if info.inputs.shape[0] > 1 else None
+        constraint = -info.slack_max if alpha is not None else float("nan")
+        return ControlStep(u=u, intervened=False, infeasible=info.violated, fallback=info.status != "ok",
+                           solve_ms=float(info.solve_time_ms or float("nan")), cbf_constraint=constraint)
+
+
+def make_controller(name: str, cfg: Config) -> Controller:
+    if name == "pd":
+        return PDController(cfg)
+    if name == "mpc":
+        return MPCController(cfg)
+    if name == "dwa":
+        from cbfsac_cli.runtime.dwa_adapter import DWAController
+
+        return DWAController(cfg)
+    raise ValueError(f"unknown controller {name!r}")

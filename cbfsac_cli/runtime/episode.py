@@ -1,0 +1,225 @@
+"""One episode: the closed loop at the control rate, sim -> map/ESDF -> planner -> controller (-> ZCBF) -> sim.
+
+Per cycle k (paper Fig. 2):
+  1. perceive: fuse the LiDAR scan into the sensed map, ESDF window around the robot, replan when due,
+     d_o, grad d_o, h(x) and its Lie derivatives at the measured state;
+  2. u_Lambda = the controller's desired input; s_k = [theta v a omega d_o gamma_d rho alpha h] with the alpha
+     in force;
+  3. the alpha source picks alpha for this cycle (SAC: alpha_dot, eq:alpha_update), the controller applies it;
+  4. the simulator advances one cycle of real physics; the reward r_k is scored on what happened.
+Only what the LiDAR has seen reaches steps 1-3; ground truth is used for collision, clearance and metrics.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cbfsac_cli.config import Config
+from cbfsac_cli.control import zcbf
+from cbfsac_cli.geometry import barn
+from cbfsac_cli.geometry.esdf import local_esdf
+from cbfsac_cli.geometry.occupancy import OccupancyGrid
+from cbfsac_cli.geometry.world import World
+from cbfsac_cli.planning.planner import GridView, Planner
+from cbfsac_cli.planning.progress import progress
+from cbfsac_cli.rl.reward import compute_reward
+from cbfsac_cli.rl.state import STATE_DIM, build_state
+from cbfsac_cli.runtime import params
+from cbfsac_cli.runtime.alpha_sources import AlphaSchedule
+from cbfsac_cli.runtime.controllers import Controller, ControlStep, Perception
+from cbfsac_cli.sim.env import JackalSim, Status, StepResult
+
+#: Trace channels kept per control cycle (units: s, m, m, rad, m/s, rad/s, -, m, m, m/s^2, rad/s, ...).
+TRACE_FIELDS: tuple[str, ...] = (
+    "t", "x", "y", "theta", "v", "omega", "alpha", "h", "d_o", "rho", "a_nom", "omega_nom", "a_cmd", "omega_cmd",
+    "clearance", "intervened", "solve_ms",
+)
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """What to run: a world, a controller, a ZCBF mode, the seed and the trial index (for the store)."""
+
+    world: World
+    controller: str  # mpc | pd | dwa
+    cbf: str  # none | const | sac
+    seed: int
+    trial: int = 0
+    alpha: float | None = None  # the constant alpha (cbf == "const")
+    policy_version: int | None = None
+
+
+@dataclass
+class EpisodeResult:
+    """meta: the episodes-table row; trace: per-cycle arrays (TRACE_FIELDS) and the final sensed map;
+    transitions: zeta_k = (s, a, r, s_next, done, truncated) arrays when the alpha source learns."""
+
+    meta: dict[str, object]
+    trace: dict[str, np.ndarray]
+    transitions: dict[str, np.ndarray] | None = None
+    reward_terms: dict[str, float] = field(default_factory=dict)
+
+
+class EpisodeRunner:
+    """Holds the per-process pieces (config, simulator factory) and runs episodes one after another."""
+
+    def __init__(self, cfg: Config, gui: bool = False) -> None:
+        self.cfg = cfg
+        self.gui = gui
+        self.dt = cfg.rates.control_dt
+
+    # ------------------------------------------------------------------------------------------ perception
+    @staticmethod
+    def _outside(grid: OccupancyGrid, bounds: tuple[float, float, float, float]) -> np.ndarray:
+        """Cells beyond the arena: the workspace the robot is told, closed to the planner (not sensed)."""
+        nx, ny = grid.shape
+        centres = grid.cell_centres(*np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
+        xmin, ymin, xmax, ymax = bounds
+        return ((centres[..., 0] < xmin) | (centres[..., 0] > xmax) | (centres[..., 1] < ymin)
+                | (centres[..., 1] > ymax))
+
+    def _perceive(self, obs: StepResult, grid: OccupancyGrid, planner: Planner, t: float,
+                  outside: np.ndarray) -> Perception:
+        cfg = self.cfg
+        st = obs.state
+        x = np.array([st.x, st.y, st.theta, st.v])
+        scan = obs.scan
+        grid.update(scan.origin, scan.world_angles, scan.ranges, scan.range_max)
+        mp = cfg.map
+        occupied = grid.occupied
+        field = local_esdf(occupied, grid.origin, grid.resolution, x[:2], mp.esdf_half_window, mp.esdf_max_distance)
+        traj = planner.update(x, GridView(occupied | outside, grid.origin, grid.resolution), t)
+        sample = field.sample(st.x, st.y)
+        h = zcbf.h(x, sample, cfg.robot.r_v, cfg.zcbf.d1)
+        lf, lg = zcbf.lie_derivatives(x, sample, cfg.robot.r_v, cfg.zcbf.d1)
+        return Perception(x=x, field=field, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=traj, t=t,
+                          goal=np.asarray(obs.goal, dtype=float))
+
+    def _state(self, p: Perception, u_nom: np.ndarray, alpha: float | None, alpha_bounds_max: float) -> np.ndarray:
+        rho = progress(p.traj, p.x[:2])
+        alpha_in_state = alpha_bounds_max if alpha is None else alpha
+        return build_state(p.x[2], p.x[3], u_nom[0], u_nom[1], p.d_o, p.grad, rho, alpha_in_state, p.h)
+
+    # ------------------------------------------------------------------------------------------- episode
+    def run(self, spec: EpisodeSpec, controller: Controller, alpha_source: AlphaSchedule) -> EpisodeResult:
+        """Run one episode to success, collision or timeout."""
+        cfg = self.cfg
+        wall_start = time.perf_counter()
+        geometry = barn.world_geometry(spec.world.grid)
+        bounds = params.alpha_bounds(cfg, spec.controller)
+        weights = params.reward_weights(cfg)
+        grid = OccupancyGrid(geometry.bounds, cfg.map.resolution, cfg.map.margin)
+        outside = self._outside(grid, geometry.bounds)
+        planner = Planner(params.planner_params(cfg), np.asarray(geometry.goal, dtype=float))
+        controller.reset()
+        alpha = alpha_source.reset()
+        learns = alpha_source.learns
+        trace: dict[str, list[float]] = {k: [] for k in TRACE_FIELDS}
+        s_list: list[np.ndarray] = []
+        a_list: list[float] = []
+        r_list: list[float] = []
+        steps: list[ControlStep] = []
+        reward_sums: dict[str, float] = {}
+        sim = JackalSim(geometry, params.robot_profile(cfg), params.lidar_params(cfg), params.sim_params(cfg),
+                        gui=self.gui)
+        try:
+            obs = sim.reset(spec.seed)
+            p = self._perceive(obs, grid, planner, 0.0, outside)
+            u_nom = controller.nominal(p)
+            s = self._state(p, u_nom, alpha, bounds.alpha_max)
+            path_length, min_clearance, last_xy = 0.0, obs.clearance, p.x[:2].copy()
+            while True:
+                decision = alpha_source.decide(s, self.dt) if alpha is not None or learns else None
+                alpha_now = decision.alpha if decision is not None else None
+                step = controller.act(p, u_nom, alpha_now)
+                steps.append(step)
+                obs = sim.step(step.u)
+                self._trace(trace, p, s, u_nom, step, alpha_now, obs)
+                p = self._perceive(obs, grid, planner, obs.time, outside)
+                path_length += float(np.linalg.norm(p.x[:2] - last_xy))
+                last_xy = p.x[:2].copy()
+                min_clearance = min(min_clearance, obs.clearance)
+                u_nom = controller.nominal(p)
+                s_next = self._state(p, u_nom, alpha_now if alpha_now is not None else alpha, bounds.alpha_max)
+                if learns and decision is not None:
+                    reward, terms = compute_reward(
+                        d_o=p.d_o, rho=float(s_next[6]), alpha_dot=decision.alpha_dot,
+                        alpha_unclipped=float(decision.alpha_unclipped or 0.0), bounds=bounds, dt=self.dt,
+                        cbf_constraint=step.cbf_constraint if math.isfinite(step.cbf_constraint) else 0.0,
+                        h=p.h, collided=obs.status is Status.COLLISION, weights=weights)
+                    for key, value in terms.items():
+                        reward_sums[key] = reward_sums.get(key, 0.0) + value
+                    s_list.append(s)
+                    a_list.append(decision.alpha_dot)
+                    r_list.append(reward)
+                s = s_next
+                if obs.status is not Status.RUNNING:
+                    break
+            # The sensed map at the end (what the LiDAR had seen), flattened: the store keeps 1-D arrays.
+            final_map = {"map_occupied": grid.occupied.astype(np.uint8).ravel(),
+                         "map_known": grid.known.astype(np.uint8).ravel(),
+                         "map_shape": np.array(grid.shape), "map_origin": grid.origin.copy(),
+                         "map_resolution": np.array([grid.resolution])}
+        finally:
+            sim.close()
+        outcome = obs.status.value
+        meta = self._meta(spec, outcome, obs.time, path_length, min_clearance, steps, planner,
+                          time.perf_counter() - wall_start)
+        arrays = {k: np.asarray(v, dtype=np.float64) for k, v in trace.items()}
+        arrays.update(final_map)
+        transitions = None
+        if learns and s_list:
+            transitions = self._transitions(s_list, a_list, r_list, s, outcome)
+        return EpisodeResult(meta=meta, trace=arrays, transitions=transitions, reward_terms=reward_sums)
+
+    # ------------------------------------------------------------------------------------------- records
+    @staticmethod
+    def _trace(trace: dict[str, list[float]], p: Perception, s: np.ndarray, u_nom: np.ndarray, step: ControlStep,
+               alpha: float | None, obs: StepResult) -> None:
+        values = {
+            "t": p.t, "x": p.x[0], "y": p.x[1], "theta": p.x[2], "v": p.x[3], "omega": obs.state.omega,
+            "alpha": math.nan if alpha is None else alpha, "h": p.h, "d_o": p.d_o, "rho": float(s[6]),
+            "a_nom": u_nom[0], "omega_nom": u_nom[1], "a_cmd": step.u[0], "omega_cmd": step.u[1],
+            "clearance": obs.clearance, "intervened": float(step.intervened), "solve_ms": step.solve_ms,
+        }
+        for key, value in values.items():
+            trace[key].append(float(value))
+
+    @staticmethod
+    def _transitions(s_list: list[np.ndarray], a_list: list[float], r_list: list[float], s_last: np.ndarray,
+                     outcome: str) -> dict[str, np.ndarray]:
+        s = np.asarray(s_list, dtype=np.float64).reshape(-1, STATE_DIM)
+        s_next = np.vstack([s[1:], s_last[None, :]])
+        n = s.shape[0]
+        done = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        # d_t only for collision or goal; a timeout is a truncation, so the critic bootstraps through it.
+        done[-1] = outcome in (Status.SUCCESS.value, Status.COLLISION.value)
+        truncated[-1] = outcome == Status.TIMEOUT.value
+        return {"s": s, "a": np.asarray(a_list, dtype=np.float64), "r": np.asarray(r_list, dtype=np.float64),
+                "s_next": s_next, "done": done, "truncated": truncated}
+
+    def _meta(self, spec: EpisodeSpec, outcome: str, sim_time: float, path_length: float, min_clearance: float,
+              steps: list[ControlStep], planner: Planner, wall: float) -> dict[str, object]:
+        world = spec.world
+        ot = barn.optimal_time(barn.challenge_path_m(world.path))
+        solve = np.array([s.solve_ms for s in steps if math.isfinite(s.solve_ms)])
+        return {
+            "world_set": world.set_name, "world_id": world.world_id, "controller": spec.controller,
+            "cbf_mode": spec.cbf, "robot": self.cfg.robot.name, "seed": spec.seed, "trial": spec.trial,
+            "policy_version": spec.policy_version, "outcome": outcome, "sim_time": sim_time,
+            "path_length": path_length, "min_clearance": min_clearance,
+            "barn_score": barn.barn_score(outcome == "success", sim_time, ot),
+            "interventions": int(sum(s.intervened for s in steps)),
+            "infeasible": int(sum(s.infeasible for s in steps)),
+            "solve_ms_median": float(np.median(solve)) if solve.size else None,
+            "solve_ms_p99": float(np.percentile(solve, 99)) if solve.size else None,
+            "solve_ms_max": float(solve.max()) if solve.size else None,
+            "wall_time": wall, "steps": len(steps),
+            "extra": {"alpha": spec.alpha, "fallbacks": int(sum(s.fallback for s in steps)),
+                      "replans": planner.replans, "planner_failures": planner.failures, "optimal_time": ot},
+        }

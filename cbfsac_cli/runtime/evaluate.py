@@ -1,0 +1,128 @@
+"""Evaluation runs: the (world x trial) jobs of one or more Table-I rows, recorded as one eval run, resumable."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+
+import pandas as pd
+from sqlalchemy.engine import Engine
+
+from cbfsac_cli import __version__
+from cbfsac_cli.geometry.world import World
+from cbfsac_cli.runtime.pool import Job, WorkerSetup, episode_seed, run_jobs
+from cbfsac_cli.store import episodes as episode_store
+from cbfsac_cli.store import runs
+
+
+@dataclass(frozen=True)
+class EvalRow:
+    """One configuration to evaluate (a row of the paper's Table I)."""
+
+    controller: str
+    cbf: str
+    robot: str = "jackal"
+    alpha: float | None = None
+    policy_version: int | None = None
+
+    @property
+    def label(self) -> str:
+        if self.controller == "dwa":
+            name = "DWA"
+        else:
+            mode = {"none": "no ZCBF", "const": "const alpha", "sac": "SAC"}[self.cbf]
+            name = f"{self.controller.upper()} {mode}"
+        return name if self.robot == "jackal" else f"{name} ({self.robot})"
+
+
+def plan_jobs(rows: Sequence[EvalRow], worlds: Sequence[World], trials: int, seed: int) -> list[Job]:
+    """Every (row, world, trial) job; a (world, trial) gets the same seed in every row."""
+    return [
+        Job(world=w, controller=r.controller, cbf=r.cbf, trial=t, seed=episode_seed(seed, w, t), robot=r.robot,
+            alpha=r.alpha, policy_version=r.policy_version)
+        for t in range(trials) for w in worlds for r in rows
+    ]
+
+
+def signature(rows: Sequence[EvalRow], worlds: Sequence[World], trials: int, seed: int) -> dict[str, object]:
+    """What makes two eval commands the same run for --resume."""
+    return {"rows": [asdict(r) for r in rows], "worlds": [w.key for w in worlds], "trials": trials, "seed": seed}
+
+
+def find_resumable(engine: Engine, sig: dict[str, object]) -> int | None:
+    """The newest eval run with this signature, or None."""
+    for run in reversed(runs.list_runs(engine, kind="eval")):
+        try:
+            notes = json.loads(run.notes or "{}")
+        except json.JSONDecodeError:
+            continue
+        if notes.get("signature") == sig:
+            return run.id
+    return None
+
+
+def recorded_keys(engine: Engine, run_id: int) -> set[tuple[str, int, str, str, str, int]]:
+    frame = episode_store.episodes_frame(engine, [run_id])
+    cols = ["world_set", "world_id", "controller", "cbf_mode", "robot", "trial"]
+    return {(a, int(b), c, d, e or "jackal", int(f)) for a, b, c, d, e, f in frame[cols].itertuples(index=False)}
+
+
+@dataclass
+class EvalPlan:
+    run_id: int
+    todo: list[Job]
+    done_before: int
+    total: int
+
+
+def open_eval_run(engine: Engine, jobs: Sequence[Job], sig: dict[str, object], command: str, config_json: str,
+                  resume: bool) -> EvalPlan:
+    """Start a new eval run, or with `resume` continue the newest one with the same signature."""
+    run_id = find_resumable(engine, sig) if resume else None
+    if run_id is None:
+        run_id = runs.start_run(engine, "eval", command, config_json, __version__,
+                                notes=json.dumps({"signature": sig}))
+        done: set = set()
+    else:
+        done = recorded_keys(engine, run_id)
+    todo = [job for job in jobs if job.key not in done]
+    return EvalPlan(run_id=run_id, todo=todo, done_before=len(jobs) - len(todo), total=len(jobs))
+
+
+def execute(engine: Engine, plan: EvalPlan, setup: WorkerSetup, workers: int,
+            on_episode: Callable[[Job, dict[str, object]], None] | None = None) -> None:
+    """Run the plan's jobs, recording each episode as it finishes; the run is marked done, or interrupted."""
+    status = "interrupted"
+    try:
+        for job, result in run_jobs(plan.todo, setup, workers):
+            episode_store.record_episode(engine, plan.run_id, result.meta, result.transitions, result.trace)
+            if on_episode is not None:
+                on_episode(job, result.meta)
+        status = "done"
+    except Exception:
+        status = "failed"
+        raise
+    finally:
+        runs.end_run(engine, plan.run_id, status)
+
+
+def summarise(frame: pd.DataFrame) -> dict[str, object]:
+    """Success / collision / timeout rates, mean BARN score and time of a set of episodes."""
+    n = int(len(frame))
+    if n == 0:
+        return {"episodes": 0, "success_rate": None, "collision_rate": None, "timeout_rate": None,
+                "mean_barn_score": None, "mean_sim_time_success": None, "mean_wall_time": None}
+    outcome = frame["outcome"]
+    # BARN averages the score per world first, then across worlds.
+    per_world = frame.groupby(["world_set", "world_id"])["barn_score"].mean()
+    success = frame[outcome == "success"]
+    return {
+        "episodes": n,
+        "success_rate": float((outcome == "success").mean()),
+        "collision_rate": float((outcome == "collision").mean()),
+        "timeout_rate": float((outcome == "timeout").mean()),
+        "mean_barn_score": float(per_world.mean()),
+        "mean_sim_time_success": float(success["sim_time"].mean()) if len(success) else None,
+        "mean_wall_time": float(frame["wall_time"].mean()),
+    }

@@ -1,0 +1,115 @@
+"""The one place that turns the resolved Config into each module's small parameter dataclass."""
+
+from __future__ import annotations
+
+from cbfsac_cli.config import Config
+from cbfsac_cli.control.dwa import DWAParams
+from cbfsac_cli.control.mpc import MPCParams
+from cbfsac_cli.control.pd import PDGains
+from cbfsac_cli.control.qp_filter import FilterParams
+from cbfsac_cli.control.unicycle import InputBounds
+from cbfsac_cli.geometry.occupancy import MapParams
+from cbfsac_cli.planning.planner import PlannerParams
+from cbfsac_cli.rl.alpha_update import AlphaBounds
+from cbfsac_cli.rl.reward import RewardWeights
+from cbfsac_cli.rl.sac import SACParams
+from cbfsac_cli.rl.state import StateNormalisation
+from cbfsac_cli.sim.env import SimParams
+from cbfsac_cli.sim.lidar import LidarParams
+from cbfsac_cli.sim.robot import RobotProfile
+
+
+def robot_profile(cfg: Config) -> RobotProfile:
+    r = cfg.robot
+    return RobotProfile(
+        name=r.name, length=r.length, width=r.width, height=r.height, ground_clearance=r.ground_clearance,
+        mass=r.mass, wheel_radius=r.wheel_radius, track=r.track, wheelbase=r.wheelbase, v_min=r.v_min,
+        v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, wheel_torque_limit=r.wheel_torque_limit,
+        effective_track_factor=r.effective_track_factor, omega_accel_max=r.omega_accel_max,
+    )
+
+
+def lidar_params(cfg: Config) -> LidarParams:
+    s = cfg.sensor
+    return LidarParams(fov_deg=s.fov_deg, beams=s.beams, range_min=s.range_min, range_max=s.range_max,
+                       noise_std=s.noise_std, mount_x=s.mount_x, mount_z=s.mount_z)
+
+
+def sim_params(cfg: Config) -> SimParams:
+    return SimParams(control_hz=cfg.rates.control_hz, physics_hz=cfg.rates.physics_hz,
+                     timeout_s=cfg.episode.timeout_s, success_radius=cfg.episode.success_radius)
+
+
+def map_params(cfg: Config) -> MapParams:
+    m = cfg.map
+    return MapParams(resolution=m.resolution, margin=m.margin, esdf_half_window=m.esdf_half_window,
+                     esdf_max_distance=m.esdf_max_distance)
+
+
+def input_bounds(cfg: Config) -> InputBounds:
+    r = cfg.robot
+    return InputBounds(a_min=-r.a_max, a_max=r.a_max, omega_max=r.omega_max, v_min=r.v_min, v_max=r.v_max)
+
+
+def planner_params(cfg: Config) -> PlannerParams:
+    p = cfg.planner
+    return PlannerParams(
+        horizon_s=p.horizon_s, replan_hz=p.replan_hz, inflation=p.inflation, search_resolution=p.search_resolution,
+        proximity_cost=p.proximity_cost, proximity_band=p.proximity_band,
+        v_ref=min(p.v_ref, cfg.robot.v_max), a_ref=min(p.a_ref, cfg.robot.a_max), a_lat_max=p.a_lat_max,
+        omega_max=cfg.robot.omega_max, collision_radius=p.collision_radius,
+    )
+
+
+def pd_gains(cfg: Config) -> PDGains:
+    g = cfg.pd
+    return PDGains(k_s=g.k_s, k_v=g.k_v, k_y=g.k_y, k_theta=g.k_theta)
+
+
+def filter_params(cfg: Config) -> FilterParams:
+    return FilterParams(method=cfg.filter.method, slack_penalty=cfg.filter.slack_penalty)
+
+
+def mpc_params(cfg: Config) -> MPCParams:
+    m = cfg.mpc
+    return MPCParams(
+        horizon=m.horizon, dt=m.dt, q=tuple(m.q), p=tuple(m.p), m=tuple(m.m),  # type: ignore[arg-type]
+        bounds=input_bounds(cfg), r_v=cfg.robot.r_v, d1=cfg.zcbf.d1, barrier_form=m.barrier_form,
+        sqp_iterations=m.sqp_iterations, time_budget_ms=m.time_budget_ms, slack_weight=m.slack_weight,
+    )
+
+
+def alpha_bounds(cfg: Config, controller: str) -> AlphaBounds:
+    b = cfg.alpha_bounds("mpc" if controller == "mpc" else "pd")
+    return AlphaBounds(alpha_min=b.alpha_min, alpha_max=b.alpha_max, alpha_dot_min=b.alpha_dot_min,
+                       alpha_dot_max=b.alpha_dot_max)
+
+
+def state_normalisation(cfg: Config, controller: str) -> StateNormalisation:
+    b = cfg.alpha_bounds("mpc" if controller == "mpc" else "pd")
+    r = cfg.robot
+    return StateNormalisation(v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, d_max=cfg.sac.norm_d_max,
+                              alpha_min=b.alpha_min, alpha_max=b.alpha_max, h_scale=cfg.sac.norm_h_scale)
+
+
+def sac_params(cfg: Config) -> SACParams:
+    s = cfg.sac
+    return SACParams(hidden_sizes=tuple(s.hidden), lr=s.lr, gamma=s.gamma, tau=s.tau,
+                     target_entropy=s.target_entropy, initial_beta=s.init_temperature)
+
+
+def reward_weights(cfg: Config) -> RewardWeights:
+    w = cfg.reward
+    return RewardWeights(mu_d=w.mu_d, mu_rho=w.mu_rho, mu_r=w.mu_r, mu_b=w.mu_b, mu_h=w.mu_h,
+                         collision_reward=w.collision)
+
+
+def dwa_params(cfg: Config) -> DWAParams:
+    d = cfg.dwa
+    return DWAParams(
+        dt=cfg.rates.control_dt, predict_time=d.predict_time, rollout_dt=d.rollout_dt, v_samples=d.v_samples,
+        omega_samples=d.omega_samples, omega_accel_max=cfg.robot.omega_accel_max, heading_weight=d.heading_weight,
+        clearance_weight=d.clearance_weight, velocity_weight=d.velocity_weight, path_weight=d.path_weight,
+        clearance_max=d.clearance_max, clearance_margin=d.clearance_margin, r_v=cfg.robot.r_v,
+        lookahead=d.lookahead, goal_tolerance=d.goal_tolerance,
+    )

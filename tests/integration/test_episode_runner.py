@@ -1,0 +1,84 @@
+"""The closed loop: PD reaches the goal in an empty world; the ZCBF filter holds h >= 0 at a wall that the
+unfiltered PD drives into; DWA reaches the goal on an easy world; transitions are whole."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cbfsac_cli import worldset
+from cbfsac_cli.geometry.generator import configuration_space
+from cbfsac_cli.geometry.world import World
+from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup
+
+
+def _world(grid: np.ndarray, world_id: int) -> World:
+    grid = grid.astype(np.uint8)
+    path = np.array([[15, c] for c in [0, *range(30)]], dtype=np.int64)
+    return World("test", world_id, grid, configuration_space(grid), path)
+
+
+def empty_world() -> World:
+    grid = np.zeros((30, 30), dtype=np.uint8)
+    grid[0, :] = grid[29, :] = 1
+    return _world(grid, 0)
+
+
+def wall_world() -> World:
+    grid = np.zeros((30, 30), dtype=np.uint8)
+    grid[0, :] = grid[29, :] = 1
+    grid[:, 12] = 1  # a wall across the whole corridor, 5.175 + 1.8 = 6.975 m up
+    return _world(grid, 1)
+
+
+@pytest.fixture(scope="module")
+def worker() -> EpisodeWorker:
+    return EpisodeWorker(WorkerSetup(config_files=(), overrides=("episode.timeout_s=12.0",), policies={}))
+
+
+def test_pd_reaches_the_goal_in_an_empty_world(worker: EpisodeWorker) -> None:
+    result = worker.run(Job(world=empty_world(), controller="pd", cbf="none", trial=0, seed=1))
+    assert result.meta["outcome"] == "success"
+    assert 9.0 < result.meta["path_length"] < 11.5
+    assert result.meta["barn_score"] > 0.2
+
+
+def test_filter_keeps_h_nonnegative_where_unfiltered_pd_collides(worker: EpisodeWorker) -> None:
+    bare = worker.run(Job(world=wall_world(), controller="pd", cbf="none", trial=0, seed=1))
+    assert bare.meta["outcome"] == "collision"
+    # alpha at its lower bound: with |a| <= 3 m/s^2 and d1 = 0.3 the set where the ZCBF-QP is feasible is only
+    # invariant head-on from 1.5 m/s for alpha + 3 d1 below ~2.4 (alpha 4 cannot brake in time: see README).
+    safe = worker.run(Job(world=wall_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.5))
+    assert safe.meta["outcome"] == "timeout"  # it stops in front of the wall and waits
+    # Up to discretisation: the sensed d_o is quantised to the 0.05 m map cell, so h may end one cell below 0.
+    h = safe.trace["h"]
+    assert h.min() > -0.05
+    assert safe.meta["min_clearance"] > 0.0
+    assert safe.meta["interventions"] > 0
+
+
+def test_mpc_with_zcbf_stops_at_the_wall(worker: EpisodeWorker) -> None:
+    safe = worker.run(Job(world=wall_world(), controller="mpc", cbf="const", trial=0, seed=1, alpha=0.5))
+    assert safe.meta["outcome"] == "timeout"
+    assert safe.trace["h"].min() > -0.05
+
+
+def test_dwa_reaches_the_goal_on_an_easy_world() -> None:
+    easy = {w.world_id: w for w in worldset.load_project_worlds()}[7]
+    worker = EpisodeWorker(WorkerSetup(config_files=(), overrides=("episode.timeout_s=40.0",), policies={}))
+    result = worker.run(Job(world=easy, controller="dwa", cbf="none", trial=0, seed=3))
+    assert result.meta["outcome"] == "success"
+
+
+def test_sac_collection_logs_whole_transitions(worker: EpisodeWorker) -> None:
+    job = Job(world=empty_world(), controller="pd", cbf="sac", trial=0, seed=2, explore=True)
+    result = worker.run(job)
+    tr = result.transitions
+    assert tr is not None
+    n = result.meta["steps"]
+    assert tr["s"].shape == (n, 9) and tr["s_next"].shape == (n, 9) and tr["a"].shape == (n,)
+    np.testing.assert_array_equal(tr["s"][1:], tr["s_next"][:-1])  # s_{t+1} of one tuple is s_t of the next
+    assert tr["done"][-1] == (result.meta["outcome"] in ("success", "collision"))
+    assert not tr["done"][:-1].any() and tr["truncated"].sum() == int(result.meta["outcome"] == "timeout")
+    alpha = tr["s"][:, 7]
+    assert alpha.min() >= 1.5 - 1e-9 and alpha.max() <= 8.0 + 1e-9 and alpha[0] == 8.0

@@ -22,10 +22,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from cbfsac_cli.sim._pybullet import p
 
 from cbfsac_cli.geometry.clearance import footprint_clearance
 from cbfsac_cli.geometry.world import WorldGeometry
+from cbfsac_cli.sim._pybullet import p
 from cbfsac_cli.sim.lidar import Lidar, LidarParams, Scan
 from cbfsac_cli.sim.robot import RobotProfile, SkidSteerBody
 from cbfsac_cli.sim.scene import add_ground, add_obstacles

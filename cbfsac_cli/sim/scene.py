@@ -18,9 +18,9 @@ I/O edge: every PyBullet call passes physicsClientId; the body ids stay in sim/.
 from __future__ import annotations
 
 import numpy as np
-from cbfsac_cli.sim._pybullet import p
 
 from cbfsac_cli.geometry.world import WorldGeometry
+from cbfsac_cli.sim._pybullet import p
 from cbfsac_cli.sim.robot import CHASSIS_GROUP, GROUND_GROUP, OBSTACLE_GROUP, PLANE_LATERAL_FRICTION, WHEEL_GROUP
 
 #: Sides of the prism standing in for each cylinder [-].

@@ -32,20 +32,22 @@ class CbfMode(StrEnum):
     sac = "sac"
 
 
-def resolve_policy(engine, spec: str | None) -> tuple[int, bytes]:  # noqa: ANN001 - an Engine
-    """`latest` or a version number -> (version, weights); UsageError when the store has none."""
+def resolve_policy(engine, spec: str | None, controller: str) -> tuple[int, bytes]:  # noqa: ANN001 - an Engine
+    """`latest` (for `controller`) or a version number -> (version, weights); UsageError when there is none."""
     if spec is None or spec == "latest":
-        meta = policies.latest_policy(engine)
-        if meta is None:
-            raise UsageError("the store holds no policy yet: train one with `cbfsac collect` (or `cbfsac train`)")
-        version = meta.version
-    else:
-        try:
-            version = int(spec)
-        except ValueError:
-            raise UsageError(f"--policy must be 'latest' or a version number, not {spec!r}") from None
-    loaded = policies.load_policy(engine, version)
-    return loaded[0], loaded[1]
+        if not any(m.controller == controller for m in policies.list_policies(engine)):
+            raise UsageError(f"the store holds no {controller} policy yet: train one with "
+                             f"`cbfsac collect --controller {controller}` (or `cbfsac train`)")
+        version, blob, _ = policies.load_policy(engine, "latest", controller=controller)
+        return version, blob
+    try:
+        number = int(spec)
+    except ValueError:
+        raise UsageError(f"--policy must be 'latest' or a version number, not {spec!r}") from None
+    version, blob, meta = policies.load_policy(engine, number)
+    if meta.controller not in (None, controller):
+        raise UsageError(f"policy {version} was trained for {meta.controller}, not {controller}")
+    return version, blob
 
 
 def eval_command(
@@ -89,7 +91,7 @@ def eval_command(
     blobs: dict[int, bytes] = {}
     version = None
     if cbf is CbfMode.sac:
-        version, blob = resolve_policy(engine, policy)
+        version, blob = resolve_policy(engine, policy, controller.value)
         blobs[version] = blob
     from cbfsac_cli.runtime import evaluate
 

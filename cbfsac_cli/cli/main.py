@@ -9,7 +9,7 @@ import typer
 from typer.core import TyperGroup
 
 from cbfsac_cli import __version__
-from cbfsac_cli.cli import config_cmd, eval_cmd
+from cbfsac_cli.cli import config_cmd, eval_cmd, learn
 from cbfsac_cli.cli.state import AppState
 from cbfsac_cli.errors import CbfsacError
 
@@ -46,7 +46,10 @@ class _Group(TyperGroup):
 app = typer.Typer(cls=_Group, help=HELP, no_args_is_help=True, rich_markup_mode=None, add_completion=False,
                   pretty_exceptions_enable=False)
 app.add_typer(config_cmd.app, name="config")
+app.command("collect")(learn.collect_command)
+app.command("train")(learn.train_command)
 app.command("eval")(eval_cmd.eval_command)
+app.add_typer(learn.policy_app, name="policy")
 
 
 def _register_optional_groups() -> None:
@@ -94,3 +97,7 @@ def main() -> None:
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

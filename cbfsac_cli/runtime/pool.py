@@ -10,7 +10,7 @@ import multiprocessing as mp
 import zlib
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,8 @@ class Job:
     alpha: float | None = None
     policy_version: int | None = None
     explore: bool = False
+    # Weights of policy_version when the workers were not given them at start (collection publishes new ones).
+    policy_blob: bytes | None = field(default=None, compare=False, repr=False)
 
     @property
     def key(self) -> tuple[str, int, str, str, str, int]:
@@ -74,11 +76,13 @@ class EpisodeWorker:
                                                robot=robot)
         return self._configs[robot]
 
-    def _agent(self, version: int):  # noqa: ANN202 - SACAgent, imported lazily (torch)
+    def _agent(self, version: int, blob: bytes | None):  # noqa: ANN202 - SACAgent, imported lazily (torch)
         if version not in self._agents:
             from cbfsac_cli.rl.sac import SACAgent
 
-            self._agents[version] = SACAgent.from_bytes(self.setup.policies[version])
+            if len(self._agents) >= 4:  # collection moves on to newer versions: keep the few in use
+                self._agents.pop(next(iter(self._agents)))
+            self._agents[version] = SACAgent.from_bytes(blob if blob is not None else self.setup.policies[version])
         return self._agents[version]
 
     def alpha_schedule(self, job: Job, cfg: Config) -> AlphaSchedule:
@@ -87,7 +91,7 @@ class EpisodeWorker:
         if job.cbf == "const":
             value = job.alpha if job.alpha is not None else cfg.alpha_bounds(job.controller).alpha_const
             return FixedAlpha(value)
-        agent = self._agent(job.policy_version) if job.policy_version is not None else None
+        agent = self._agent(job.policy_version, job.policy_blob) if job.policy_version is not None else None
         rng = np.random.default_rng(job.seed)
         return SacAlpha(agent, params.alpha_bounds(cfg, job.controller), job.explore, rng)  # type: ignore[arg-type]
 

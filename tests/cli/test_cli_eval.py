@@ -51,7 +51,7 @@ def test_eval_writes_trials_x_worlds_and_resume_adds_none(tmp_path: Path) -> Non
         (["--controller", "lqr"], "lqr"),
         (["--cbf", "maybe"], "maybe"),
         (["--cbf", "none", "--alpha", "2"], "--alpha goes with --cbf const"),
-        (["--cbf", "sac"], "holds no policy yet"),
+        (["--cbf", "sac"], "holds no mpc policy yet"),
     ],
 )
 def test_eval_bad_input_exit_2(tmp_path: Path, extra: list[str], message: str) -> None:

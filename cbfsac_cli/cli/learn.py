@@ -1,0 +1,204 @@
+"""`cbfsac collect`, `cbfsac train` and `cbfsac policy`: experience in, SAC policy versions out."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from cbfsac_cli import __version__
+from cbfsac_cli.cli.eval_cmd import ControllerName
+from cbfsac_cli.cli.progress import EpisodeProgress
+from cbfsac_cli.cli.state import AppState, command_line
+from cbfsac_cli.config import available_robots
+from cbfsac_cli.errors import UsageError
+from cbfsac_cli.runtime import worlds as world_runtime
+from cbfsac_cli.store import policies, runs, schema
+from cbfsac_cli.store.engine import display_url
+
+policy_app = typer.Typer(help="Inspect and export SAC policy versions.", no_args_is_help=True)
+
+
+def _controller(controller: ControllerName) -> str:
+    if controller is ControllerName.dwa:
+        raise UsageError("--controller dwa has no ZCBF, so no alpha to learn: use mpc or pd")
+    return controller.value
+
+
+def _policy_option(policy: str) -> str:
+    if policy in ("latest", "random"):
+        return policy
+    try:
+        return str(int(policy))
+    except ValueError:
+        raise UsageError(f"--policy must be latest, random or a version number, not {policy!r}") from None
+
+
+def collect_command(
+    ctx: typer.Context,
+    controller: ControllerName = typer.Option(ControllerName.mpc, "--controller", help="mpc or pd."),
+    worlds: str = typer.Option("train", "--worlds", metavar="SPEC", help="World spec (default: the 40 train worlds)."),
+    episodes_per_world: int | None = typer.Option(None, "--episodes-per-world", min=1,
+                                                  help="Episodes per world (default train.episodes_per_world, 5)."),
+    policy: str = typer.Option("latest", "--policy", metavar="latest|VERSION|random",
+                               help="Policy to act with (stochastic); random acts uniformly until the first update."),
+    updates: int | None = typer.Option(None, "--updates-per-episode", min=0,
+                                       help="SAC updates after each terminal state (default sac.updates_per_episode, "
+                                       "500); 0 only collects."),
+    workers: int = typer.Option(1, "--workers", help="Episodes run in parallel per wave."),
+    seed: int = typer.Option(0, "--seed", help="Base seed of episodes and training."),
+    robot: str = typer.Option("jackal", "--robot", help=f"Robot profile: {', '.join(available_robots())}."),
+    gui: bool = typer.Option(False, "--gui", help="Open the PyBullet window (needs --workers 1)."),
+) -> None:
+    """Run SAC episodes, log every transition to the replay buffer and (by default) train after each one.
+
+    The paper's loop: 40 train worlds x 5 episodes, 500 SAC updates after each terminal state, a new policy
+    version each time. Ctrl-C keeps every finished episode and every published version.
+    """
+    from cbfsac_cli.runtime.collect import CollectPlan, collect
+    from cbfsac_cli.runtime.pool import WorkerSetup
+
+    state: AppState = ctx.obj
+    if workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
+    if gui and workers != 1:
+        raise UsageError("--gui needs --workers 1")
+    name = _controller(controller)
+    cfg = state.with_robot(robot)
+    engine = schema.open_store(state.db_url, create=True)
+    world_list = world_runtime.resolve(worlds, lambda: engine)
+    plan = CollectPlan(controller=name, worlds=world_list,
+                       episodes_per_world=episodes_per_world or cfg.train.episodes_per_world,
+                       policy=_policy_option(policy),
+                       updates=cfg.sac.updates_per_episode if updates is None else updates, workers=workers,
+                       seed=seed, robot=robot)
+    setup = WorkerSetup(config_files=tuple(state.config_files), overrides=tuple(state.overrides), policies={},
+                        gui=gui)
+    run_id = runs.start_run(engine, "collect", command_line(), cfg.to_json(), __version__)
+    console = Console()
+    label = f"collect {name.upper()} SAC"
+    total = len(world_list) * plan.episodes_per_world
+    status = "interrupted"
+    with EpisodeProgress(console, {label: total}) as progress:
+        try:
+            final = collect(engine, cfg, setup, plan, run_id,
+                            on_episode=lambda job, meta: progress.advance(label, meta["outcome"] == "success"),
+                            on_round=lambda version, result: progress.progress.console.print(
+                                f"policy v{version}: {result.updates} updates on {result.window} tuples, "
+                                f"critic loss {result.metrics.get('qf1_loss', float('nan')):.3g}"))
+            status = "done"
+        except KeyboardInterrupt:
+            progress.progress.stop()
+            console.print(f"interrupted: finished episodes and published policies are kept (run {run_id})")
+            raise typer.Exit(130) from None
+        finally:
+            runs.end_run(engine, run_id, status)
+    console.print(f"collected {final.episodes} episodes, {final.transitions} transitions "
+                  f"({', '.join(f'{k} {v}' for k, v in sorted(final.outcomes.items()))}); "
+                  f"newest policy: {final.version if final.version is not None else 'none (random actions)'}")
+
+
+def train_command(
+    ctx: typer.Context,
+    controller: ControllerName = typer.Option(ControllerName.mpc, "--controller",
+                                              help="Whose transitions to learn from."),
+    updates: int | None = typer.Option(None, "--updates", min=1,
+                                       help="SAC updates per round (default sac.updates_per_episode)."),
+    policy: str = typer.Option("latest", "--policy", metavar="latest|VERSION|new",
+                               help="Continue this version (latest for the controller), or start a new agent."),
+    watch: bool = typer.Option(False, "--watch", help="Keep polling the store: a round each --every new tuples."),
+    every: int | None = typer.Option(None, "--every", min=1, metavar="N_r",
+                                     help="New transitions per asynchronous round (default train.retrain_every)."),
+    poll: float = typer.Option(2.0, "--poll", min=0.05, help="Seconds between polls in --watch."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of the mini-batch draws (and of a new agent)."),
+) -> None:
+    """Train the SAC alpha policy from the replay buffer and publish a new policy version.
+
+    Without --watch: one round now. With --watch (the asynchronous mode): a round each time N_r new
+    transitions have landed, until Ctrl-C; collectors with --policy latest pick up each new version.
+    """
+    from cbfsac_cli.runtime.train import train_once
+    from cbfsac_cli.runtime.train import watch as watch_loop
+
+    state: AppState = ctx.obj
+    name = _controller(controller)
+    engine = schema.open_store(state.db_url)
+    if policy == "latest" and not any(m.controller == name for m in policies.list_policies(engine)):
+        policy = "new"  # the first round for this controller starts a fresh agent
+    if policy not in ("latest", "new"):
+        policy = _policy_option(policy)
+    cfg = state.config
+    rounds_updates = updates or cfg.sac.updates_per_episode
+    run_id = runs.start_run(engine, "train", command_line(), cfg.to_json(), __version__)
+    console = Console()
+    status = "interrupted"
+    try:
+        if not watch:
+            with Progress(TextColumn("SAC updates"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                          console=console) as bar:
+                task = bar.add_task("train", total=rounds_updates)
+                published = train_once(engine, cfg, name, rounds_updates, policy, seed, run_id,
+                                       on_update=lambda k: bar.update(task, completed=k))
+            _print_round(console, published)
+        else:
+            n_r = every or cfg.train.retrain_every
+            console.print(f"watching {display_url(engine)}: a round of {rounds_updates} updates every "
+                          f"{n_r} new transitions (Ctrl-C stops)")
+            watch_loop(engine, cfg, name, n_r, rounds_updates, policy, seed, run_id, poll,
+                       on_round=lambda p: _print_round(console, p))
+        status = "done"
+    except KeyboardInterrupt:
+        status = "done"
+        console.print("stopped: every published version is in the store")
+    finally:
+        runs.end_run(engine, run_id, status)
+
+
+def _print_round(console: Console, published) -> None:  # noqa: ANN001 - runtime.train.Published
+    m = published.result.metrics
+    console.print(f"policy v{published.version} (parent {published.parent}): {published.result.updates} updates on "
+                  f"{published.result.window} tuples; critic loss {m.get('qf1_loss', float('nan')):.4g}, "
+                  f"actor loss {m.get('actor_loss', float('nan')):.4g}, beta {m.get('beta', float('nan')):.3g}")
+
+
+@policy_app.command("list")
+def policy_list(ctx: typer.Context,
+                as_json: bool = typer.Option(False, "--json", help="One JSON object per version.")) -> None:
+    """Every stored policy version with its lineage and training metrics."""
+    engine = schema.open_store(ctx.obj.db_url)
+    metas = policies.list_policies(engine)
+    if as_json:
+        typer.echo(json.dumps([{"version": m.version, "parent": m.parent_version, "controller": m.controller,
+                                "transitions_seen": m.transitions_seen, "created_at": m.created_at.isoformat(),
+                                "metrics": m.metrics} for m in metas]))
+        return
+    table = Table(title=f"{len(metas)} policy versions")
+    for col in ("version", "parent", "controller", "transitions seen", "created", "critic loss"):
+        table.add_column(col, justify="right")
+    for m in metas:
+        loss = (m.metrics or {}).get("qf1_loss")
+        table.add_row(str(m.version), str(m.parent_version or "-"), m.controller or "-", str(m.transitions_seen),
+                      m.created_at.strftime("%Y-%m-%d %H:%M:%S"), "-" if loss is None else f"{loss:.4g}")
+    Console().print(table)
+
+
+@policy_app.command("export")
+def policy_export(
+    ctx: typer.Context,
+    version: str = typer.Argument(..., metavar="VERSION|latest", help="The policy version to export."),
+    out: Path = typer.Option(..., "--out", metavar="FILE", help="Where to write the TorchScript actor (.pt)."),
+) -> None:
+    """Write a TorchScript actor that maps the raw 9-dim state s_t to alpha_dot (torch.jit.load, no cbfsac)."""
+    from cbfsac_cli.rl.serialize import export_actor_torchscript
+    from cbfsac_cli.runtime.learner import load_agent
+
+    engine = schema.open_store(ctx.obj.db_url)
+    number, agent, meta = load_agent(engine, version)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_bytes(export_actor_torchscript(agent))
+    Console().print(f"wrote policy v{number} ({meta.controller}) to {out}: input s = [theta, v, a, omega, d_o, "
+                    "gamma_d, rho, alpha, h] (raw units), output alpha_dot (deterministic)")

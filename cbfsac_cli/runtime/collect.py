@@ -1,0 +1,122 @@
+"""`cbfsac collect`: SAC episodes into the replay buffer, with the paper's synchronous training loop.
+
+Synchronous mode (updates_per_episode K > 0, paper V-C): after each terminal state, K SAC updates on
+mini-batches from the newest N_d tuples, then a new policy version. With several workers the episodes of one
+wave run in parallel with the same policy; the K updates per finished episode follow the wave. K = 0 only
+collects (for `cbfsac train --watch`, the asynchronous mode).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from sqlalchemy.engine import Engine
+
+from cbfsac_cli.config import Config
+from cbfsac_cli.errors import UsageError
+from cbfsac_cli.geometry.world import World
+from cbfsac_cli.rl.sac import SACAgent
+from cbfsac_cli.runtime import learner
+from cbfsac_cli.runtime.pool import Job, WorkerSetup, episode_seed, run_jobs
+from cbfsac_cli.store import episodes as episode_store
+from cbfsac_cli.store import policies
+from cbfsac_cli.store.replay import count_transitions
+
+
+@dataclass(frozen=True)
+class CollectPlan:
+    """controller: mpc | pd; policy: "latest", "random" or a version number; updates: K per episode."""
+
+    controller: str
+    worlds: Sequence[World]
+    episodes_per_world: int
+    policy: str
+    updates: int
+    workers: int
+    seed: int
+    robot: str = "jackal"
+
+
+@dataclass
+class CollectState:
+    """What the loop holds between episodes: the agent being trained and its newest version."""
+
+    agent: SACAgent | None
+    version: int | None
+    blob: bytes | None = None
+    episodes: int = 0
+    transitions: int = 0
+    outcomes: dict[str, int] = field(default_factory=dict)
+
+
+def _start(engine: Engine, cfg: Config, plan: CollectPlan, run_id: int) -> CollectState:
+    """The agent to collect with: the named/latest stored policy, a fresh one, or none (random actions)."""
+    if plan.policy == "random":
+        agent = learner.new_agent(cfg, plan.controller, plan.seed) if plan.updates > 0 else None
+        return CollectState(agent=agent, version=None)
+    if plan.policy == "latest" and policies.latest_policy(engine) is None:
+        if plan.updates == 0:
+            return CollectState(agent=None, version=None)  # nothing to act with yet: random actions
+        agent = learner.new_agent(cfg, plan.controller, plan.seed)
+        version = learner.save_agent(engine, agent, None, 0, plan.controller, {"note": "initial weights"}, run_id)
+        return CollectState(agent=agent, version=version, blob=agent.state_dict_bytes())
+    wanted = None if plan.policy == "latest" else plan.policy
+    try:
+        version, agent, meta = learner.load_agent(engine, wanted or "latest",
+                                                  controller=plan.controller if wanted is None else None)
+    except UsageError:
+        if wanted is not None:
+            raise
+        raise UsageError(f"the store has policies but none for controller {plan.controller!r}: "
+                         "use --policy random to start one") from None
+    if learner.policy_controller(meta) != plan.controller:
+        raise UsageError(f"policy {version} was trained for {meta.controller}, not {plan.controller}")
+    return CollectState(agent=agent, version=version, blob=agent.state_dict_bytes())
+
+
+def _jobs(plan: CollectPlan, state: CollectState, wave: Sequence[tuple[World, int]]) -> list[Job]:
+    return [Job(world=w, controller=plan.controller, cbf="sac", trial=e, seed=episode_seed(plan.seed, w, e),
+                robot=plan.robot, policy_version=state.version, explore=True,
+                policy_blob=state.blob if state.version is not None else None) for w, e in wave]
+
+
+def collect(engine: Engine, cfg: Config, setup: WorkerSetup, plan: CollectPlan, run_id: int,
+            on_episode: Callable[[Job, dict[str, object]], None] | None = None,
+            on_round: Callable[[int, learner.RoundResult], None] | None = None) -> CollectState:
+    """Run the plan's episodes (world order, episodes_per_world each), training after each as configured."""
+    state = _start(engine, cfg, plan, run_id)
+    rng = np.random.default_rng(plan.seed)
+    order = [(w, e) for w in plan.worlds for e in range(plan.episodes_per_world)]  # the paper: 5 per world
+    wave_size = max(1, plan.workers)
+    for start in range(0, len(order), wave_size):
+        finished = 0
+        for job, result in run_jobs(_jobs(plan, state, order[start:start + wave_size]), setup, plan.workers):
+            meta = dict(result.meta)
+            episode_store.record_episode(engine, run_id, meta, result.transitions, result.trace)
+            state.episodes += 1
+            state.transitions += 0 if result.transitions is None else len(result.transitions["r"])
+            state.outcomes[str(meta["outcome"])] = state.outcomes.get(str(meta["outcome"]), 0) + 1
+            finished += 1
+            if on_episode is not None:
+                on_episode(job, meta)
+        if plan.updates > 0 and state.agent is not None:
+            _train_after_wave(engine, cfg, plan, state, rng, finished, run_id, on_round)
+    return state
+
+
+def _train_after_wave(engine: Engine, cfg: Config, plan: CollectPlan, state: CollectState,
+                      rng: np.random.Generator, finished: int, run_id: int,
+                      on_round: Callable[[int, learner.RoundResult], None] | None) -> None:
+    assert state.agent is not None
+    result = learner.train_round(engine, state.agent, cfg, plan.controller, plan.updates * finished, rng)
+    if result.updates == 0:
+        return  # fewer tuples than one batch so far: keep collecting
+    seen = count_transitions(engine)
+    state.version = learner.save_agent(engine, state.agent, state.version, seen, plan.controller,
+                                       {**result.metrics, "updates": result.updates, "window": result.window},
+                                       run_id)
+    state.blob = state.agent.state_dict_bytes()
+    if on_round is not None:
+        on_round(state.version, result)

@@ -1,0 +1,101 @@
+"""collect -> train -> eval through the CLI, policy export, and a collector beside an asynchronous watcher."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from sqlalchemy import func, select
+from typer.testing import CliRunner
+
+from cbfsac_cli.cli.main import app
+from cbfsac_cli.store import make_engine
+from cbfsac_cli.store.models import Episode, Policy, Transition
+
+runner = CliRunner()
+FAST = ["--set", "sac.batch_size=32", "--set", "episode.timeout_s=15.0", "--set", "sac.hidden=[32, 32]"]
+
+
+def _url(tmp_path: Path) -> str:
+    return f"sqlite:///{tmp_path / 'learn.db'}"
+
+
+def test_collect_train_eval_export_on_two_worlds(tmp_path: Path) -> None:
+    base = ["--db", _url(tmp_path), *FAST]
+    collected = runner.invoke(app, [*base, "collect", "--controller", "pd", "--worlds", "7,21",
+                                    "--episodes-per-world", "1", "--updates-per-episode", "5", "--policy", "random"])
+    assert collected.exit_code == 0, collected.output
+    assert "collected 2 episodes" in collected.output
+    trained = runner.invoke(app, [*base, "train", "--controller", "pd", "--updates", "10", "--seed", "1"])
+    assert trained.exit_code == 0, trained.output
+    listed = json.loads(runner.invoke(app, [*base, "policy", "list", "--json"]).output)
+    newest = listed[-1]
+    assert newest["controller"] == "pd" and newest["parent"] == listed[-2]["version"]
+    evaluated = runner.invoke(app, [*base, "eval", "--controller", "pd", "--cbf", "sac", "--worlds", "7,21", "--json"])
+    assert evaluated.exit_code == 0, evaluated.output
+    summary = json.loads(evaluated.stdout.strip().splitlines()[-1])
+    assert summary["episodes"] == 2
+    engine = make_engine(_url(tmp_path))
+    with engine.connect() as conn:
+        versions = conn.execute(select(Episode.policy_version).where(Episode.cbf_mode == "sac",
+                                                                     Episode.run_id == summary["eval_run_id"]))
+        assert {v for (v,) in versions} == {newest["version"]}
+    out = tmp_path / "actor.pt"
+    exported = runner.invoke(app, [*base, "policy", "export", "latest", "--out", str(out)])
+    assert exported.exit_code == 0, exported.output
+    actor = torch.jit.load(str(out))
+    alpha_dot = actor(torch.zeros(1, 9)).item()
+    assert -4.0 <= alpha_dot <= 4.0  # PD alpha_dot bounds
+
+
+def test_train_without_enough_data_says_what_to_do(tmp_path: Path) -> None:
+    base = ["--db", _url(tmp_path), *FAST]
+    assert runner.invoke(app, [*base, "db", "upgrade"]).exit_code == 0
+    result = runner.invoke(app, [*base, "train", "--controller", "mpc", "--updates", "3"])
+    assert result.exit_code == 2 and "collect more first" in result.stderr
+
+
+def _cli(tmp_path: Path, *args: str) -> subprocess.Popen[str]:
+    cmd = [sys.executable, "-m", "cbfsac_cli.cli.main", "--db", _url(tmp_path), *FAST, *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+@pytest.mark.timeout(240)
+def test_collector_and_watcher_share_one_sqlite_file(tmp_path: Path) -> None:
+    assert runner.invoke(app, ["--db", _url(tmp_path), "db", "upgrade"]).exit_code == 0
+    watcher = _cli(tmp_path, "train", "--controller", "pd", "--watch", "--every", "40", "--updates", "5",
+                   "--poll", "0.2", "--seed", "0")
+    time.sleep(3.0)  # let the watcher start polling first
+    collector = _cli(tmp_path, "collect", "--controller", "pd", "--worlds", "7,14,21", "--episodes-per-world", "1",
+                     "--updates-per-episode", "0", "--policy", "latest")
+    c_out, c_err = collector.communicate(timeout=200)
+    assert collector.returncode == 0, c_err
+    deadline = time.time() + 30
+    engine = make_engine(_url(tmp_path))
+    while time.time() < deadline:  # give the watcher time to see the last tuples
+        with engine.connect() as conn:
+            if conn.execute(select(func.count()).select_from(Policy)).scalar_one() >= 1:
+                break
+        time.sleep(0.5)
+    watcher.send_signal(signal.SIGINT)
+    w_out, w_err = watcher.communicate(timeout=60)
+    assert watcher.returncode == 0, w_err
+    for text in (c_err, w_err):
+        assert "database is locked" not in text and "Traceback" not in text
+    assert "policy v1" in w_out
+    with engine.connect() as conn:
+        n_episodes = conn.execute(select(func.count()).select_from(Episode)).scalar_one()
+        claimed = conn.execute(select(func.sum(Episode.n_transitions))).scalar_one()
+        rows = conn.execute(select(func.count()).select_from(Transition)).scalar_one()
+        distinct = conn.execute(select(func.count(func.distinct(
+            Transition.episode_id * 100000 + Transition.step)))).scalar_one()
+    assert n_episodes == 3
+    assert rows == claimed == distinct  # no transition lost, none duplicated

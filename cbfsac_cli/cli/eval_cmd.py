@@ -52,9 +52,12 @@ def resolve_policy(engine, spec: str | None, controller: str) -> tuple[int, byte
 
 def eval_command(
     ctx: typer.Context,
-    controller: ControllerName = typer.Option(ControllerName.mpc, "--controller", help="Low-level controller."),
-    cbf: CbfMode = typer.Option(CbfMode.const, "--cbf",
-                                help="ZCBF mode: none, const (alpha from config or --alpha) or sac (a policy)."),
+    controller: ControllerName | None = typer.Option(None, "--controller", help="Low-level controller [default: mpc]."),
+    cbf: CbfMode | None = typer.Option(None, "--cbf", help="ZCBF mode: none, const (alpha from config or --alpha) "
+                                       "or sac (a policy) [default: const; none for dwa]."),
+    matrix: bool = typer.Option(False, "--matrix", help="Every row of the paper's Table I on the same worlds and "
+                                "seeds: MPC and PD with no ZCBF, constant alpha and SAC, DWA, and MPC SAC on "
+                                "--robot spot (the Jackal-trained policy)."),
     alpha: float | None = typer.Option(None, "--alpha", help="The constant alpha (overrides zcbf.<ctrl>.alpha_const)."),
     policy: str | None = typer.Option(None, "--policy", metavar="latest|VERSION",
                                       help="Policy for --cbf sac (default latest)."),
@@ -68,7 +71,8 @@ def eval_command(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables."),
     gui: bool = typer.Option(False, "--gui", help="Open the PyBullet window (needs --workers 1)."),
 ) -> None:
-    """Evaluate a controller and ZCBF mode: every world x trial, in parallel, recorded as one eval run.
+    """Evaluate a controller and ZCBF mode (or, with --matrix, every row of Table I): every world x trial, in
+    parallel, recorded as one eval run.
 
     Ctrl-C keeps every finished episode; the same command with --resume runs only the missing ones.
     """
@@ -77,6 +81,13 @@ def eval_command(
         raise UsageError(f"--workers must be >= 1, got {workers}")
     if gui and workers != 1:
         raise UsageError("--gui needs --workers 1 (one window, in this process)")
+    if matrix:
+        if controller is not None or cbf is not None or alpha is not None or policy is not None or robot != "jackal":
+            raise UsageError("--matrix runs every row itself: drop --controller, --cbf, --alpha, --policy, --robot")
+        run_matrix(state, worlds, trials, seed, workers, resume, as_json, gui)
+        return
+    controller = controller or ControllerName.mpc
+    cbf = cbf or (CbfMode.none if controller is ControllerName.dwa else CbfMode.const)
     if robot not in available_robots():
         raise UsageError(f"--robot {robot!r}: unknown profile (known: {', '.join(available_robots())})")
     if alpha is not None and cbf is not CbfMode.const:
@@ -84,7 +95,7 @@ def eval_command(
     if policy is not None and cbf is not CbfMode.sac:
         raise UsageError("--policy goes with --cbf sac")
     if controller is ControllerName.dwa and cbf is not CbfMode.none:
-        cbf = CbfMode.none  # DWA has no ZCBF: it is the baseline row
+        raise UsageError("--controller dwa has no ZCBF: use --cbf none (or leave --cbf out)")
     cfg = state.with_robot(robot)
     engine = schema.open_store(state.db_url, create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
@@ -98,6 +109,32 @@ def eval_command(
     row = evaluate.EvalRow(controller=controller.value, cbf=cbf.value, robot=robot, alpha=alpha,
                            policy_version=version)
     run_rows(state, engine, [row], world_list, trials, seed, workers, resume, as_json, gui, blobs, cfg.to_json())
+
+
+def run_matrix(state: AppState, worlds: str, trials: int, seed: int, workers: int, resume: bool, as_json: bool,
+               gui: bool) -> None:
+    """Table I: all rows on the same worlds and seeds, one eval run, one progress display."""
+    from cbfsac_cli.runtime import evaluate
+
+    engine = schema.open_store(state.db_url, create=True)
+    world_list = world_runtime.resolve(worlds, lambda: engine)
+    console = Console(stderr=as_json)
+    rows: list = []
+    blobs: dict[int, bytes] = {}
+    for ctrl in ("mpc", "pd"):
+        rows += [evaluate.EvalRow(ctrl, "none"), evaluate.EvalRow(ctrl, "const")]
+        try:
+            version, blob = resolve_policy(engine, None, ctrl)
+        except UsageError as exc:
+            console.print(f"[yellow]skipping {ctrl.upper()} SAC rows: {exc}[/yellow]")
+            continue
+        blobs[version] = blob
+        rows.append(evaluate.EvalRow(ctrl, "sac", policy_version=version))
+        if ctrl == "mpc":
+            rows.append(evaluate.EvalRow("mpc", "sac", robot="spot", policy_version=version))
+    rows.append(evaluate.EvalRow("dwa", "none"))
+    run_rows(state, engine, rows, world_list, trials, seed, workers, resume, as_json, gui, blobs,
+             state.config.to_json())
 
 
 def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, workers: int,  # noqa: ANN001

@@ -9,7 +9,7 @@ import typer
 from typer.core import TyperGroup
 
 from cbfsac_cli import __version__
-from cbfsac_cli.cli import config_cmd, eval_cmd, learn
+from cbfsac_cli.cli import config_cmd, eval_cmd, learn, report
 from cbfsac_cli.cli.state import AppState
 from cbfsac_cli.errors import CbfsacError
 
@@ -49,6 +49,7 @@ app.add_typer(config_cmd.app, name="config")
 app.command("collect")(learn.collect_command)
 app.command("train")(learn.train_command)
 app.command("eval")(eval_cmd.eval_command)
+app.command("report")(report.report_command)
 app.add_typer(learn.policy_app, name="policy")
 
 

@@ -1,0 +1,54 @@
+"""`cbfsac report`: the paper's Table I, figures and CSVs from the eval runs in the store."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich import box
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
+
+from cbfsac_cli.cli.state import AppState
+from cbfsac_cli.report import build
+from cbfsac_cli.report.render import format_cell
+from cbfsac_cli.store import schema
+
+
+def report_command(
+    ctx: typer.Context,
+    eval_run: list[int] = typer.Option([], "--eval-run", metavar="ID",
+                                       help="Eval run to include; repeatable (default: every eval run)."),
+    out: Path = typer.Option(Path("report"), "--out", metavar="DIR", help="Directory for the report files."),
+    fmt: str = typer.Option("all", "--format", metavar="html|md|all",
+                            help="report.html (self-contained), report.md (+ figures/), or both."),
+) -> None:
+    """Build Table I (success rates with 95% Wilson intervals beside the paper's), Fig. 4(e), alpha(t)/h(t),
+    trajectory and timing figures, as HTML and/or markdown plus CSV files of every table."""
+    state: AppState = ctx.obj
+    build.check_format(fmt)  # before opening the store: a typo should not wait for it
+    engine = schema.open_store(state.db_url)
+    result = build.build_report(engine, eval_run or None, out, fmt)
+    console = Console()
+    console.print(table_one_rich(result))
+    for note in result.notes:
+        # Text, not markup: a note may quote brackets (e.g. a list of world sets) that rich would swallow.
+        console.print(Text.assemble(("note: ", "yellow"), note))
+    written = [p for p in (result.html, result.markdown) if p is not None] + list(result.csvs.values())
+    console.print("wrote " + ", ".join(str(p) for p in written), highlight=False)
+
+
+def table_one_rich(result: build.ReportResult) -> Table:
+    """Table I as a rich table, the paper's figure in the last column."""
+    # Light borders and short headers: the table should fit an 80-column terminal without wrapping a row.
+    # Two decimals (as the paper prints them; the files keep full precision) and short headers.
+    title = f"Table I (eval runs {', '.join(map(str, result.run_ids))})"
+    table = Table(title=title, box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False)
+    for name in ("Row", "N", "Success", "95% CI", "Coll", "Tout", "BARN", "Paper", "Runs"):
+        table.add_column(name, justify="left" if name in ("Row", "Runs") else "right", no_wrap=name != "Runs")
+    for row in result.table1.itertuples(index=False):
+        cells = [format_cell(v, 2) for v in (row.success_rate, row.ci_low, row.ci_high, row.collision_rate,
+                                             row.timeout_rate, row.mean_barn_score, row.paper_success_rate)]
+        table.add_row(row.label, str(row.episodes), cells[0], f"[{cells[1]}, {cells[2]}]", *cells[3:], row.runs)
+    return table

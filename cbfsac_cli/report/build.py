@@ -1,0 +1,362 @@
+"""`cbfsac report` without the CLI: store -> tables -> figures -> report.html / report.md / CSV files.
+
+Reads eval runs only (never writes to the store). Works on a store holding any subset of the Table I rows and
+says in the report what is missing and which command would fill it.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from sqlalchemy import Engine
+
+from cbfsac_cli import __version__
+from cbfsac_cli.errors import CbfsacError, UsageError
+from cbfsac_cli.geometry import barn
+from cbfsac_cli.geometry.world import World, WorldGeometry
+from cbfsac_cli.report import figures, render, tables
+from cbfsac_cli.report.render import Document, FigureBlock, Section, TableBlock
+from cbfsac_cli.store import RunInfo, episodes_frame, list_runs, load_trace
+
+#: Values of --format.
+FORMATS: tuple[str, ...] = ("html", "md", "all")
+#: Most traces read for the solve-time figure: enough for stable quantiles, fast on a 2-core machine.
+TRACE_SAMPLE: int = 200
+#: r_v [m] when a run's config does not carry robot.r_v (the Jackal's circumscribing radius).
+DEFAULT_R_V: float = 0.333
+#: Most candidate episodes tried when looking for one with a stored trace.
+_TRACE_TRIES: int = 50
+
+#: What the per-cycle solve_ms of each controller times (its tick label in the timing figure).
+_SOLVERS: dict[str, str] = {"pd": "ZCBF-QP filter", "mpc": "MPC", "dwa": "DWA search"}
+
+WorldLoader = Callable[[str], Sequence[World]]
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """What `build_report` wrote: the files (None when not asked for), Table I, the runs used, the notes.
+
+    figures: the PNGs under out/figures by key (success_diff, alpha_h, trajectory, trajectory_const, timings);
+    empty for --format html, whose figures live only inside report.html.
+    """
+
+    out_dir: Path
+    html: Path | None
+    markdown: Path | None
+    csvs: dict[str, Path]
+    figures: dict[str, Path]
+    table1: pd.DataFrame
+    run_ids: list[int]
+    notes: list[str] = field(default_factory=list)
+
+
+def resolve_runs(engine: Engine, run_ids: Sequence[int] | None) -> list[RunInfo]:
+    """The eval runs to report on: `run_ids` (each must be an eval run), else every eval run in the store."""
+    runs = list_runs(engine, kind="eval")
+    if not runs:
+        raise UsageError("the store holds no eval runs: run `cbfsac eval --controller mpc --cbf sac --worlds test`")
+    if not run_ids:
+        return runs
+    by_id = {run.id: run for run in runs}
+    unknown = sorted(set(run_ids) - set(by_id))
+    if unknown:
+        raise UsageError(f"--eval-run {', '.join(map(str, unknown))}: no such eval run "
+                         f"(eval runs: {', '.join(str(r.id) for r in runs)})")
+    return [by_id[i] for i in sorted(set(run_ids))]
+
+
+def run_r_v(run: RunInfo) -> float:
+    """r_v [m] from a run's resolved config (robot.r_v), DEFAULT_R_V when absent or unreadable."""
+    robot = run.config.get("robot") if isinstance(run.config, dict) else None
+    value = robot.get("r_v") if isinstance(robot, dict) else None
+    try:
+        return DEFAULT_R_V if value is None else float(value)
+    except (TypeError, ValueError):
+        return DEFAULT_R_V
+
+
+def _default_world_loader(engine: Engine) -> WorldLoader:
+    """World sets the way every command loads them (own set from package data, others from the store)."""
+    # Imported here: runtime sits above report in the layering; only this default reaches up to it.
+    from cbfsac_cli.runtime.worlds import load_set
+
+    return lambda set_name: load_set(set_name, engine)
+
+
+class _Geometries:
+    """World geometry by (set, id), loading each set once; None (and a note) when a set cannot be loaded."""
+
+    def __init__(self, loader: WorldLoader, notes: list[str]) -> None:
+        self._loader, self._notes = loader, notes
+        self._sets: dict[str, dict[int, World] | None] = {}
+
+    def get(self, world_set: str, world_id: int) -> WorldGeometry | None:
+        if world_set not in self._sets:
+            try:
+                self._sets[world_set] = {w.world_id: w for w in self._loader(world_set)}
+            except (CbfsacError, OSError, KeyError, ValueError) as exc:
+                self._notes.append(f"world set {world_set!r} could not be loaded ({exc}): true obstacles not drawn")
+                self._sets[world_set] = None
+        worlds = self._sets[world_set]
+        world = None if worlds is None else worlds.get(int(world_id))
+        return None if world is None else barn.world_geometry(world.grid)
+
+
+def _first_trace(engine: Engine, candidates: Sequence[int]) -> tuple[int, dict[str, np.ndarray]] | None:
+    """The first candidate episode that has a stored trace, with it."""
+    for episode_id in candidates[:_TRACE_TRIES]:
+        try:
+            return episode_id, load_trace(engine, episode_id)
+        except UsageError:
+            continue
+    return None
+
+
+def sample_traces(engine: Engine, episodes: pd.DataFrame, limit: int,
+                  rng: np.random.Generator) -> tuple[dict[str, np.ndarray], int]:
+    """Per-cycle solve_ms [ms] per row label from at most `limit` traces, spread evenly over the rows;
+    also how many traces were read."""
+    frame = tables.normalise(episodes)
+    labels = list(dict.fromkeys(tables.table_one(episodes)["label"]))
+    per_row = max(1, limit // max(1, len(labels)))
+    samples: dict[str, np.ndarray] = {}
+    read = 0
+    for label in labels:
+        ids = frame.loc[frame["label"] == label, "id"].to_numpy()
+        chosen = rng.choice(ids, size=min(per_row, ids.size), replace=False) if ids.size else ids
+        values = []
+        for episode_id in sorted(int(i) for i in chosen):
+            try:
+                trace = load_trace(engine, episode_id)
+            except UsageError:
+                continue
+            read += 1
+            if "solve_ms" in trace:
+                values.append(np.asarray(trace["solve_ms"], dtype=float))
+        if values:
+            samples[label] = np.concatenate(values)
+    return samples, read
+
+
+def _table_one_display(table: pd.DataFrame) -> pd.DataFrame:
+    """Table I for people: rates with 3 decimals, the Wilson interval as one cell, the paper's figure beside."""
+    pct = render.format_cell
+    bounds = zip(table["ci_low"], table["ci_high"], strict=True)
+    return pd.DataFrame({
+        "Row": table["label"], "Episodes": table["episodes"], "Worlds": table["worlds"],
+        "Success": [pct(v) for v in table["success_rate"]],
+        "95% CI (Wilson)": [f"[{pct(lo)}, {pct(hi)}]" for lo, hi in bounds],
+        "Collision": [pct(v) for v in table["collision_rate"]], "Timeout": [pct(v) for v in table["timeout_rate"]],
+        "BARN score": [pct(v) for v in table["mean_barn_score"]],
+        "Paper": [pct(v) for v in table["paper_success_rate"]], "Runs": table["runs"],
+    })
+
+
+def missing_notes(table: pd.DataFrame) -> list[str]:
+    """A sentence per missing Table I row with the command that would fill it; SAC rows are named first."""
+    hints = tables.missing_rows(table)
+    notes = []
+    if not (table["cbf_mode"] == "sac").any():
+        sac = [command for label, command in hints if "SAC" in label and "(" not in label]
+        notes.append(f"no SAC rows: run {sac[0]}" if sac else "no SAC rows")
+    notes += [f"missing row {label}: run {command}" for label, command in hints]
+    return notes
+
+
+def _episode_title(row: pd.Series, what: str) -> str:
+    """A short figure title naming the episode."""
+    return (f"{what}: {row['label']}, world {row['world_set']}:{row['world_id']}, trial {row['trial']}, "
+            f"{row['outcome']} (episode {row['id']})")
+
+
+@dataclass
+class _Figures:
+    """Figures made so far, and the notes explaining those that could not be made."""
+
+    directory: Path
+    paths: dict[str, Path] = field(default_factory=dict)
+    blocks: dict[str, list[FigureBlock]] = field(default_factory=dict)
+
+    def add(self, section: str, key: str, path: Path, title: str, caption: str) -> None:
+        self.paths[key] = path
+        self.blocks.setdefault(section, []).append(FigureBlock(title, path, caption))
+
+
+def _diff_figure(diffs: pd.DataFrame, common: pd.DataFrame, figs: _Figures, notes: list[str]) -> None:
+    """Fig. 4(e) when SAC and const rows share worlds and differ somewhere."""
+    if common.empty:
+        notes.append("Fig. 4(e) needs a SAC row and a const-alpha row of the same controller on the same worlds")
+        return
+    if diffs.empty:
+        notes.append(f"Fig. 4(e): SAC and const alpha have the same success rate on all {len(common)} common worlds")
+        return
+    path = figures.success_diff_png(diffs, figs.directory / "success_diff.png")
+    caption = (f"{len(diffs)} of {len(common)} (controller, world) pairs differ; positive bars: SAC succeeded "
+               "more often than constant alpha.")
+    figs.add("diff", "success_diff", path, "Fig. 4(e): success rate, SAC minus constant alpha", caption)
+
+
+def _episode_row(frame: pd.DataFrame, episode_id: int) -> pd.Series:
+    """The episodes-frame row of `episode_id`."""
+    return frame.loc[frame["id"] == episode_id].iloc[0]
+
+
+def _alpha_h_figure(row: pd.Series, trace: dict[str, np.ndarray], runs: Sequence[RunInfo], figs: _Figures) -> None:
+    """Fig. 3(e)/4(f) of one episode, with r_v taken from the config of the run that recorded it."""
+    run = next((r for r in runs if r.id == int(row["run_id"])), None)
+    r_v = DEFAULT_R_V if run is None else run_r_v(run)
+    events = tables.trace_events(trace["t"], trace["d_o"], r_v)
+    path = figures.alpha_h_png(trace, events, r_v, _episode_title(row, "alpha and h"), figs.directory / "alpha_h.png")
+    gaps = ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in events.gaps) or "none"
+    caption = (f"Closest approach d_o = {events.closest_d:.3f} m at t = {events.closest_t:.1f} s; narrow gaps "
+               f"(d_o < r_v + 0.1 m, r_v = {r_v:.3f} m): {gaps}.")
+    figs.add("episode", "alpha_h", path, "Fig. 3(e)/4(f): alpha(t) and h(t)", caption)
+
+
+def _trajectory_figures(shown: Sequence[tuple[pd.Series, dict[str, np.ndarray], str]], geometries: _Geometries,
+                        figs: _Figures) -> None:
+    """One trajectory plot per (row, trace, key), all on one alpha colour scale so they compare."""
+    alphas = np.concatenate([np.asarray(trace["alpha"], dtype=float) for _, trace, _ in shown])
+    alphas = alphas[np.isfinite(alphas)]
+    alpha_range = (float(alphas.min()), float(alphas.max())) if alphas.size else None
+    for row, trace, key in shown:
+        geometry = geometries.get(str(row["world_set"]), int(row["world_id"]))
+        path = figures.trajectory_png(trace, geometry, _episode_title(row, "path"), figs.directory / f"{key}.png",
+                                      alpha_range)
+        figs.add("episode", key, path, f"Trajectory: {row['label']}",
+                 "Path coloured by alpha (one colour scale for both plots); light red: cells the LiDAR saw "
+                 "occupied, grey: never seen, dark discs: the true obstacles.")
+
+
+def _episode_figures(engine: Engine, frame: pd.DataFrame, runs: Sequence[RunInfo], geometries: _Geometries,
+                     figs: _Figures, notes: list[str]) -> None:
+    """Fig. 3(e)/4(f) and the trajectory plots of the representative episode (and its const twin)."""
+    found = _first_trace(engine, tables.representative_candidates(frame))
+    if found is None:
+        notes.append("no SAC or const-alpha episode with a stored trace: alpha(t), h(t) and trajectories not drawn")
+        return
+    row = _episode_row(frame, found[0])
+    _alpha_h_figure(row, found[1], runs, figs)
+    shown = [(row, found[1], "trajectory")]
+    if row["cbf_mode"] != "sac":
+        notes.append("no SAC episode with a stored trace: the example episode is a const-alpha one")
+    else:
+        twin = _first_trace(engine, tables.companion_candidates(frame, found[0]))
+        if twin is None:
+            notes.append(f"no const-alpha episode with a trace on world {row['world_set']}:{row['world_id']} "
+                         "to compare with")
+        else:
+            shown.append((_episode_row(frame, twin[0]), twin[1], "trajectory_const"))
+    _trajectory_figures(shown, geometries, figs)
+
+
+def _timing_figure(engine: Engine, frame: pd.DataFrame, limit: int, rng: np.random.Generator,
+                   figs: _Figures) -> pd.DataFrame:
+    """The solve-time / wall-time figure; returns the per-cycle solve-time table."""
+    samples, read = sample_traces(engine, frame, limit, rng)
+    walls = {label: pd.to_numeric(group["wall_time"], errors="coerce").to_numpy(dtype=float)
+             for label, group in tables.normalise(frame).groupby("label", sort=False)}
+    table = tables.table_one(frame)
+    solver = {label: f"{label}\n({_SOLVERS.get(c, c)})" for label, c in zip(table["label"], table["controller"],
+                                                                            strict=True)}
+    path = figures.timings_png({solver[k]: samples[k] for k in table["label"] if k in samples},
+                               {k: walls[k] for k in table["label"]}, figs.directory / "timings.png")
+    figs.add("timing", "timings", path, "Solve time per control cycle and wall time per episode",
+             f"Per-cycle solve_ms from {read} sampled traces: the ZCBF-QP filter for PD rows, the MPC for MPC rows, "
+             "the DWA search for DWA; wall time per episode from every episode.")
+    return tables.solve_times(samples)
+
+
+def _runs_paragraph(runs: Sequence[RunInfo], frame: pd.DataFrame) -> str:
+    """Which eval runs the report used, with their commands and episode counts."""
+    counts = frame.groupby("run_id").size()
+    parts = [f"{r.id} ({r.status}, {int(counts.get(r.id, 0))} episodes, {r.started_at:%Y-%m-%d %H:%M} UTC: "
+             f"{r.command})" for r in runs]
+    return "Eval runs used: " + "; ".join(parts) + "."
+
+
+def check_format(fmt: str) -> None:
+    """UsageError unless `fmt` is one of FORMATS."""
+    if fmt not in FORMATS:
+        raise UsageError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+
+
+def build_report(engine: Engine, run_ids: Sequence[int] | None = None, out: Path = Path("report"),
+                 fmt: str = "all", *, trace_sample: int = TRACE_SAMPLE, seed: int = 0,
+                 world_loader: WorldLoader | None = None) -> ReportResult:
+    """Write the report of `run_ids` (default: every eval run) into `out` as `fmt` (html, md or all) plus
+    CSVs of every table. Raises UsageError when there is no eval run or no episode to report on."""
+    check_format(fmt)
+    runs = resolve_runs(engine, run_ids)
+    frame = episodes_frame(engine, [r.id for r in runs])
+    if frame.empty:
+        raise UsageError(f"eval runs {', '.join(str(r.id) for r in runs)} hold no episodes yet")
+    frame = tables.normalise(frame)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    notes: list[str] = []
+    table1 = tables.table_one(frame)
+    notes += missing_notes(table1)
+    worlds = tables.per_world(frame)
+    common = tables.success_differences(worlds, nonzero_only=False)
+    diffs = tables.success_differences(worlds)
+    walls = tables.wall_times(frame)
+    with ExitStack() as stack:
+        # The markdown links its figures from out/figures; HTML alone embeds them, so they need no home.
+        fig_dir = out / "figures" if fmt in ("md", "all") else Path(stack.enter_context(tempfile.TemporaryDirectory()))
+        figs = _Figures(fig_dir)
+        _diff_figure(diffs, common, figs, notes)
+        geometries = _Geometries(world_loader or _default_world_loader(engine), notes)
+        _episode_figures(engine, frame, runs, geometries, figs, notes)
+        solve = _timing_figure(engine, frame, trace_sample, np.random.default_rng(seed), figs)
+        csv_frames = {"table1": table1, "per_world": worlds, "success_diff": diffs, "wall_times": walls,
+                      "solve_times": solve}
+        csvs = dict(zip(csv_frames, render.write_csvs(csv_frames, out), strict=True))
+        doc = _document(runs, frame, table1, worlds, diffs, walls, solve, figs, notes)
+        html_path = md_path = None
+        if fmt in ("html", "all"):
+            html_path = out / "report.html"
+            html_path.write_text(render.render_html(doc), encoding="utf-8")
+        if fmt in ("md", "all"):
+            md_path = out / "report.md"
+            md_path.write_text(render.render_markdown(doc, out), encoding="utf-8")
+        kept = figs.paths if fmt in ("md", "all") else {}
+    return ReportResult(out_dir=out, html=html_path, markdown=md_path, csvs=csvs, figures=kept, table1=table1,
+                        run_ids=[r.id for r in runs], notes=notes)
+
+
+def _document(runs: Sequence[RunInfo], frame: pd.DataFrame, table1: pd.DataFrame, worlds: pd.DataFrame,
+              diffs: pd.DataFrame, walls: pd.DataFrame, solve: pd.DataFrame, figs: _Figures,
+              notes: list[str]) -> Document:
+    """The report's sections, in the paper's order."""
+    now = datetime.now(UTC)
+    intro = [f"Generated {now:%Y-%m-%d %H:%M} UTC by cbfsac {__version__} from {len(frame)} episodes.",
+             _runs_paragraph(runs, frame)]
+    pooled = table1[table1["runs"].str.contains(",")]
+    if not pooled.empty:
+        rows = zip(pooled["label"], pooled["runs"], strict=True)
+        intro.append("Rows pooling episodes of several runs: " + "; ".join(f"{a} (runs {b})" for a, b in rows) + ".")
+    sections = [
+        Section("Table I: success rate", [
+            "Success, collision and timeout rates per controller and ZCBF mode; 95% Wilson interval on the success "
+            "rate; BARN score averaged per world first, then across worlds; the paper's success rate beside.",
+        ], [TableBlock("Table I", _table_one_display(table1), "Runs: the eval runs whose episodes the row pools.")]),
+    ]
+    if notes:
+        sections.append(Section("Missing or incomplete", notes))
+    sections.append(Section("Fig. 4(e): where SAC and constant alpha differ", [],
+                            [*figs.blocks.get("diff", []), TableBlock("Success difference per world", diffs)]))
+    sections.append(Section("Fig. 3(e)/4(f): one episode", [], figs.blocks.get("episode", [])))
+    sections.append(Section("Computation time", [], [*figs.blocks.get("timing", []),
+                                                     TableBlock("Per-cycle solve time [ms]", solve),
+                                                     TableBlock("Wall time per episode [s]", walls)]))
+    sections.append(Section("Per-world results", [], [TableBlock("Per world", worlds)]))
+    return Document("cbfsac report: adaptive ZCBF with SAC-tuned alpha", intro, sections)

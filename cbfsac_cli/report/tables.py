@@ -1,0 +1,317 @@
+"""The report's tables from an episodes frame: Table I, per-world statistics, SAC - const differences.
+
+Pure: pandas and numpy only; the input is `cbfsac_cli.store.episodes_frame` (one row per episode) and the
+outputs are plain DataFrames, so every number here can be checked against the episodes it came from.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+#: Two-sided 95 % standard-normal quantile.
+Z_95: float = 1.959963984540054
+
+#: Robot of an episode recorded without one (episodes before the robot column was filled).
+DEFAULT_ROBOT: str = "jackal"
+
+#: Table I rows in the paper's order: (controller, cbf_mode, robot) -> (label, paper success rate or None).
+TABLE_ONE_ROWS: dict[tuple[str, str, str], tuple[str, float | None]] = {
+    ("dwa", "none", "jackal"): ("DWA", 0.59),
+    ("mpc", "none", "jackal"): ("MPC no ZCBF", 0.71),
+    ("mpc", "const", "jackal"): ("MPC const alpha", 0.78),
+    ("mpc", "sac", "jackal"): ("MPC SAC", 0.98),
+    ("pd", "none", "jackal"): ("PD no ZCBF", 0.65),
+    ("pd", "const", "jackal"): ("PD const alpha", 0.68),
+    ("pd", "sac", "jackal"): ("PD SAC", 0.72),
+    ("mpc", "sac", "spot"): ("MPC SAC (spot)", None),
+}
+
+#: Columns that identify a Table I row.
+ROW_KEY: list[str] = ["controller", "cbf_mode", "robot"]
+#: Columns that identify a world.
+WORLD_KEY: list[str] = ["world_set", "world_id"]
+
+_MODE_NAMES = {"none": "no ZCBF", "const": "const alpha", "sac": "SAC"}
+
+
+def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
+    """Wilson score interval (lower, upper) of a binomial proportion successes / n; (nan, nan) for n = 0.
+
+    Unlike the normal (Wald) interval it stays inside [0, 1] and does not collapse to zero width at 0 or n
+    successes, which matters here: rows such as the paper's MPC SAC (0.98) sit next to 1.
+    """
+    if n <= 0:
+        return (math.nan, math.nan)
+    if not 0 <= successes <= n:
+        raise ValueError(f"successes must be in [0, n={n}], got {successes}")
+    p = successes / n
+    z2 = z * z
+    denominator = 1.0 + z2 / n
+    centre = (p + z2 / (2.0 * n)) / denominator
+    half = z / denominator * math.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n))
+    # The exact bounds are 0 at successes = 0 and 1 at successes = n; centre -/+ half only reaches them up to
+    # round-off (2.8e-17 at 0 of 12), which would put the bound on the wrong side of the estimate.
+    low = 0.0 if successes == 0 else max(0.0, centre - half)
+    high = 1.0 if successes == n else min(1.0, centre + half)
+    return (low, high)
+
+
+def row_label(controller: str, cbf_mode: str, robot: str = DEFAULT_ROBOT) -> str:
+    """Display name of a Table I row, e.g. "MPC SAC" or "PD const alpha (spot)"."""
+    known = TABLE_ONE_ROWS.get((controller, cbf_mode, robot))
+    if known is not None:
+        return known[0]
+    name = "DWA" if controller == "dwa" else f"{controller.upper()} {_MODE_NAMES.get(cbf_mode, cbf_mode)}"
+    return name if robot == DEFAULT_ROBOT else f"{name} ({robot})"
+
+
+def normalise(episodes: pd.DataFrame) -> pd.DataFrame:
+    """A copy with robot filled (None -> jackal), world_id as int and a `label` column."""
+    frame = episodes.copy()
+    frame["robot"] = frame["robot"].where(frame["robot"].notna(), DEFAULT_ROBOT).astype(str)
+    frame["world_id"] = frame["world_id"].astype(int)
+    frame["label"] = [row_label(c, m, r) for c, m, r in frame[ROW_KEY].itertuples(index=False)]
+    return frame
+
+
+def _order(keys: list[tuple[str, str, str]]) -> list[tuple[str, str, str]]:
+    """The paper's row order first, then any other rows alphabetically."""
+    canonical = list(TABLE_ONE_ROWS)
+    known = [key for key in canonical if key in keys]
+    return known + sorted(key for key in keys if key not in TABLE_ONE_ROWS)
+
+
+def barn_mean(frame: pd.DataFrame) -> float:
+    """Mean BARN score as BARN computes it: per world first, then across worlds (NaN scores ignored)."""
+    per_world = frame.groupby(WORLD_KEY)["barn_score"].mean()
+    return float(per_world.mean()) if per_world.notna().any() else math.nan
+
+
+def _row_stats(group: pd.DataFrame) -> dict[str, object]:
+    """Counts, rates, Wilson bounds and BARN mean of one row's episodes."""
+    n = len(group)
+    outcome = group["outcome"]
+    successes = int((outcome == "success").sum())
+    low, high = wilson_interval(successes, n)
+    return {
+        "episodes": n,
+        "worlds": int(group[WORLD_KEY].drop_duplicates().shape[0]),
+        "successes": successes,
+        "success_rate": successes / n,
+        "ci_low": low,
+        "ci_high": high,
+        "collision_rate": float((outcome == "collision").mean()),
+        "timeout_rate": float((outcome == "timeout").mean()),
+        "mean_barn_score": barn_mean(group),
+        "runs": ", ".join(str(r) for r in sorted(group["run_id"].astype(int).unique())),
+    }
+
+
+TABLE_ONE_COLUMNS: list[str] = [
+    "label", *ROW_KEY, "episodes", "worlds", "successes", "success_rate", "ci_low", "ci_high", "collision_rate",
+    "timeout_rate", "mean_barn_score", "paper_success_rate", "runs",
+]
+
+
+def table_one(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Table I: one row per (controller, cbf_mode, robot) present, in the paper's order, with the paper's
+    success rate beside it. Every episode of a row counts, whichever run recorded it (`runs` lists them)."""
+    frame = normalise(episodes)
+    groups = {key: group for key, group in frame.groupby(ROW_KEY)}
+    rows = []
+    for key in _order(list(groups)):
+        paper = TABLE_ONE_ROWS.get(key, (None, None))[1]
+        rows.append({"label": row_label(*key), **dict(zip(ROW_KEY, key, strict=True)), **_row_stats(groups[key]),
+                     "paper_success_rate": math.nan if paper is None else paper})
+    return pd.DataFrame(rows, columns=TABLE_ONE_COLUMNS)
+
+
+def missing_rows(table: pd.DataFrame) -> list[tuple[str, str]]:
+    """(label, the command that would fill it) for each Jackal Table I row the table lacks."""
+    present = set(table[ROW_KEY].itertuples(index=False, name=None))
+    hints = []
+    for (controller, mode, robot), (label, _) in TABLE_ONE_ROWS.items():
+        if (controller, mode, robot) in present:
+            continue
+        command = f"cbfsac eval --controller {controller}"
+        command += "" if controller == "dwa" else f" --cbf {mode}"
+        command += "" if robot == DEFAULT_ROBOT else f" --robot {robot}"
+        hints.append((label, f"{command} --worlds test --trials 5"))
+    return hints
+
+
+PER_WORLD_COLUMNS: list[str] = [
+    "label", *ROW_KEY, *WORLD_KEY, "episodes", "successes", "success_rate", "collision_rate", "timeout_rate",
+    "mean_barn_score", "min_clearance",
+]
+
+
+def per_world(episodes: pd.DataFrame) -> pd.DataFrame:
+    """One row per (Table I row, world): episodes, successes and rates, BARN mean, smallest clearance [m]."""
+    frame = normalise(episodes)
+    frame["is_success"] = frame["outcome"] == "success"
+    frame["is_collision"] = frame["outcome"] == "collision"
+    frame["is_timeout"] = frame["outcome"] == "timeout"
+    frame["min_clearance"] = pd.to_numeric(frame["min_clearance"], errors="coerce")
+    frame["barn_score"] = pd.to_numeric(frame["barn_score"], errors="coerce")
+    grouped = frame.groupby(["label", *ROW_KEY, *WORLD_KEY], sort=False)
+    stats = grouped.agg(
+        episodes=("outcome", "size"), successes=("is_success", "sum"), success_rate=("is_success", "mean"),
+        collision_rate=("is_collision", "mean"), timeout_rate=("is_timeout", "mean"),
+        mean_barn_score=("barn_score", "mean"), min_clearance=("min_clearance", "min"),
+    ).reset_index()
+    order = {key: i for i, key in enumerate(_order(list(set(stats[ROW_KEY].itertuples(index=False, name=None)))))}
+    stats["_row"] = [order[key] for key in stats[ROW_KEY].itertuples(index=False, name=None)]
+    stats = stats.sort_values(["_row", *WORLD_KEY], kind="stable").drop(columns="_row")
+    stats["successes"] = stats["successes"].astype(int)
+    return stats[PER_WORLD_COLUMNS].reset_index(drop=True)
+
+
+SUCCESS_DIFF_COLUMNS: list[str] = [
+    "controller", "robot", *WORLD_KEY, "sac_episodes", "const_episodes", "sac_success_rate", "const_success_rate",
+    "difference",
+]
+
+
+def success_differences(worlds: pd.DataFrame, nonzero_only: bool = True) -> pd.DataFrame:
+    """Fig. 4(e): per world, SAC success rate minus constant-alpha success rate, for every (controller, robot)
+    having both rows; only the worlds both rows visited, and (by default) only where the difference is non-zero."""
+    parts = []
+    for (controller, robot), group in worlds.groupby(["controller", "robot"], sort=False):
+        sac = group[group["cbf_mode"] == "sac"].set_index(WORLD_KEY)
+        const = group[group["cbf_mode"] == "const"].set_index(WORLD_KEY)
+        common = sac.index.intersection(const.index)
+        if sac.empty or const.empty or common.empty:
+            continue
+        part = pd.DataFrame({
+            "sac_episodes": sac.loc[common, "episodes"], "const_episodes": const.loc[common, "episodes"],
+            "sac_success_rate": sac.loc[common, "success_rate"],
+            "const_success_rate": const.loc[common, "success_rate"],
+        }).reset_index()
+        part["difference"] = part["sac_success_rate"] - part["const_success_rate"]
+        part.insert(0, "robot", robot)
+        part.insert(0, "controller", controller)
+        parts.append(part)
+    if not parts:
+        return pd.DataFrame(columns=SUCCESS_DIFF_COLUMNS)
+    diffs = pd.concat(parts, ignore_index=True)
+    if nonzero_only:
+        # Rates of equal episode counts differ by multiples of 1/n; 1e-9 only absorbs float round-off.
+        diffs = diffs[diffs["difference"].abs() > 1e-9]
+    return diffs.sort_values(["controller", "robot", *WORLD_KEY], kind="stable")[SUCCESS_DIFF_COLUMNS].reset_index(
+        drop=True)
+
+
+def wall_times(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per Table I row: wall time per episode [s] (mean, median, p95, max) and the stored per-episode solve-time
+    medians [ms] (median over episodes), from the episodes table alone."""
+    frame = normalise(episodes)
+    frame["wall_time"] = pd.to_numeric(frame["wall_time"], errors="coerce")
+    frame["solve_ms_median"] = pd.to_numeric(frame["solve_ms_median"], errors="coerce")
+    groups = {key: group for key, group in frame.groupby(ROW_KEY)}
+    rows = []
+    for key in _order(list(groups)):
+        group = groups[key]
+        wall = group["wall_time"].dropna()
+        rows.append({
+            "label": row_label(*key), "episodes": len(group),
+            "wall_s_mean": wall.mean(), "wall_s_median": wall.median(),
+            "wall_s_p95": wall.quantile(0.95) if len(wall) else math.nan, "wall_s_max": wall.max(),
+            "solve_ms_median_of_medians": group["solve_ms_median"].median(),
+        })
+    return pd.DataFrame(rows)
+
+
+def solve_times(samples: Mapping[str, np.ndarray]) -> pd.DataFrame:
+    """Per row label: per-cycle solve times [ms] pooled from the sampled traces (cycles, median, p90, p99, max)."""
+    rows = []
+    for label, values in samples.items():
+        finite = np.asarray(values, dtype=float)
+        finite = finite[np.isfinite(finite)]
+        if finite.size == 0:
+            continue
+        rows.append({"label": label, "cycles": int(finite.size), "solve_ms_median": float(np.median(finite)),
+                     "solve_ms_p90": float(np.percentile(finite, 90)),
+                     "solve_ms_p99": float(np.percentile(finite, 99)), "solve_ms_max": float(finite.max())})
+    return pd.DataFrame(rows, columns=["label", "cycles", "solve_ms_median", "solve_ms_p90", "solve_ms_p99",
+                                       "solve_ms_max"])
+
+
+def world_hardness(episodes: pd.DataFrame) -> pd.Series:
+    """Per world (world_set, world_id): failure rate over every episode of every row there, in [0, 1].
+
+    Measured from the store rather than from BARN's geometric metrics because what makes a world hard for
+    these controllers is what the report is about, and it needs no world geometry.
+    """
+    frame = normalise(episodes)
+    return 1.0 - (frame["outcome"] == "success").groupby([frame["world_set"], frame["world_id"]]).mean()
+
+
+def representative_candidates(episodes: pd.DataFrame) -> list[int]:
+    """Episode ids ranked as the example for Fig. 3(e)/4(f): SAC before const, MPC before PD, Jackal first,
+    successes first, then the hardest world (where the const row failed most), then the lowest id."""
+    frame = normalise(episodes)
+    frame = frame[frame["cbf_mode"].isin(["sac", "const"]) & frame["controller"].isin(["mpc", "pd"])].copy()
+    if frame.empty:
+        return []
+    hardness = world_hardness(episodes)
+    const = frame[frame["cbf_mode"] == "const"]
+    const_fail = 1.0 - (const["outcome"] == "success").groupby([const["world_set"], const["world_id"]]).mean()
+    keys = list(zip(frame["world_set"], frame["world_id"], strict=True))
+    frame["_hard"] = [float(hardness.get(key, 0.0)) for key in keys]
+    frame["_const_fail"] = [float(const_fail.get(key, 0.0)) for key in keys]
+    frame["_mode"] = (frame["cbf_mode"] != "sac").astype(int)
+    frame["_ctrl"] = (frame["controller"] != "mpc").astype(int)
+    frame["_robot"] = (frame["robot"] != DEFAULT_ROBOT).astype(int)
+    frame["_fail"] = (frame["outcome"] != "success").astype(int)
+    frame = frame.sort_values(["_mode", "_ctrl", "_robot", "_fail", "_const_fail", "_hard", "id"],
+                              ascending=[True, True, True, True, False, False, True], kind="stable")
+    return [int(i) for i in frame["id"]]
+
+
+def companion_candidates(episodes: pd.DataFrame, episode_id: int) -> list[int]:
+    """Const-alpha episodes of the same controller, robot and world as `episode_id` (same trial first)."""
+    frame = normalise(episodes)
+    chosen = frame[frame["id"] == episode_id]
+    if chosen.empty:
+        return []
+    row = chosen.iloc[0]
+    same = frame[(frame["controller"] == row["controller"]) & (frame["robot"] == row["robot"])
+                 & (frame["world_set"] == row["world_set"]) & (frame["world_id"] == row["world_id"])
+                 & (frame["cbf_mode"] == "const") & (frame["id"] != episode_id)].copy()
+    same["_other_trial"] = (same["trial"] != row["trial"]).astype(int)
+    return [int(i) for i in same.sort_values(["_other_trial", "id"], kind="stable")["id"]]
+
+
+@dataclass(frozen=True)
+class TraceEvents:
+    """Events of one episode for Fig. 3(e)/4(f).
+
+    closest: index of the closest approach (smallest d_o), None for an empty trace; closest_t [s], closest_d [m].
+    gaps: (t_start, t_end) [s] of each stretch where d_o < r_v + margin (a narrow gap), in time order.
+    """
+
+    closest: int | None
+    closest_t: float
+    closest_d: float
+    gaps: list[tuple[float, float]]
+
+
+def trace_events(t: np.ndarray, d_o: np.ndarray, r_v: float, margin: float = 0.1) -> TraceEvents:
+    """Closest approach and narrow gaps (d_o below r_v + margin [m]) of a trace; NaN d_o is never narrow."""
+    t = np.asarray(t, dtype=float)
+    d = np.asarray(d_o, dtype=float)
+    if d.size == 0 or not np.isfinite(d).any():
+        return TraceEvents(None, math.nan, math.nan, [])
+    closest = int(np.nanargmin(d))
+    narrow = np.where(np.isfinite(d), d < r_v + margin, False).astype(np.int8)
+    # Edges of the True runs: +1 where one starts, -1 one past where it ends.
+    edges = np.diff(np.concatenate(([0], narrow, [0])))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    gaps = [(float(t[s]), float(t[e])) for s, e in zip(starts, ends, strict=True)]
+    return TraceEvents(closest, float(t[closest]), float(d[closest]), gaps)

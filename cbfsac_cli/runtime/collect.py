@@ -56,21 +56,16 @@ def _start(engine: Engine, cfg: Config, plan: CollectPlan, run_id: int) -> Colle
     if plan.policy == "random":
         agent = learner.new_agent(cfg, plan.controller, plan.seed) if plan.updates > 0 else None
         return CollectState(agent=agent, version=None)
-    if plan.policy == "latest" and policies.latest_policy(engine) is None:
+    mine = any(m.controller == plan.controller for m in policies.list_policies(engine))
+    if plan.policy == "latest" and not mine:
         if plan.updates == 0:
             return CollectState(agent=None, version=None)  # nothing to act with yet: random actions
         agent = learner.new_agent(cfg, plan.controller, plan.seed)
         version = learner.save_agent(engine, agent, None, 0, plan.controller, {"note": "initial weights"}, run_id)
         return CollectState(agent=agent, version=version, blob=agent.state_dict_bytes())
     wanted = None if plan.policy == "latest" else plan.policy
-    try:
-        version, agent, meta = learner.load_agent(engine, wanted or "latest",
-                                                  controller=plan.controller if wanted is None else None)
-    except UsageError:
-        if wanted is not None:
-            raise
-        raise UsageError(f"the store has policies but none for controller {plan.controller!r}: "
-                         "use --policy random to start one") from None
+    version, agent, meta = learner.load_agent(engine, wanted or "latest",
+                                              controller=plan.controller if wanted is None else None)
     if learner.policy_controller(meta) != plan.controller:
         raise UsageError(f"policy {version} was trained for {meta.controller}, not {plan.controller}")
     return CollectState(agent=agent, version=version, blob=agent.state_dict_bytes())

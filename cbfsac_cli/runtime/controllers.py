@@ -17,7 +17,7 @@ from cbfsac_cli.config import Config
 from cbfsac_cli.control import pd as pd_mod
 from cbfsac_cli.control.mpc import TrackingMPC
 from cbfsac_cli.control.mpc_reference import sample_reference
-from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds
+from cbfsac_cli.control.qp_filter import QPFilter, recovery_input, tightened_bounds
 from cbfsac_cli.geometry.field import DistanceField
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime import params
@@ -88,6 +88,15 @@ class PDController:
             return ControlStep(u=u_nominal)
         box = tightened_bounds(self.bounds, float(p.x[3]), self.dt)
         start = time.perf_counter()
+        if p.h < 0.0:
+            # Outside C the ZCBF-QP has no meaning (h's derivatives flip sign); move only so as to get back out.
+            theta = float(p.x[2])
+            along = float(p.grad[0] * np.cos(theta) + p.grad[1] * np.sin(theta))
+            across = float(-p.grad[0] * np.sin(theta) + p.grad[1] * np.cos(theta))
+            u = recovery_input(u_nominal, along, across, box)
+            constraint = p.lf + float(p.lg @ u) + alpha * p.h
+            return ControlStep(u=u, intervened=True, infeasible=True, solve_ms=(time.perf_counter() - start) * 1e3,
+                               cbf_constraint=constraint)
         u, info = self.filter.certify(u_nominal, p.lf, p.lg, p.h, alpha, box)
         solve_ms = (time.perf_counter() - start) * 1e3
         return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible, solve_ms=solve_ms,

@@ -53,6 +53,7 @@ def collect_command(
     seed: int = typer.Option(0, "--seed", help="Base seed of episodes and training."),
     robot: str = typer.Option("jackal", "--robot", help=f"Robot profile: {', '.join(available_robots())}."),
     gui: bool = typer.Option(False, "--gui", help="Open the PyBullet window (needs --workers 1)."),
+    threads: int = typer.Option(1, "--threads", min=1, help="Torch threads for the SAC updates."),
 ) -> None:
     """Run SAC episodes, log every transition to the replay buffer and (by default) train after each one.
 
@@ -60,7 +61,10 @@ def collect_command(
     version each time. Ctrl-C keeps every finished episode and every published version.
     """
     from cbfsac_cli.runtime.collect import CollectPlan, collect
+    from cbfsac_cli.runtime.learner import limit_threads
     from cbfsac_cli.runtime.pool import WorkerSetup
+
+    limit_threads(threads)
 
     state: AppState = ctx.obj
     if workers < 1:
@@ -115,14 +119,18 @@ def train_command(
                                      help="New transitions per asynchronous round (default train.retrain_every)."),
     poll: float = typer.Option(2.0, "--poll", min=0.05, help="Seconds between polls in --watch."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of the mini-batch draws (and of a new agent)."),
+    threads: int = typer.Option(1, "--threads", min=1, help="Torch threads for the SAC updates."),
 ) -> None:
     """Train the SAC alpha policy from the replay buffer and publish a new policy version.
 
     Without --watch: one round now. With --watch (the asynchronous mode): a round each time N_r new
     transitions have landed, until Ctrl-C; collectors with --policy latest pick up each new version.
     """
+    from cbfsac_cli.runtime.learner import limit_threads
     from cbfsac_cli.runtime.train import train_once
     from cbfsac_cli.runtime.train import watch as watch_loop
+
+    limit_threads(threads)
 
     state: AppState = ctx.obj
     name = _controller(controller)

@@ -19,6 +19,14 @@ from cbfsac_cli.store import policies
 from cbfsac_cli.store.replay import RecentWindow, load_recent
 
 
+def limit_threads(threads: int) -> None:
+    """Torch intra-op threads for training in this process. One is fastest here: the 2x256 networks are too small
+    to split, and a second thread competing with the simulator or another worker made updates ~5x slower."""
+    import torch
+
+    torch.set_num_threads(max(1, int(threads)))
+
+
 def new_agent(cfg: Config, controller: str, seed: int | None) -> SACAgent:
     """A fresh SAC agent for `controller`'s alpha bounds; the normalisation travels with its weights."""
     return SACAgent(STATE_DIM, 1, params.sac_params(cfg), seed=seed,

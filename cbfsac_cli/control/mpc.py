@@ -180,6 +180,33 @@ def aligned_reference_states(ref: Reference, theta0: float) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------- barrier rows
+def bounded_curvature(sample: FieldSample) -> FieldSample:
+    """The sample with the Hessian of d_o replaced by its eigenvalues clipped to [0, 1/d_o] [1/m].
+
+    Away from obstacles' medial axis a distance field to convex obstacles has a PSD Hessian of norm <= 1/d_o
+    (the curvature of the level set through the point). Where the nearest obstacle switches (the ridges between
+    obstacles) the ESDF's bicubic interpolant smooths the kink over a cell and its Hessian reaches -60..+20 1/m:
+    the barrier rows, which contain it, then demand metres of motion for a tiny gain (e.g. "be past the ridge":
+    accelerate to v_max), and the plan chatters from cycle to cycle. d and grad are kept as they are, so h is
+    unchanged; only the rows' curvature terms (and h's gradient through grad d_o . e_theta) are tamed.
+    """
+    hess = sample.hess
+    a, b, c = float(hess[0][0]), 0.5 * float(hess[0][1] + hess[1][0]), float(hess[1][1])
+    cap = 1.0 / max(float(sample.d), 1e-3)
+    mean, rad = 0.5 * (a + c), math.hypot(0.5 * (a - c), b)  # eigenvalues mean -/+ rad (closed form, 2x2)
+    lo, hi = mean - rad, mean + rad
+    if lo >= 0.0 and hi <= cap:
+        return sample
+    lo_c, hi_c = min(max(lo, 0.0), cap), min(max(hi, 0.0), cap)
+    if rad < 1e-12:
+        return FieldSample(d=sample.d, grad=sample.grad, hess=np.eye(2) * lo_c)
+    # eigenvector of hi: (b, hi - a) or (hi - c, b), whichever is better conditioned
+    vec = np.array([b, hi - a]) if abs(hi - a) >= abs(hi - c) else np.array([hi - c, b])
+    vec /= math.hypot(vec[0], vec[1])
+    outer = np.outer(vec, vec)
+    return FieldSample(d=sample.d, grad=sample.grad, hess=hi_c * outer + lo_c * (np.eye(2) - outer))
+
+
 def _taylor_sample(sample: FieldSample, delta: np.ndarray) -> FieldSample:
     """The field sample moved by delta (2,) [m], from its own second-order expansion (no new ESDF query)."""
     hd = sample.hess @ delta
@@ -215,8 +242,11 @@ def continuous_barrier_row(
 class TrackingMPC:
     """Receding-horizon tracking MPC with an optional ZCBF constraint at every stage (see module docstring)."""
 
-    def __init__(self, params: MPCParams) -> None:
+    def __init__(self, params: MPCParams, barrier_cutoff: float | None = None) -> None:
+        """barrier_cutoff: stages whose sampled d_o [m] is at or above this carry no barrier row (None: all do);
+        set it below the ESDF's saturation (see _barrier_rows)."""
         self.params = params
+        self.barrier_cutoff = barrier_cutoff
         self._qp = ClarabelQP(params.horizon, time_limit_s=params.time_budget_ms * 1e-3)
         self.reset()
 
@@ -226,6 +256,7 @@ class TrackingMPC:
         self._plan_age = 0
         self._fallback_count = 0
         self._samples: dict[tuple[float, float], FieldSample] = {}
+        self._samples_field: DistanceField | None = None
 
     @property
     def fallback_count(self) -> int:
@@ -316,9 +347,11 @@ class TrackingMPC:
 
     def _sample(self, field: DistanceField, x: float, y: float) -> FieldSample:
         """Field sample at (x, y) [m], reused when the shifted plan asks for the same point again."""
+        if field is not self._samples_field:  # samples of another (older) field are stale
+            self._samples, self._samples_field = {}, field
         key = (x, y)
         if key not in self._samples:
-            self._samples[key] = field.sample(x, y)
+            self._samples[key] = bounded_curvature(field.sample(x, y))
         return self._samples[key]
 
     def _qp_data(
@@ -363,31 +396,39 @@ class TrackingMPC:
         """(b_x, b_x', b_u, rhs) of the linearised barrier at every stage, in the chosen barrier form."""
         p, n = self.params, self.params.horizon
         bar_x, bar_xn, bar_u, rhs = np.zeros((n, NX)), np.zeros((n, NX)), np.zeros((n, NU)), np.zeros(n)
+        cutoff = math.inf if self.barrier_cutoff is None else self.barrier_cutoff
         if p.barrier_form == "continuous":
             for k in range(n):
                 sample = self._sample(field, float(x_lin[k, 0]), float(x_lin[k, 1]))
+                if sample.d >= cutoff:
+                    rhs[k] = -1.0  # 0 + s_k >= -1: no row
+                    continue
                 bar_x[k], bar_u[k], rhs[k] = continuous_barrier_row(
                     x_lin[k], u_lin[k], sample, alpha, p.r_v, p.d1
                 )
             return bar_x, bar_xn, bar_u, rhs
         # discrete: h(x_{k+1}) - (1 - alpha) h(x_k) >= 0, each h linearised with its gradient.
-        h_lin, grad_lin = np.zeros(n + 1), np.zeros((n + 1, NX))
+        h_lin, grad_lin, d_lin = np.zeros(n + 1), np.zeros((n + 1, NX)), np.zeros(n + 1)
         for k in range(n + 1):
             sample = self._sample(field, float(x_lin[k, 0]), float(x_lin[k, 1]))
             h_lin[k] = zcbf.h(x_lin[k], sample, p.r_v, p.d1)
             grad_lin[k] = zcbf.grad_h(x_lin[k], sample, p.r_v, p.d1)
+            d_lin[k] = sample.d
         affine = h_lin - np.einsum("ki,ki->k", grad_lin, x_lin)  # h(x) ~ grad . x + affine
         bar_xn[:] = grad_lin[1:]
         bar_x[:] = -(1.0 - alpha) * grad_lin[:-1]
         rhs[:] = -affine[1:] + (1.0 - alpha) * affine[:-1]
+        off = np.maximum(d_lin[1:], d_lin[:-1]) >= cutoff  # either end in the saturation band: no row
+        bar_x[off], bar_xn[off], rhs[off] = 0.0, 0.0, -1.0
         return bar_x, bar_xn, bar_u, rhs
 
     def _barrier_values(self, states: np.ndarray, field: DistanceField | None) -> np.ndarray:
         """h at each predicted state [m]; the samples are kept for the next cycle's shifted linearisation."""
         if field is None:
-            self._samples = {}
+            self._samples, self._samples_field = {}, None
             return np.full(states.shape[0], np.nan)
-        previous, self._samples = self._samples, {}
+        previous = self._samples if field is self._samples_field else {}
+        self._samples, self._samples_field = {}, field
         values = np.empty(states.shape[0])
         for k, x in enumerate(states):
             key = (float(x[0]), float(x[1]))

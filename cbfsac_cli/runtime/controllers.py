@@ -114,7 +114,11 @@ class MPCController:
 
     def __init__(self, cfg: Config) -> None:
         self.params = params.mpc_params(cfg)
-        self.mpc = TrackingMPC(self.params)
+        # Barrier rows only where the ESDF is not saturated: within 2 sqrt(2) cells (the bicubic stencil) of
+        # esdf_max_distance the clipped grid values make grad d_o fall from unit length to 0 in about a cell,
+        # so h drops by up to a factor e there and its derivatives are meaningless (see TrackingMPC).
+        cutoff = cfg.map.esdf_max_distance - 3.0 * cfg.map.resolution
+        self.mpc = TrackingMPC(self.params, barrier_cutoff=cutoff)
         self._next_input: np.ndarray | None = None
 
     def reset(self) -> None:

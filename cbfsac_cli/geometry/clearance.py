@@ -35,63 +35,117 @@ def rectangle_to_circles(pose: tuple[float, float, float], length: float, width:
 
 
 def _box_corners(centre: np.ndarray, axis: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """Corners (4, 2) of the box centred at `centre` with unit x-axis `axis` and half-extents `half` [m]."""
-    normal = np.array([-axis[1], axis[0]])
+    """Corners (..., 4, 2) of boxes centred at `centre` (..., 2) with unit x-axes `axis` (..., 2) and half-extents
+    `half` (..., 2) [m]; one box when the arguments are (2,)."""
+    centre, axis, half = (np.asarray(a, dtype=float)[..., None, :] for a in (centre, axis, half))
+    normal = np.stack([-axis[..., 1], axis[..., 0]], axis=-1)
     signs = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=float)
-    return centre + signs[:, :1] * half[0] * axis + signs[:, 1:] * half[1] * normal
+    return centre + signs[:, :1] * half[..., :1] * axis + signs[:, 1:] * half[..., 1:] * normal
 
 
-def _point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance from each point (n, 2) to the segment a-b [m]."""
-    ab = b - a
-    t = np.clip(((points - a) @ ab) / max(float(ab @ ab), 1e-300), 0.0, 1.0)
-    return np.hypot(*(points - (a + t[:, None] * ab)).T)
+def _edge_normals(polys: np.ndarray) -> np.ndarray:
+    """Unit edge normals (..., n, 2) of polygons (..., n, 2) (corners in order)."""
+    edges = np.roll(polys, -1, axis=-2) - polys
+    normals = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)
+    return normals / np.hypot(normals[..., 0], normals[..., 1])[..., None]
+
+
+def _axis_overlaps(p: np.ndarray, q: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Overlap (K, a) of the projections of p (K, n, 2) and q (K, m, 2) onto the axes `normals` (K, a, 2)."""
+    proj_p = np.einsum("kni,kai->kna", p, normals)
+    proj_q = np.einsum("kmi,kai->kma", q, normals)
+    return np.minimum(proj_p.max(1), proj_q.max(1)) - np.maximum(proj_p.min(1), proj_q.min(1))
+
+
+def _vertex_edge_gaps(points: np.ndarray, polys: np.ndarray) -> np.ndarray:
+    """Least distance (K,) from the points (K, n, 2) to the edges of the polygons (K, m, 2) [m]."""
+    a = polys[:, :, None, :]  # (K, m, 1, 2): edge starts
+    ab = np.roll(polys, -1, axis=1)[:, :, None, :] - a
+    rel = points[:, None, :, :] - a  # (K, m, n, 2)
+    t = np.clip(np.sum(rel * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
+    gap = rel - t[..., None] * ab
+    return np.hypot(gap[..., 0], gap[..., 1]).min(axis=(1, 2))
+
+
+def polygon_distances(p: np.ndarray, qs: np.ndarray) -> np.ndarray:
+    """Signed distances (K,) between a convex polygon p (n, 2) and each convex polygon of qs (K, m, 2) [m].
+
+    Separated: the least vertex-to-edge distance. Overlapping: minus the least overlap over the edge normals
+    (separating-axis theorem), i.e. the penetration depth. All K pairs at once: no Python loop per wall.
+    """
+    qs = np.asarray(qs, dtype=float)
+    ps = np.broadcast_to(np.asarray(p, dtype=float), (qs.shape[0], *np.shape(p)))
+    normals = np.concatenate([_edge_normals(ps), _edge_normals(qs)], axis=1)
+    overlap = _axis_overlaps(ps, qs, normals)
+    gaps = np.minimum(_vertex_edge_gaps(ps, qs), _vertex_edge_gaps(qs, ps))
+    return np.where(np.all(overlap > 0.0, axis=1), -overlap.min(axis=1), gaps)
 
 
 def polygon_distance(p: np.ndarray, q: np.ndarray) -> float:
-    """Signed distance between two convex polygons (corners in order, (n, 2), (m, 2)) [m].
-
-    Separated: the least vertex-to-edge distance. Overlapping: minus the least overlap over the edge normals
-    (separating-axis theorem), i.e. the penetration depth.
-    """
-    overlaps = []
-    for poly in (p, q):
-        edges = np.roll(poly, -1, axis=0) - poly
-        normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
-        normals /= np.hypot(*normals.T)[:, None]
-        proj_p, proj_q = p @ normals.T, q @ normals.T
-        overlaps.append(np.minimum(proj_p.max(0), proj_q.max(0)) - np.maximum(proj_p.min(0), proj_q.min(0)))
-    overlap = np.concatenate(overlaps)
-    if np.all(overlap > 0.0):
-        return -float(overlap.min())
-    gaps = [
-        _point_segment_distance(a_poly, b_poly[i], b_poly[(i + 1) % len(b_poly)]).min()
-        for a_poly, b_poly in ((p, q), (q, p))
-        for i in range(len(b_poly))
-    ]
-    return float(min(gaps))
+    """Signed distance between two convex polygons (corners in order, (n, 2), (m, 2)) [m] (see polygon_distances)."""
+    return float(polygon_distances(p, np.asarray(q, dtype=float)[None])[0])
 
 
 def rectangle_to_walls(pose: tuple[float, float, float], length: float, width: float, walls: np.ndarray,
                        thickness: float) -> np.ndarray:
     """Signed distance from the rectangle (length x width at pose) to each wall box [m], (M,)."""
+    if walls.shape[0] == 0:
+        return np.zeros(0)
     c, s = np.cos(pose[2]), np.sin(pose[2])
     robot = _box_corners(np.array(pose[:2]), np.array([c, s]), np.array([length / 2.0, width / 2.0]))
-    out = np.empty(walls.shape[0])
-    for k, (p0, p1) in enumerate(walls):
-        along = p1 - p0
-        wall_len = float(np.hypot(*along))
-        box = _box_corners((p0 + p1) / 2.0, along / wall_len, np.array([wall_len / 2.0, thickness / 2.0]))
-        out[k] = polygon_distance(robot, box)
-    return out
+    p0, p1 = walls[:, 0], walls[:, 1]
+    along = p1 - p0
+    wall_len = np.hypot(along[:, 0], along[:, 1])
+    half = np.stack([wall_len / 2.0, np.full_like(wall_len, thickness / 2.0)], axis=1)
+    boxes = _box_corners((p0 + p1) / 2.0, along / wall_len[:, None], half)
+    return polygon_distances(robot, boxes)
+
+
+def _point_box_distances(xy: np.ndarray, centres: np.ndarray, axes: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Unsigned distance (M,) from the point xy (2,) to each box (centre, unit x-axis, half-extents (M, 2)) [m]."""
+    rel = xy - centres
+    local = np.stack([np.sum(rel * axes, axis=1), rel[:, 1] * axes[:, 0] - rel[:, 0] * axes[:, 1]], axis=1)
+    excess = np.maximum(np.abs(local) - half, 0.0)
+    return np.hypot(excess[:, 0], excess[:, 1])
+
+
+class FootprintClearance:
+    """footprint_clearance for one footprint in one world, with the per-world work done once (the simulator asks
+    every control cycle). Walls are checked exactly only when they could be the nearest obstacle: a wall whose
+    distance from the footprint's centre exceeds the footprint's circumradius by more than the nearest cylinder's
+    clearance cannot change the minimum (same result as checking every wall)."""
+
+    def __init__(self, length: float, width: float, geometry: WorldGeometry) -> None:
+        self.length, self.width = float(length), float(width)
+        self.circumradius = float(np.hypot(length / 2.0, width / 2.0))
+        self.centres = np.asarray(geometry.cylinders, float).reshape(-1, 2)
+        self.radius = geometry.cylinder_radius
+        walls = np.asarray(geometry.walls, float).reshape(-1, 2, 2)
+        along = walls[:, 1] - walls[:, 0]
+        wall_len = np.hypot(along[:, 0], along[:, 1])
+        self.wall_centres = (walls[:, 0] + walls[:, 1]) / 2.0
+        self.wall_axes = along / wall_len[:, None]
+        self.wall_half = np.stack([wall_len / 2.0, np.full_like(wall_len, geometry.wall_thickness / 2.0)], axis=1)
+        self.wall_boxes = _box_corners(self.wall_centres, self.wall_axes, self.wall_half)  # (M, 4, 2)
+
+    def __call__(self, pose: tuple[float, float, float]) -> float:
+        """Least signed distance from the footprint at pose (x [m], y [m], theta [rad]) to any obstacle [m]."""
+        circles = rectangle_to_circles(pose, self.length, self.width, self.centres, self.radius)
+        best = float(circles.min()) if circles.size else float("inf")
+        if self.wall_boxes.shape[0] == 0:
+            return best
+        xy = np.array(pose[:2], dtype=float)
+        bound = _point_box_distances(xy, self.wall_centres, self.wall_axes, self.wall_half) - self.circumradius
+        # bound > 0: separated, and the wall's distance is >= bound; 1e-9 m covers rounding in the exact value.
+        near = ~((bound > 0.0) & (bound > best + 1e-9))
+        if not near.any():
+            return best
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        robot = _box_corners(xy, np.array([c, s]), np.array([self.length / 2.0, self.width / 2.0]))
+        return min(best, float(polygon_distances(robot, self.wall_boxes[near]).min()))
 
 
 def footprint_clearance(pose: tuple[float, float, float], length: float, width: float,
                         geometry: WorldGeometry) -> float:
     """Least signed distance from the footprint (length x width [m] at pose) to any obstacle [m]."""
-    circles = rectangle_to_circles(pose, length, width, np.asarray(geometry.cylinders, float).reshape(-1, 2),
-                                   geometry.cylinder_radius)
-    walls = rectangle_to_walls(pose, length, width, np.asarray(geometry.walls, float).reshape(-1, 2, 2),
-                               geometry.wall_thickness)
-    both = np.concatenate([circles, walls])
-    return float(both.min()) if both.size else float("inf")
+    return FootprintClearance(length, width, geometry)(pose)

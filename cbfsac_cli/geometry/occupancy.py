@@ -101,11 +101,9 @@ class OccupancyGrid:
         hit = ranges < range_max
         reach = np.minimum(np.where(hit, ranges, range_max), self._exit_distance(origin, angles))
         flat_size = self.log_odds.size
-        free_count = np.bincount(self._free_cells(origin, angles, reach), minlength=flat_size)
-        hit_cells = self._hit_cells(origin, angles[hit], ranges[hit])
         hit_mask = np.zeros(flat_size, dtype=bool)
-        hit_mask[hit_cells] = True
-        free_mask = (free_count > 0) & ~hit_mask
+        hit_mask[self._hit_cells(origin, angles[hit], ranges[hit])] = True
+        free_mask = self._free_mask(origin, angles, reach).reshape(-1) & ~hit_mask
         before = self.occupied
         flat = self.log_odds.reshape(-1)
         flat[free_mask] += L_FREE
@@ -118,28 +116,38 @@ class OccupancyGrid:
     def _exit_distance(self, origin: np.ndarray, angles: np.ndarray) -> np.ndarray:
         """Distance along each beam at which it leaves the map rectangle [m] (0 if it never is inside)."""
         upper = self.origin + np.array(self.shape) * self.resolution
-        d = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        d = np.where(np.abs(d) < 1e-12, 1e-12, d)
-        t1 = (self.origin - origin) / d
-        t2 = (upper - origin) / d
-        t_far = np.maximum(t1, t2).min(axis=1)
+        t_far = None
+        for axis, d in enumerate((np.cos(angles), np.sin(angles))):  # per axis: no (n, 2) temporaries
+            d = np.where(np.abs(d) < 1e-12, 1e-12, d)
+            far = np.maximum((self.origin[axis] - origin[axis]) / d, (upper[axis] - origin[axis]) / d)
+            t_far = far if t_far is None else np.minimum(t_far, far)
         return np.maximum(t_far, 0.0)
 
-    def _free_cells(self, origin: np.ndarray, angles: np.ndarray, reach: np.ndarray) -> np.ndarray:
-        """Flat indices of the samples strictly before each beam's reach (repeats included)."""
+    def _free_mask(self, origin: np.ndarray, angles: np.ndarray, reach: np.ndarray) -> np.ndarray:
+        """(nx, ny) bool: cells holding a sample strictly before some beam's reach.
+
+        Sample k of a beam lies at floor(u0 + k du) (float32, k < ceil(reach / step)); the arithmetic is kept
+        exactly as it was when this returned flat indices for a bincount, with fewer passes over the samples.
+        """
         step = SAMPLE_STEP_CELLS
         counts = np.ceil(reach / (step * self.resolution)).astype(np.int64)  # samples k step, k < count
-        beam = np.repeat(np.arange(angles.shape[0], dtype=np.int32), counts)
-        starts = np.cumsum(counts) - counts
-        k = (np.arange(beam.shape[0], dtype=np.int64) - np.repeat(starts, counts)).astype(np.float32)
+        starts = (np.cumsum(counts) - counts).astype(np.float32)  # exact: sample counts stay far below 2**24
+        k = np.arange(int(counts.sum()), dtype=np.float32)
+        k -= np.repeat(starts, counts)  # index of each sample along its own beam
         u0 = (origin - self.origin) / self.resolution  # [cells]
-        du = (step * np.cos(angles)).astype(np.float32)[beam]
-        dv = (step * np.sin(angles)).astype(np.float32)[beam]
         nx, ny = self.shape
-        # Reach is clipped to the map's exit, so only rounding at the far edge can step outside: clip.
-        i = np.clip(np.floor(np.float32(u0[0]) + k * du).astype(np.int64), 0, nx - 1)
-        j = np.clip(np.floor(np.float32(u0[1]) + k * dv).astype(np.int64), 0, ny - 1)
-        return i * ny + j
+        index = []
+        for axis, (d, n) in enumerate(((np.cos(angles), nx), (np.sin(angles), ny))):
+            u = k * np.repeat((step * d).astype(np.float32), counts)
+            u += np.float32(u0[axis])
+            # Reach is clipped to the map's exit, so only rounding at the far edge can step outside: clip.
+            cell = np.floor(u, out=u).astype(np.int64)  # int64: numpy scatters with intp indices ~2x faster
+            index.append(np.clip(cell, 0, n - 1, out=cell))
+        flat = index[0] * ny
+        flat += index[1]
+        mask = np.zeros(nx * ny, dtype=bool)
+        mask[flat] = True
+        return mask.reshape(nx, ny)
 
     def _hit_cells(self, origin: np.ndarray, angles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
         """Flat indices of the cells holding the beams' end points (those on the map)."""

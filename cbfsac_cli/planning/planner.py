@@ -17,7 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
-from cbfsac_cli.planning.search import SearchGrid, build_search_grid, nearest_free, search_path
+from cbfsac_cli.planning.search import SearchGrid, coarsen, nearest_free, search_grid_from_coarse, search_path
 from cbfsac_cli.planning.smoothing import smooth_path, truncate_polyline
 from cbfsac_cli.planning.trajectory import SpeedLimits, Trajectory, speed_profile, time_parametrise
 
@@ -101,12 +101,15 @@ class Planner:
         self._last_plan_t = -math.inf
         self._clean = False  # the current trajectory was collision-free against the map it was planned on
         self._limits = SpeedLimits(params.v_ref, params.a_ref, params.a_lat_max, params.omega_max)
+        # Last search grid with the fine and coarse occupancy it came from: rebuilt only when they change.
+        self._search_cache: tuple[tuple[object, ...], np.ndarray, np.ndarray, SearchGrid] | None = None
 
     def reset(self, goal: np.ndarray | None = None) -> None:
         """Forget the current trajectory (new episode); optionally a new goal (2,) [m]."""
         if goal is not None:
             self.goal = np.asarray(goal, dtype=float)
         self.trajectory, self._last_plan_t, self._clean = None, -math.inf, False
+        self._search_cache = None
         self.replans = self.failures = 0
 
     def update(self, state: np.ndarray, grid: GridLike, t: float) -> Trajectory:
@@ -128,16 +131,25 @@ class Planner:
     # ------------------------------------------------------------------------------------------ steps
 
     def _search_grid(self, grid: GridLike) -> SearchGrid:
+        """The coarse inflated search grid of `grid`; the last one again while the occupancy is unchanged (at rest,
+        or new hits that fall in already occupied coarse cells), which gives the same grid as a rebuild."""
         p = self.params
-        return build_search_grid(
-            np.asarray(grid.occupied, dtype=bool),
-            np.asarray(grid.origin, dtype=float),
-            float(grid.resolution),
-            p.search_resolution,
-            p.inflation,
-            p.proximity_cost,
-            p.proximity_band,
-        )
+        occupied = np.asarray(grid.occupied, dtype=bool)
+        origin = np.asarray(grid.origin, dtype=float)
+        resolution = float(grid.resolution)
+        key = (occupied.shape, resolution, *origin.tolist())
+        cache = self._search_cache
+        if cache is not None and cache[0] == key and np.array_equal(cache[1], occupied):
+            return cache[3]
+        factor = max(1, int(round(p.search_resolution / resolution)))
+        coarse = coarsen(occupied, factor)
+        if cache is not None and cache[0] == key and np.array_equal(cache[2], coarse):
+            search = cache[3]
+        else:
+            search = search_grid_from_coarse(coarse, origin, resolution * factor, p.inflation, p.proximity_cost,
+                                             p.proximity_band)
+        self._search_cache = (key, occupied.copy(), coarse, search)
+        return search
 
     def _replan_reason(self, search: SearchGrid, t: float) -> str:
         if self.trajectory is None:

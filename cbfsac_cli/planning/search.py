@@ -43,12 +43,22 @@ class SearchGrid:
 
 def coarsen(occupied: np.ndarray, factor: int) -> np.ndarray:
     """Max-pool `occupied` by `factor` (a coarse cell is occupied if any fine cell in it is); pads the edges."""
+    occupied = np.asarray(occupied, dtype=bool)
     if factor <= 1:
-        return occupied.astype(bool)
+        return occupied.copy()
     nx, ny = occupied.shape
-    px, py = -nx % factor, -ny % factor
-    padded = np.pad(occupied.astype(bool), ((0, px), (0, py)))
-    return padded.reshape((nx + px) // factor, factor, (ny + py) // factor, factor).any(axis=(1, 3))
+    cx, cy = -(-nx // factor), -(-ny // factor)
+    if (nx, ny) != (cx * factor, cy * factor):  # pad with free cells to whole coarse cells
+        padded = np.zeros((cx * factor, cy * factor), dtype=bool)
+        padded[:nx, :ny] = occupied
+        occupied = padded
+    # OR of the factor^2 strided sub-grids: the same as any() over each block, without np.pad / 4-D reductions.
+    coarse = occupied[::factor, ::factor].copy()
+    for di in range(factor):
+        for dj in range(factor):
+            if di or dj:
+                coarse |= occupied[di::factor, dj::factor]
+    return coarse
 
 
 def build_search_grid(
@@ -66,8 +76,13 @@ def build_search_grid(
     inflation boundary, falling to 0 at inflation + proximity_band, so paths keep off walls when room allows.
     """
     factor = max(1, int(round(search_resolution / resolution)))
-    coarse = coarsen(occupied, factor)
-    res = resolution * factor
+    return search_grid_from_coarse(coarsen(occupied, factor), origin, resolution * factor, inflation, proximity_cost,
+                                   proximity_band)
+
+
+def search_grid_from_coarse(coarse: np.ndarray, origin: np.ndarray, res: float, inflation: float,
+                            proximity_cost: float, proximity_band: float) -> SearchGrid:
+    """The search grid of an already coarsened occupancy `coarse` with cells of `res` [m] (see build_search_grid)."""
     if coarse.any():
         # Distance between centres, less half a cell: the distance to the occupied cell's nearest edge.
         clearance = ndimage.distance_transform_edt(~coarse) * res - 0.5 * res

@@ -4,11 +4,17 @@ r is a cubic spline in time through finely sampled points, so position, velocity
 continuous (C2). theta_r = atan2(y_r', x_r') and omega_r = (x' y'' - y' x'') / ||r'||^2 (the signed curvature
 times the speed). Outside [t0, tf] the reference rests at its end points (velocity and acceleration 0).
 
+Scalar queries (position(t), velocity(t), ... : the controllers ask ~10-100 per cycle) evaluate the spline's
+pieces in plain Python floats with the operations of scipy's PPoly evaluation (interval search, then
+sum of c_k s^k accumulated from the constant term up), so they return the same bits as calling the
+CubicSpline at ~1/20 of its per-call cost; tests/unit/test_planner.py checks the two agree exactly.
+
 Pure: numpy, scipy.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -17,6 +23,16 @@ from scipy.interpolate import CubicSpline
 
 #: Below this speed [m/s] the heading comes from the path's geometric tangent, and omega_r is 0.
 _V_EPS = 1e-2
+
+
+def _piece_value(coeffs: list[float], step: float) -> float:
+    """sum_k coeffs[-1-k] step^k in scipy PPoly's order: 0 + constant term first, powers by repeated products."""
+    last = len(coeffs) - 1
+    res, z = 0.0 + coeffs[last], 1.0
+    for k in range(last - 1, -1, -1):
+        z = z * step
+        res = res + coeffs[k] * z
+    return res
 
 
 class Trajectory:
@@ -42,6 +58,7 @@ class Trajectory:
         self.positions = np.asarray(positions, dtype=float)
         self.headings = np.asarray(headings, dtype=float)
         self.fallback = fallback
+        self._duration = float(self.times[-1])  # a plain float: read on every scalar query
         self._ends = (v_start, v_end)
         if v_start is None or v_end is None:
             bc: str | tuple = "natural"
@@ -50,11 +67,29 @@ class Trajectory:
         self._spline = CubicSpline(self.times, self.positions, axis=0, bc_type=bc)
         self._d1 = self._spline.derivative(1)
         self._d2 = self._spline.derivative(2)
+        self._pieces: list[list[list[list[float]]]] | None = None  # built on the first scalar query
+
+    def _eval(self, order: int, tau: float) -> tuple[float, float]:
+        """r, r' or r'' (order 0, 1, 2) at local time tau in [0, T_r] [s], exactly as the scipy spline gives it.
+
+        Mirrors scipy.interpolate PPoly evaluation: interval i with x_i <= tau < x_i+1 (the last one closed),
+        s = tau - x_i, then res = 0 + c_K + c_K-1 s + c_K-2 s^2 + ..., powers built by repeated products.
+        """
+        if self._pieces is None:
+            self._breaks = self._spline.x.tolist()
+            # per spline, per interval, per axis: the coefficients, highest power first
+            self._pieces = [np.ascontiguousarray(pp.c).transpose(1, 2, 0).tolist()
+                            for pp in (self._spline, self._d1, self._d2)]
+        breaks = self._breaks
+        i = min(max(bisect.bisect_right(breaks, tau) - 1, 0), len(breaks) - 2)
+        step = tau - breaks[i]
+        cx, cy = self._pieces[order][i]
+        return _piece_value(cx, step), _piece_value(cy, step)
 
     @property
     def duration(self) -> float:
         """T_r = tf - t0 [s]."""
-        return float(self.times[-1])
+        return self._duration
 
     @property
     def t_final(self) -> float:
@@ -64,22 +99,22 @@ class Trajectory:
     def _local(self, t: float) -> tuple[float, bool]:
         """(time since t0 clamped to [0, T_r], whether t lies inside [t0, tf])."""
         tau = t - self.t0
-        inside = 0.0 <= tau <= self.duration
-        return min(max(tau, 0.0), self.duration), inside
+        inside = 0.0 <= tau <= self._duration
+        return min(max(tau, 0.0), self._duration), inside
 
     def position(self, t: float) -> np.ndarray:
         """r(t) (2,) [m]."""
-        return self._spline(self._local(t)[0])
+        return np.array(self._eval(0, self._local(t)[0]))
 
     def velocity(self, t: float) -> np.ndarray:
         """r'(t) (2,) [m/s]; 0 outside [t0, tf]."""
         tau, inside = self._local(t)
-        return self._d1(tau) if inside else np.zeros(2)
+        return np.array(self._eval(1, tau)) if inside else np.zeros(2)
 
     def acceleration(self, t: float) -> np.ndarray:
         """r''(t) (2,) [m/s^2]; 0 outside [t0, tf]."""
         tau, inside = self._local(t)
-        return self._d2(tau) if inside else np.zeros(2)
+        return np.array(self._eval(2, tau)) if inside else np.zeros(2)
 
     def speed(self, t: float) -> float:
         """||r'(t)|| [m/s]."""
@@ -87,7 +122,7 @@ class Trajectory:
 
     def theta_r(self, t: float) -> float:
         """Reference heading atan2(y', x') [rad]; the geometric tangent where the speed is ~0."""
-        vel = self._d1(self._local(t)[0])
+        vel = self._eval(1, self._local(t)[0])
         if math.hypot(vel[0], vel[1]) > _V_EPS:
             return math.atan2(vel[1], vel[0])
         tau = self._local(t)[0]

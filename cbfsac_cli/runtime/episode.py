@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,9 +22,9 @@ import numpy as np
 from cbfsac_cli.config import Config
 from cbfsac_cli.control import zcbf
 from cbfsac_cli.geometry import barn
-from cbfsac_cli.geometry.esdf import local_esdf
+from cbfsac_cli.geometry.esdf import LocalEsdfCache
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
-from cbfsac_cli.geometry.world import World
+from cbfsac_cli.geometry.world import World, WorldGeometry
 from cbfsac_cli.planning.planner import GridView, Planner
 from cbfsac_cli.planning.progress import progress
 from cbfsac_cli.rl.reward import compute_reward
@@ -65,12 +66,47 @@ class EpisodeResult:
 
 
 class EpisodeRunner:
-    """Holds the per-process pieces (config, simulator factory) and runs episodes one after another."""
+    """Holds the per-process pieces (config, simulator factory) and runs episodes one after another.
+
+    The simulator of the last world is kept (headless only) and reused when the next episode is on the same
+    world: building one costs ~70-110 ms (PyBullet client, ground, obstacle mesh), a tenth of a short episode;
+    JackalSim.reset replaces the robot body, so the episode is bit-identical to one on a fresh simulator
+    (tests/integration/test_sim_episode.py). `close()` releases it.
+    """
 
     def __init__(self, cfg: Config, gui: bool = False) -> None:
         self.cfg = cfg
         self.gui = gui
         self.dt = cfg.rates.control_dt
+        self._sim: tuple[tuple[str, int, int], JackalSim] | None = None
+
+    def close(self) -> None:
+        """Close the kept simulator, if any (idempotent)."""
+        if self._sim is not None:
+            self._sim[1].close()
+            self._sim = None
+
+    def _release(self, sim: JackalSim, keep: bool) -> None:
+        """After an episode: leave `sim` open if it is the kept one and `keep`, else close (and forget) it."""
+        kept = self._sim is not None and self._sim[1] is sim
+        if kept and keep:
+            return
+        if kept:
+            self._sim = None
+        sim.close()
+
+    def _simulator(self, world: World, geometry: WorldGeometry) -> JackalSim:
+        """The kept simulator when `world` is the one it was built for, else a new one (kept unless gui)."""
+        key = (world.set_name, world.world_id, zlib.crc32(np.ascontiguousarray(world.grid).tobytes()))
+        if self._sim is not None and self._sim[0] == key:
+            return self._sim[1]
+        self.close()
+        cfg = self.cfg
+        sim = JackalSim(geometry, params.robot_profile(cfg), params.lidar_params(cfg), params.sim_params(cfg),
+                        gui=self.gui)
+        if not self.gui:
+            self._sim = (key, sim)
+        return sim
 
     # ------------------------------------------------------------------------------------------ perception
     @staticmethod
@@ -83,15 +119,14 @@ class EpisodeRunner:
                 | (centres[..., 1] > ymax))
 
     def _perceive(self, obs: StepResult, grid: OccupancyGrid, planner: Planner, t: float,
-                  outside: np.ndarray) -> Perception:
+                  outside: np.ndarray, esdf: LocalEsdfCache) -> Perception:
         cfg = self.cfg
         st = obs.state
         x = np.array([st.x, st.y, st.theta, st.v])
         scan = obs.scan
         grid.update(scan.origin, scan.world_angles, scan.ranges, scan.range_max)
-        mp = cfg.map
         occupied = grid.occupied
-        field = local_esdf(occupied, grid.origin, grid.resolution, x[:2], mp.esdf_half_window, mp.esdf_max_distance)
+        field = esdf(occupied, grid.origin, grid.resolution, x[:2])
         traj = planner.update(x, GridView(occupied | outside, grid.origin, grid.resolution), t)
         sample = field.sample(st.x, st.y)
         h = zcbf.h(x, sample, cfg.robot.r_v, cfg.zcbf.d1)
@@ -115,6 +150,7 @@ class EpisodeRunner:
         grid = OccupancyGrid(geometry.bounds, cfg.map.resolution, cfg.map.margin)
         outside = self._outside(grid, geometry.bounds)
         planner = Planner(params.planner_params(cfg), np.asarray(geometry.goal, dtype=float))
+        esdf = LocalEsdfCache(cfg.map.esdf_half_window, cfg.map.esdf_max_distance)  # reused while nothing changed
         controller.reset()
         alpha = alpha_source.reset()
         learns = alpha_source.learns
@@ -124,11 +160,10 @@ class EpisodeRunner:
         r_list: list[float] = []
         steps: list[ControlStep] = []
         reward_sums: dict[str, float] = {}
-        sim = JackalSim(geometry, params.robot_profile(cfg), params.lidar_params(cfg), params.sim_params(cfg),
-                        gui=self.gui)
+        sim = self._simulator(spec.world, geometry)
         try:
             obs = sim.reset(spec.seed)
-            p = self._perceive(obs, grid, planner, 0.0, outside)
+            p = self._perceive(obs, grid, planner, 0.0, outside, esdf)
             u_nom = controller.nominal(p)
             s = self._state(p, u_nom, alpha, bounds.alpha_max)
             path_length, min_clearance, last_xy = 0.0, obs.clearance, p.x[:2].copy()
@@ -139,7 +174,7 @@ class EpisodeRunner:
                 steps.append(step)
                 obs = sim.step(step.u)
                 self._trace(trace, p, s, u_nom, step, alpha_now, obs)
-                p = self._perceive(obs, grid, planner, obs.time, outside)
+                p = self._perceive(obs, grid, planner, obs.time, outside, esdf)
                 path_length += float(np.linalg.norm(p.x[:2] - last_xy))
                 last_xy = p.x[:2].copy()
                 min_clearance = min(min_clearance, obs.clearance)
@@ -164,8 +199,10 @@ class EpisodeRunner:
                          "map_known": grid.known.astype(np.uint8).ravel(),
                          "map_shape": np.array(grid.shape), "map_origin": grid.origin.copy(),
                          "map_resolution": np.array([grid.resolution])}
-        finally:
-            sim.close()
+        except BaseException:
+            self._release(sim, keep=False)  # an episode cut short leaves no simulator behind
+            raise
+        self._release(sim, keep=True)
         outcome = obs.status.value
         meta = self._meta(spec, outcome, obs.time, path_length, min_clearance, steps, planner,
                           time.perf_counter() - wall_start)

@@ -69,6 +69,13 @@ class EpisodeWorker:
         self.setup = setup
         self._configs: dict[str, Config] = {}
         self._agents: dict[int, object] = {}
+        self._runners: dict[str, EpisodeRunner] = {}  # per robot: each keeps its last world's simulator
+
+    def close(self) -> None:
+        """Release the runners' simulators (idempotent)."""
+        for runner in self._runners.values():
+            runner.close()
+        self._runners.clear()
 
     def config(self, robot: str) -> Config:
         if robot not in self._configs:
@@ -97,7 +104,9 @@ class EpisodeWorker:
 
     def run(self, job: Job) -> EpisodeResult:
         cfg = self.config(job.robot)
-        runner = EpisodeRunner(cfg, gui=self.setup.gui)
+        if job.robot not in self._runners:
+            self._runners[job.robot] = EpisodeRunner(cfg, gui=self.setup.gui)
+        runner = self._runners[job.robot]
         spec = EpisodeSpec(world=job.world, controller=job.controller, cbf=job.cbf, seed=job.seed, trial=job.trial,
                            alpha=job.alpha, policy_version=job.policy_version)
         return runner.run(spec, make_controller(job.controller, cfg), self.alpha_schedule(job, cfg))
@@ -126,8 +135,11 @@ def run_jobs(jobs: Sequence[Job], setup: WorkerSetup, workers: int) -> Iterator[
     """
     if workers <= 1:
         worker = EpisodeWorker(setup)
-        for job in jobs:
-            yield job, worker.run(job)
+        try:
+            for job in jobs:
+                yield job, worker.run(job)
+        finally:
+            worker.close()
         return
     ctx = mp.get_context("spawn")  # a clean interpreter: no inherited PyBullet client, DB handle or torch threads
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(setup,))

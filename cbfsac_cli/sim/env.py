@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbfsac_cli.geometry.clearance import footprint_clearance
+from cbfsac_cli.geometry.clearance import FootprintClearance
 from cbfsac_cli.geometry.world import WorldGeometry
 from cbfsac_cli.sim._pybullet import p
 from cbfsac_cli.sim.lidar import Lidar, LidarParams, Scan
@@ -98,6 +98,7 @@ class JackalSim:
         self.robot = robot
         self.params = sim
         self.lidar = Lidar(geometry, lidar)
+        self._clearance = FootprintClearance(robot.length, robot.width, geometry)
         self.gui = gui
         self._substeps = int(round(ratio))
         self._client = p.connect(p.GUI if gui else p.DIRECT)
@@ -179,7 +180,7 @@ class JackalSim:
         assert self._body is not None
         state = RobotState(*self._body.state())
         scan = self.lidar.scan(state.pose, self._rng)
-        clearance = footprint_clearance(state.pose, self.robot.length, self.robot.width, self.geometry)
+        clearance = self._clearance(state.pose)
         self._status = self._judge(state, contact)
         return StepResult(state=state, scan=scan, contact=contact, clearance=clearance, time=self.time,
                           status=self._status, goal=self.geometry.goal)

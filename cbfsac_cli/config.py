@@ -127,6 +127,7 @@ class ZCBF(_Section):
     """Zeroing CBF h(x) = (d_o - r_v) exp(grad d_o . e_theta - v d1) and its per-controller alpha settings."""
 
     d1: Pos = Field(description="s/m, needs v_max * d1 < 1")
+    sensing_margin: Annotated[float, Field(ge=0, le=0.2, description="m, added to r_v inside h(x)")]
     mpc: AlphaBounds
     pd: AlphaBounds
 
@@ -260,6 +261,11 @@ class Config(_Section):
                 f"zcbf.d1 * robot.v_max = {self.zcbf.d1 * self.robot.v_max:.3g} must be < 1 (paper: v d1 in (0, 1))"
             )
         return self
+
+    @property
+    def barrier_radius(self) -> float:
+        """m, the radius inside h(x): the circumscribing r_v plus the sensing margin."""
+        return self.robot.r_v + self.zcbf.sensing_margin
 
     def alpha_bounds(self, controller: Literal["mpc", "pd"]) -> AlphaBounds:
         """The alpha settings of `controller`."""

@@ -129,8 +129,8 @@ class EpisodeRunner:
         field = esdf(occupied, grid.origin, grid.resolution, x[:2])
         traj = planner.update(x, GridView(occupied | outside, grid.origin, grid.resolution), t)
         sample = field.sample(st.x, st.y)
-        h = zcbf.h(x, sample, cfg.robot.r_v, cfg.zcbf.d1)
-        lf, lg = zcbf.lie_derivatives(x, sample, cfg.robot.r_v, cfg.zcbf.d1)
+        h = zcbf.h(x, sample, cfg.barrier_radius, cfg.zcbf.d1)
+        lf, lg = zcbf.lie_derivatives(x, sample, cfg.barrier_radius, cfg.zcbf.d1)
         return Perception(x=x, field=field, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=traj, t=t,
                           goal=np.asarray(obs.goal, dtype=float))
 

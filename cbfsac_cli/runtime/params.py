@@ -74,7 +74,7 @@ def mpc_params(cfg: Config) -> MPCParams:
     m = cfg.mpc
     return MPCParams(
         horizon=m.horizon, dt=m.dt, q=tuple(m.q), p=tuple(m.p), m=tuple(m.m),  # type: ignore[arg-type]
-        bounds=input_bounds(cfg), r_v=cfg.robot.r_v, d1=cfg.zcbf.d1, barrier_form=m.barrier_form,
+        bounds=input_bounds(cfg), r_v=cfg.barrier_radius, d1=cfg.zcbf.d1, barrier_form=m.barrier_form,
         sqp_iterations=m.sqp_iterations, time_budget_ms=m.time_budget_ms, slack_weight=m.slack_weight,
     )
 
@@ -110,6 +110,6 @@ def dwa_params(cfg: Config) -> DWAParams:
         dt=cfg.rates.control_dt, predict_time=d.predict_time, rollout_dt=d.rollout_dt, v_samples=d.v_samples,
         omega_samples=d.omega_samples, omega_accel_max=cfg.robot.omega_accel_max, heading_weight=d.heading_weight,
         clearance_weight=d.clearance_weight, velocity_weight=d.velocity_weight, path_weight=d.path_weight,
-        clearance_max=d.clearance_max, clearance_margin=d.clearance_margin, r_v=cfg.robot.r_v,
+        clearance_max=d.clearance_max, clearance_margin=d.clearance_margin, r_v=cfg.barrier_radius,
         lookahead=d.lookahead, goal_tolerance=d.goal_tolerance,
     )

@@ -1,6 +1,6 @@
 """Time the ZCBF-QP filter paths: closed form, Clarabel direct, cvxpy + Clarabel.
 
-Run: PYTHONPATH=. .venv/bin/python bench/filter.py [n_calls]
+Run: .venv/bin/python bench/filter.py [n_calls]
 Prints one line per path, then one JSON line with median and p99 microseconds per call. Timings on a shared
 machine are noisy; the instances are random (fixed seed), a mix of inactive, active and infeasible constraints.
 """

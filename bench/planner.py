@@ -1,6 +1,6 @@
 """Time one replan of the receding-horizon planner on a BARN-sized sensed grid (100 x 300 cells at 0.05 m).
 
-Run: PYTHONPATH=. .venv/bin/python bench/planner.py [n_replans]
+Run: .venv/bin/python bench/planner.py [n_replans]
 Random cylinders (fixed seed) over x in [-2, 2], y in [1, 9] m; start (0, 0) heading +y, goal (0, 13) beyond the
 map. Prints the split (grid build / search / smoothing + timing) and ends with one JSON line. Timings on a shared
 machine are noisy.
@@ -15,22 +15,12 @@ import time
 
 import numpy as np
 
-from cbfsac_cli.planning.planner import GridView, Planner, PlannerParams
+from cbfsac_cli.config import load_config
+from cbfsac_cli.planning.planner import GridView, Planner
 from cbfsac_cli.planning.search import nearest_free, search_path
+from cbfsac_cli.runtime.params import planner_params
 
-PARAMS = PlannerParams(
-    horizon_s=4.0,
-    replan_hz=2.0,
-    inflation=0.35,
-    search_resolution=0.1,
-    proximity_cost=2.0,
-    proximity_band=0.5,
-    v_ref=1.5,
-    a_ref=1.5,
-    a_lat_max=1.5,
-    omega_max=1.8,
-    collision_radius=0.25,
-)
+PARAMS = planner_params(load_config())  # the shipped defaults (configs/default.toml)
 
 
 def _grid(rng: np.random.Generator, res: float = 0.05) -> GridView:

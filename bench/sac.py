@@ -16,17 +16,16 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from cbfsac_cli.rl.alpha_update import AlphaBounds
-from cbfsac_cli.rl.sac import Batch, SACAgent, SACParams
+from cbfsac_cli.config import load_config
+from cbfsac_cli.rl.sac import Batch, SACAgent
 from cbfsac_cli.rl.serialize import export_actor_torchscript, load_actor_torchscript
-from cbfsac_cli.rl.state import StateNormalisation
+from cbfsac_cli.runtime import params
 
-# the values configs/default.toml is meant to carry (paper / DESIGN)
-PARAMS = SACParams(hidden_sizes=(256, 256), lr=3e-4, gamma=0.99, tau=0.005, target_entropy=-1.0,
-                   initial_beta=1.0)
-NORM = StateNormalisation(v_max=2.0, a_max=3.0, omega_max=2.0, d_max=5.0, alpha_min=0.025, alpha_max=0.5,
-                          h_scale=1.0)
-BOUNDS = AlphaBounds(alpha_min=0.025, alpha_max=0.5, alpha_dot_min=-0.3, alpha_dot_max=0.3)
+# The shipped defaults (configs/default.toml): 2x256, lr 3e-4, MPC alpha bounds.
+_CFG = load_config()
+PARAMS = params.sac_params(_CFG)
+NORM = params.state_normalisation(_CFG, "mpc")
+BOUNDS = params.alpha_bounds(_CFG, "mpc")
 
 
 def median_seconds(fn: Callable[[], object], repeats: int, warmup: int) -> float:

@@ -7,7 +7,7 @@ PIP := $(BIN)/pip
 PIP_INSTALL := $(PIP) install --disable-pip-version-check -c constraints.txt
 DEMO_DIR ?= demo-out
 
-.PHONY: install demo test lint bench clean
+.PHONY: install demo test lint bench bench-pendulum clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -27,8 +27,12 @@ test: install
 lint: install
 	$(BIN)/ruff check cbfsac_cli tests bench scripts migrations
 
+# Every performance script (a few minutes); the Pendulum learning check (~10 min) has its own target.
 bench: install
-	@for f in bench/*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
+	@for f in bench/*.py; do [ "$$f" = bench/pendulum.py ] && continue; echo "== $$f"; $(BIN)/python $$f || exit 1; done
+
+bench-pendulum: install
+	$(BIN)/python bench/pendulum.py
 
 clean:
 	rm -rf $(VENV) $(DEMO_DIR) build *.egg-info

@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
+from cbfsac_cli.control.mpc_reference import TrajectoryLike
 from cbfsac_cli.control.unicycle import InputBounds, clip_input, wrap_angle
 
 #: Below this reference speed [m/s] the tangential acceleration is taken as 0.
@@ -49,20 +49,6 @@ class ReferencePoint:
     v: float
     a: float
     omega: float
-
-
-class TrajectoryLike(Protocol):
-    """What the controller needs of a planned trajectory (time t [s] on the trajectory's clock)."""
-
-    def position(self, t: float) -> np.ndarray: ...
-
-    def velocity(self, t: float) -> np.ndarray: ...
-
-    def acceleration(self, t: float) -> np.ndarray: ...
-
-    def theta_r(self, t: float) -> float: ...
-
-    def omega_r(self, t: float) -> float: ...
 
 
 def reference_point(traj: TrajectoryLike, t: float) -> ReferencePoint:

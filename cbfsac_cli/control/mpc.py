@@ -329,21 +329,21 @@ class TrackingMPC:
 
     # --------------------------------------------------------------------------------------- linearisation point
     def _initial_guess(self, x0: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
-        """Previous plan shifted by the cycles since it was made (last input repeated), with x_0 := x0;
-        without a usable plan, the reference inputs rolled out from x0."""
+        """Previous plan's inputs shifted by the cycles since it was made (last input repeated), rolled out from
+        x0; without a usable plan, the reference inputs rolled out from x0."""
         p, n = self.params, self.params.horizon
         shift = self._plan_age + 1
         if self._plan is None or shift >= n:
             return rollout(x0, ref.inputs(), p.dt, p.bounds)
-        states, inputs = self._plan
+        _, inputs = self._plan
         u_lin = np.vstack([inputs[shift:], np.repeat(inputs[-1:], shift, axis=0)])
-        tail = [states[-1]]
-        for _ in range(shift):
-            tail.append(predict_step(tail[-1], inputs[-1], p.dt))
-        x_lin = np.vstack([states[shift:], np.array(tail[1:])])
-        x_lin[:, 2] += 2.0 * math.pi * round((x0[2] - x_lin[0, 2]) / (2.0 * math.pi))
-        x_lin[0] = x0
-        return x_lin, u_lin
+        # Roll the shifted inputs out from the MEASURED x0 rather than splicing x0 onto the shifted states: with
+        # the actuator lag and the barrier's hard braking/steering the executed motion leaves the old plan by
+        # decimetres within a few cycles, and barrier rows linearised at states the robot can no longer reach
+        # (h, grad d_o, the nearest obstacle all taken at the wrong place) bound the wrong motion: on cluttered
+        # test worlds the splice made the plan chatter a = +-3 m/s^2 and cbf const collide on 12/12 worlds
+        # (rollout: 4/12; with sqp_iterations = 2 as well, 10/12).
+        return rollout(x0, u_lin, p.dt, p.bounds)
 
     def _sample(self, field: DistanceField, x: float, y: float) -> FieldSample:
         """Field sample at (x, y) [m], reused when the shifted plan asks for the same point again."""

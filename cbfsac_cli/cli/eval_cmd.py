@@ -194,7 +194,7 @@ def report_summary(console: Console, frame, rows, run_id: int, as_json: bool) ->
         typer.echo(json.dumps(payload))
         return
     table = Table(title=f"eval run {run_id}")
-    for col in ("row", "n", "success", "collision", "timeout", "BARN", "T succ [s]", "wall [s]"):
+    for col in ("row", "n", "success", "collision", "timeout", "BARN", "T succ (s)", "wall (s)"):
         table.add_column(col, justify="right", no_wrap=True)
     for r in per_row:
         table.add_row(r["row"], str(r["episodes"]), _fmt(r, "success_rate"), _fmt(r, "collision_rate"),

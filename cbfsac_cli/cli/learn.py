@@ -209,4 +209,4 @@ def policy_export(
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_bytes(export_actor_torchscript(agent))
     Console().print(f"wrote policy v{number} ({meta.controller}) to {out}: input s = [theta, v, a, omega, d_o, "
-                    "gamma_d, rho, alpha, h] (raw units), output alpha_dot (deterministic)")
+                    "gamma_d, rho, alpha, h] (raw units), output alpha_dot (deterministic)", markup=False)

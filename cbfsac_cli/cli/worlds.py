@@ -67,7 +67,7 @@ def list_worlds(
         typer.echo(json.dumps(records))
         return
     table = Table(title=f"{len(records)} worlds of set '{set_name}' ({spec})")
-    for col in ("id", "split", "fill", "s", *(_SHORT[m] for m in METRIC_NAMES), "OT [s]"):
+    for col in ("id", "split", "fill", "s", *(_SHORT[m] for m in METRIC_NAMES), "OT (s)"):
         table.add_column(col, justify="right")
     for r in records:
         metrics = ["-" if r[m] is None else f"{r[m]:.3f}" for m in METRIC_NAMES]

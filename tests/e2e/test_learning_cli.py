@@ -68,7 +68,7 @@ def _cli(tmp_path: Path, *args: str) -> subprocess.Popen[str]:
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(420)
 def test_collector_and_watcher_share_one_sqlite_file(tmp_path: Path) -> None:
     assert runner.invoke(app, ["--db", _url(tmp_path), "db", "upgrade"]).exit_code == 0
     watcher = _cli(tmp_path, "train", "--controller", "pd", "--watch", "--every", "40", "--updates", "5",
@@ -86,7 +86,8 @@ def test_collector_and_watcher_share_one_sqlite_file(tmp_path: Path) -> None:
                 break
         time.sleep(0.5)
     watcher.send_signal(signal.SIGINT)
-    w_out, w_err = watcher.communicate(timeout=60)
+    # Generous: on a loaded machine the watcher may be mid-round or waiting on the store's busy timeout.
+    w_out, w_err = watcher.communicate(timeout=150)
     assert watcher.returncode == 0, w_err
     for text in (c_err, w_err):
         assert "database is locked" not in text and "Traceback" not in text

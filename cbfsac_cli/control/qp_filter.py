@@ -208,6 +208,13 @@ def _normalised(lg: np.ndarray, c: float) -> tuple[np.ndarray, float]:
     return np.asarray(lg, dtype=float) / norm, c / norm
 
 
+def _solver_row(lf: float, lg: np.ndarray, h: float, alpha: float) -> tuple[float, np.ndarray, float]:
+    """(c, n, c / |L_g h|) of the constraint L_g h . u >= c = -(L_f h + alpha h), as the solver paths state it."""
+    c = -(float(lf) + alpha * float(h))
+    n, c_n = _normalised(lg, c)
+    return c, n, c_n
+
+
 class ClarabelFilter:
     """The exact-penalty QP in z = [a, omega, s], solved with clarabel.DefaultSolver directly.
 
@@ -234,8 +241,7 @@ class ClarabelFilter:
     ) -> tuple[np.ndarray, FilterInfo]:
         if h < 0.0:
             return recover(u_Lambda, lf, lg, h, alpha, bounds)
-        c = -(float(lf) + alpha * float(h))
-        n, c_n = _normalised(lg, c)
+        c, n, c_n = _solver_row(lf, lg, h, alpha)
         A = np.array(
             [
                 [-n[0], -n[1], -1.0],  # n.u + s >= c_n
@@ -278,8 +284,7 @@ class CvxpyFilter:
     ) -> tuple[np.ndarray, FilterInfo]:
         if h < 0.0:
             return recover(u_Lambda, lf, lg, h, alpha, bounds)
-        c = -(float(lf) + alpha * float(h))
-        n, c_n = _normalised(lg, c)
+        c, n, c_n = _solver_row(lf, lg, h, alpha)
         self._u_Lambda.value = np.asarray(u_Lambda, dtype=float)
         self._n.value, self._c.value = n, c_n
         self._lo.value = np.array([bounds.a_min, -bounds.omega_max])

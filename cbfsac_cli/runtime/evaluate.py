@@ -62,12 +62,6 @@ def find_resumable(engine: Engine, sig: dict[str, object]) -> int | None:
     return None
 
 
-def recorded_keys(engine: Engine, run_id: int) -> set[tuple[str, int, str, str, str, int]]:
-    frame = episode_store.episodes_frame(engine, [run_id])
-    cols = ["world_set", "world_id", "controller", "cbf_mode", "robot", "trial"]
-    return {(a, int(b), c, d, e or "jackal", int(f)) for a, b, c, d, e, f in frame[cols].itertuples(index=False)}
-
-
 @dataclass
 class EvalPlan:
     run_id: int
@@ -83,9 +77,9 @@ def open_eval_run(engine: Engine, jobs: Sequence[Job], sig: dict[str, object], c
     if run_id is None:
         run_id = runs.start_run(engine, "eval", command, config_json, __version__,
                                 notes=json.dumps({"signature": sig}))
-        done: set = set()
+        done: set[episode_store.EpisodeKey] = set()
     else:
-        done = recorded_keys(engine, run_id)
+        done = episode_store.finished_keys(engine, run_id)
     todo = [job for job in jobs if job.key not in done]
     return EvalPlan(run_id=run_id, todo=todo, done_before=len(jobs) - len(todo), total=len(jobs))
 

@@ -44,12 +44,14 @@ _CHOICES = {"controller": CONTROLLERS, "cbf_mode": CBF_MODES, "outcome": OUTCOME
 
 
 class EpisodeKey(NamedTuple):
-    """What identifies an episode inside one run, for resuming: the same key is not run twice."""
+    """What identifies an episode inside one run, for resuming: the same key is not run twice. The robot is part
+    of it: the Table-I matrix runs the same controller, mode, world and trial on two robot profiles."""
 
     world_set: str
     world_id: int
     controller: str
     cbf_mode: str
+    robot: str | None
     trial: int
 
 
@@ -159,7 +161,7 @@ def episodes_frame(engine: Engine, run_ids: Iterable[int] | None = None) -> pd.D
 
 def finished_keys(engine: Engine, run_id: int) -> set[EpisodeKey]:
     """Keys of the episodes a run already recorded; a resumed run skips them."""
-    columns = [_E.c.world_set, _E.c.world_id, _E.c.controller, _E.c.cbf_mode, _E.c.trial]
+    columns = [_E.c.world_set, _E.c.world_id, _E.c.controller, _E.c.cbf_mode, _E.c.robot, _E.c.trial]
     with engine.connect() as conn:
         rows = conn.execute(select(*columns).where(_E.c.run_id == run_id)).all()
     return {EpisodeKey(*row) for row in rows}

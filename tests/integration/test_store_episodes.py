@@ -62,7 +62,7 @@ def test_frame_filters_by_run_and_finished_keys_serve_resume(engine: Engine) -> 
     record_episode(engine, second, META | {"world_id": 7})
     assert list(episodes_frame(engine, [second])["world_id"]) == [7]
     assert len(episodes_frame(engine, [first, second])) == 4
-    assert finished_keys(engine, first) == {EpisodeKey("test", 4, "pd", "const", t) for t in range(3)}
+    assert finished_keys(engine, first) == {EpisodeKey("test", 4, "pd", "const", None, t) for t in range(3)}
     assert finished_keys(engine, 999) == set()
 
 

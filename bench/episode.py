@@ -69,7 +69,8 @@ def install_timers() -> None:
     _patch(lidar.Lidar, "scan", "scan")
     _patch_first("clearance", (clearance, "FootprintClearance", "__call__"), (env, "footprint_clearance", ""))
     _patch(episode.OccupancyGrid, "update", "map")
-    _patch_first("esdf", (esdf, "LocalEsdfCache", "__call__"), (episode, "local_esdf", ""))
+    _patch_first("esdf", (esdf, "IncrementalEsdf", "update"), (esdf, "LocalEsdfCache", "__call__"),
+                 (episode, "local_esdf", ""))
     _patch(episode.Planner, "update", "planner")
     _patch(episode, "progress", "progress")
     _patch(episode.EpisodeRunner, "_perceive", "perceive_total")

@@ -3,7 +3,8 @@
     .venv/bin/python bench/sim.py [--cycles 150] [--world 1]
 
 One "cycle" = the physics steps of one 0.1 s control cycle + contact checks + a 720-beam scan + true
-clearance (JackalSim.step), then the occupancy update and the local ESDF (what the runtime does each cycle).
+clearance (JackalSim.step), then the occupancy update and the incremental ESDF (what the runtime does each
+cycle; a full distance transform only on the first scans after a reset, counted as esdf_full_rebuilds).
 Timings are wall-clock on whatever machine runs it (shared cores make them noisy: take the medians).
 Prints a table, then ONE line of JSON.
 """
@@ -23,7 +24,7 @@ import pybullet as p
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cbfsac_cli.geometry.esdf import local_esdf  # noqa: E402
+from cbfsac_cli.geometry.esdf import IncrementalEsdf  # noqa: E402
 from cbfsac_cli.geometry.occupancy import MapParams, OccupancyGrid  # noqa: E402
 from cbfsac_cli.geometry.world import WorldGeometry  # noqa: E402
 from cbfsac_cli.sim.env import JackalSim, SimParams  # noqa: E402
@@ -38,8 +39,8 @@ JACKAL = RobotProfile(
 )
 LIDAR = LidarParams(fov_deg=270.0, beams=720, range_min=0.1, range_max=30.0, noise_std=0.0, mount_x=0.12,
                     mount_z=0.30)
-SIM = SimParams(control_hz=10.0, physics_hz=240.0, timeout_s=100.0, success_radius=1.0)
-MAP = MapParams(resolution=0.05, margin=1.0, esdf_half_window=4.0, esdf_max_distance=2.0)
+SIM = SimParams(control_hz=10.0, physics_hz=100.0, solver_iterations=50, timeout_s=100.0, success_radius=1.0)
+MAP = MapParams(resolution=0.05, margin=1.0, esdf_max_distance=2.0)
 GRIDS = Path("/work/shared/barn/grid_files")
 
 
@@ -73,6 +74,8 @@ def main() -> None:
     sim = JackalSim(world, JACKAL, LIDAR, SIM)
     obs = sim.reset(0)
     grid = OccupancyGrid(world.bounds, MAP.resolution, MAP.margin)
+    esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, MAP.esdf_max_distance)
+    rebuilds = 0
     t_step, t_scan, t_map, t_esdf, t_cycle = [], [], [], [], []
     resets = 0
     for k in range(args.cycles):
@@ -83,8 +86,7 @@ def main() -> None:
         t1 = time.perf_counter()
         grid.update(res.scan.origin, res.scan.world_angles, res.scan.ranges, res.scan.range_max)
         t2 = time.perf_counter()
-        local_esdf(grid.occupied, grid.origin, grid.resolution, np.array([res.state.x, res.state.y]),
-                   MAP.esdf_half_window, MAP.esdf_max_distance).sample(res.state.x, res.state.y)
+        esdf.update(grid.occupied).sample(res.state.x, res.state.y)
         t3 = time.perf_counter()
         t_step.append(t1 - t0)
         t_map.append(t2 - t1)
@@ -96,6 +98,8 @@ def main() -> None:
         if res.status.value != "running" or res.state.y > world.start[1] + 1.8:
             obs = sim.reset(0)  # not timed
             grid = OccupancyGrid(world.bounds, MAP.resolution, MAP.margin)
+            rebuilds += esdf.rebuilds
+            esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, MAP.esdf_max_distance)
             resets += 1
     sim.step(np.array([0.8, 0.3]))
 
@@ -118,6 +122,8 @@ def main() -> None:
         "ms_per_scan": round(_ms(t_scan), 3),
         "ms_per_map_update": round(_ms(t_map), 3),
         "ms_per_esdf": round(_ms(t_esdf), 3),
+        "ms_per_esdf_mean": round(1e3 * statistics.fmean(t_esdf), 3),
+        "esdf_full_rebuilds": rebuilds + esdf.rebuilds,
         "ms_per_map_and_esdf": round(_ms(t_map) + _ms(t_esdf), 3),
         "ms_per_full_cycle": round(_ms(t_cycle), 3),
         "real_time_factor": round(0.1 / statistics.median(t_cycle), 1),

@@ -79,6 +79,7 @@ class Rates(_Section):
 
     control_hz: Annotated[float, Field(gt=0, le=100)]
     physics_hz: Annotated[float, Field(ge=100, le=2000)]
+    solver_iterations: Annotated[int, Field(ge=10, le=500)]
 
     @property
     def control_dt(self) -> float:
@@ -91,7 +92,6 @@ class MapCfg(_Section):
 
     resolution: Annotated[float, Field(gt=0.005, le=0.5)]
     margin: NonNeg
-    esdf_half_window: Pos
     esdf_max_distance: Pos
 
 

@@ -9,6 +9,8 @@ Pure: numpy only.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from cbfsac_cli.geometry.world import WorldGeometry
@@ -26,11 +28,13 @@ def rectangle_to_circles(pose: tuple[float, float, float], length: float, width:
     """Signed distance from the rectangle (length x width, centred at pose) to each circle [m], (K,)."""
     if centres.shape[0] == 0:
         return np.zeros(0)
-    local = np.abs(_to_body(centres, pose))
-    half = np.array([length / 2.0, width / 2.0])
-    excess = local - half  # > 0 outside the slab along that axis
-    outside = np.hypot(*np.maximum(excess, 0.0).T)
-    inside = np.minimum(excess.max(axis=1), 0.0)  # <= 0: depth of the centre inside the rectangle
+    # Per-axis 1-D arrays: reductions over a (K, 2) array's short axis cost more than the arithmetic.
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    rx, ry = centres[:, 0] - pose[0], centres[:, 1] - pose[1]
+    ex = np.abs(c * rx + s * ry) - length / 2.0  # > 0 outside the slab along the body x axis
+    ey = np.abs(c * ry - s * rx) - width / 2.0
+    outside = np.hypot(np.maximum(ex, 0.0), np.maximum(ey, 0.0))
+    inside = np.minimum(np.maximum(ex, ey), 0.0)  # <= 0: depth of the centre inside the rectangle
     return outside + inside - radius
 
 
@@ -101,6 +105,42 @@ def rectangle_to_walls(pose: tuple[float, float, float], length: float, width: f
     return polygon_distances(robot, boxes)
 
 
+def _points_to_box(points: list[tuple[float, float]], cx: float, cy: float, ax: float, ay: float, hx: float,
+                   hy: float) -> tuple[float, float, float]:
+    """Points against one box (centre, unit x axis, half-extents) [m]: (least corner-to-box distance, overlap of
+    the points' extent with the box along its x axis, the same along its y axis)."""
+    gap = math.inf
+    u_lo = w_lo = math.inf
+    u_hi = w_hi = -math.inf
+    for px, py in points:
+        rx, ry = px - cx, py - cy
+        u, w = rx * ax + ry * ay, ry * ax - rx * ay
+        u_lo, u_hi, w_lo, w_hi = min(u_lo, u), max(u_hi, u), min(w_lo, w), max(w_hi, w)
+        gap = min(gap, math.hypot(max(abs(u) - hx, 0.0), max(abs(w) - hy, 0.0)))
+    return gap, min(u_hi, hx) - max(u_lo, -hx), min(w_hi, hy) - max(w_lo, -hy)
+
+
+def rectangle_box_distance(pose: tuple[float, float, float], length: float, width: float,
+                           box: tuple[float, float, float, float, float, float]) -> float:
+    """polygon_distance of the rectangle (length x width at pose) to one box (cx, cy, ax, ay, hx, hy: centre, unit x
+    axis, half-extents) [m], specialised to two rectangles on plain floats (the simulator asks every cycle, and
+    numpy's per-call cost exceeds this arithmetic): separated (a separating axis among the four edge normals),
+    the least corner-to-box distance either way; overlapping, minus the least overlap."""
+    x, y, theta = pose
+    c, s = math.cos(theta), math.sin(theta)
+    hl, hw = length / 2.0, width / 2.0
+    cx, cy, ax, ay, hx, hy = box
+    signs = ((1, 1), (-1, 1), (-1, -1), (1, -1))
+    robot = [(x + i * hl * c - j * hw * s, y + i * hl * s + j * hw * c) for i, j in signs]
+    walls = [(cx + i * hx * ax - j * hy * ay, cy + i * hx * ay + j * hy * ax) for i, j in signs]
+    gap_r, over_u, over_w = _points_to_box(robot, cx, cy, ax, ay, hx, hy)
+    gap_w, over_x, over_y = _points_to_box(walls, x, y, c, s, hl, hw)
+    overlaps = (over_u, over_w, over_x, over_y)
+    if min(overlaps) > 0.0:
+        return -min(overlaps)
+    return min(gap_r, gap_w)
+
+
 def _point_box_distances(xy: np.ndarray, centres: np.ndarray, axes: np.ndarray, half: np.ndarray) -> np.ndarray:
     """Unsigned distance (M,) from the point xy (2,) to each box (centre, unit x-axis, half-extents (M, 2)) [m]."""
     rel = xy - centres
@@ -126,13 +166,14 @@ class FootprintClearance:
         self.wall_centres = (walls[:, 0] + walls[:, 1]) / 2.0
         self.wall_axes = along / wall_len[:, None]
         self.wall_half = np.stack([wall_len / 2.0, np.full_like(wall_len, geometry.wall_thickness / 2.0)], axis=1)
-        self.wall_boxes = _box_corners(self.wall_centres, self.wall_axes, self.wall_half)  # (M, 4, 2)
+        self._boxes = [tuple(float(v) for v in row)
+                       for row in np.concatenate([self.wall_centres, self.wall_axes, self.wall_half], axis=1)]
 
     def __call__(self, pose: tuple[float, float, float]) -> float:
         """Least signed distance from the footprint at pose (x [m], y [m], theta [rad]) to any obstacle [m]."""
         circles = rectangle_to_circles(pose, self.length, self.width, self.centres, self.radius)
         best = float(circles.min()) if circles.size else float("inf")
-        if self.wall_boxes.shape[0] == 0:
+        if self.wall_centres.shape[0] == 0:
             return best
         xy = np.array(pose[:2], dtype=float)
         bound = _point_box_distances(xy, self.wall_centres, self.wall_axes, self.wall_half) - self.circumradius
@@ -140,9 +181,9 @@ class FootprintClearance:
         near = ~((bound > 0.0) & (bound > best + 1e-9))
         if not near.any():
             return best
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        robot = _box_corners(xy, np.array([c, s]), np.array([self.length / 2.0, self.width / 2.0]))
-        return min(best, float(polygon_distances(robot, self.wall_boxes[near]).min()))
+        for k in np.flatnonzero(near).tolist():
+            best = min(best, rectangle_box_distance(pose, self.length, self.width, self._boxes[k]))
+        return best
 
 
 def footprint_clearance(pose: tuple[float, float, float], length: float, width: float,

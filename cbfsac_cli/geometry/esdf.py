@@ -13,21 +13,17 @@ Unknown space counts as FREE (optimistic, like the planner): the 90-degree blind
 would otherwise put an obstacle at the robot's back at every start and make h(x) < 0 before it moves;
 everything ahead is seen out to 30 m long before the robot gets there.
 
-Window. The distance transform (scipy.ndimage.distance_transform_edt, exact Euclidean) is computed on a
-square window of the grid around the robot, to keep a cycle at ~1 ms. A value is exact wherever its nearest
-occupied cell lies inside the window, which holds for every point at least `max_distance` inside the
-window's edge; outside the window the field is extended by its edge values.
-
-Caching: LocalEsdfCache hands back the previous Esdf when the window and the occupied cells inside it are
-the same as last cycle (a robot at rest, or a map that did not change), the same values without the ~1 ms
-distance transform.
+Whole map, updated incrementally. The reference is the exact Euclidean distance transform of the occupied
+cells (scipy.ndimage.distance_transform_edt, esdf_from_occupied); the runtime keeps the same values over
+the whole map with IncrementalEsdf, which touches only the cells a scan's changes can affect (~0.1 ms a
+cycle instead of ~2 ms). Beyond the map the field is extended by its edge values.
 
 Interpolation: Catmull-Rom bicubic over the 4 x 4 nearest grid values. It passes through the grid values,
 reproduces linear fields exactly (a straight wall has grad d_o of unit length), is C1 (grad d_o continuous,
 as the ZCBF h(x) needs), and grad / Hessian are the exact derivatives of the interpolant (the Hessian jumps
 across cell boundaries).
 
-Pure: numpy and scipy.ndimage only. Units: metres.
+Pure: numpy, scipy.ndimage and scipy.spatial only. Units: metres.
 """
 
 from __future__ import annotations
@@ -37,6 +33,7 @@ import math
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import distance_transform_edt
+from scipy.spatial import cKDTree
 
 from cbfsac_cli.geometry.field import FieldSample
 
@@ -139,50 +136,99 @@ def esdf_from_occupied(occupied: np.ndarray, origin: np.ndarray, resolution: flo
     return Esdf(np.minimum(values, max_distance), origin, resolution)
 
 
-def window_slices(shape: tuple[int, int], origin: np.ndarray, resolution: float, centre: np.ndarray,
-                  half_window: float) -> tuple[slice, slice]:
-    """Index slices of the square window of half-side `half_window` [m] around `centre` [m], clipped."""
-    lo = np.floor((np.asarray(centre) - half_window - origin) / resolution).astype(int)
-    hi = np.ceil((np.asarray(centre) + half_window - origin) / resolution).astype(int)
-    lo = np.clip(lo, 0, np.array(shape) - 1)
-    hi = np.clip(hi, lo + 1, np.array(shape))
-    return slice(int(lo[0]), int(hi[0])), slice(int(lo[1]), int(hi[1]))
+class IncrementalEsdf:
+    """The ESDF of a whole occupancy map, kept exact cycle by cycle from the cells that changed.
 
+    A scan changes a handful of occupied cells (measured on PD episodes of the test worlds: ~5 new per
+    cycle, a removal in ~30 % of cycles), so recomputing the distance transform (~2 ms for a BARN map) is
+    mostly wasted. Per update:
+      - a new occupied cell stamps its disc of radius max_distance: values = min(values, stamp), ~6 us;
+      - a cell no longer occupied invalidates only the cells whose value came from it (value equal to the
+        distance to it, within 1e-9 m); those are recomputed from the remaining occupied cells (k-d tree);
+      - more than `rebuild_cells` changes at once (the first scans) fall back to the full transform.
+    The values equal esdf_from_occupied of the current map (tests/unit/test_esdf.py checks it on random
+    change sequences), over the whole map: no window, no edge effects.
 
-def local_esdf(occupied: np.ndarray, origin: np.ndarray, resolution: float, centre: np.ndarray,
-               half_window: float, max_distance: float) -> Esdf:
-    """ESDF over the window of half-side `half_window` [m] around `centre` [m] of a map (see module doc)."""
-    si, sj = window_slices(occupied.shape, origin, resolution, centre, half_window)
-    window_origin = np.asarray(origin, dtype=float) + np.array([si.start, sj.start]) * resolution
-    return esdf_from_occupied(occupied[si, sj], window_origin, resolution, max_distance)
-
-
-class LocalEsdfCache:
-    """local_esdf with a one-entry memo for one map and one window size (half_window, max_distance [m]).
-
-    The Esdf of a window depends only on the window's cells and its occupied values, so when both equal last
-    call's, the same Esdf object comes back (read-only by contract: callers only sample it).
+    update() returns an Esdf over the shared values array: the same object while the map did not change (so
+    callers may keep per-field caches), a new one whenever it did. A returned field is valid until the next
+    update (its values change in place).
     """
 
-    def __init__(self, half_window: float, max_distance: float) -> None:
-        self.half_window = float(half_window)
+    def __init__(self, shape: tuple[int, int], origin: np.ndarray, resolution: float, max_distance: float,
+                 rebuild_cells: int = 200) -> None:
+        self.origin = np.asarray(origin, dtype=float)
+        self.resolution = float(resolution)
         self.max_distance = float(max_distance)
-        self.hits = 0
-        self.misses = 0
-        self._key: tuple[object, ...] | None = None
-        self._window: np.ndarray | None = None
-        self._esdf: Esdf | None = None
+        self.rebuild_cells = int(rebuild_cells)
+        self.values = np.full(shape, self.max_distance)
+        self._occupied = np.zeros(shape, dtype=bool)
+        offset = SURFACE_OFFSET_CELLS * self.resolution
+        self._radius = int(math.ceil((self.max_distance + offset) / self.resolution))
+        k = np.arange(-self._radius, self._radius + 1, dtype=float)
+        # The same arithmetic as esdf_from_occupied: sqrt of the integer square sum, times res, minus offset.
+        centre_dist = np.sqrt(k[:, None] ** 2 + k[None, :] ** 2) * self.resolution
+        self._stamp = np.minimum(centre_dist - offset, self.max_distance)
+        self._esdf = Esdf(self.values, self.origin, self.resolution)
+        self.rebuilds = 0  # full transforms so far
+        self.increments = 0  # incremental updates so far
 
-    def __call__(self, occupied: np.ndarray, origin: np.ndarray, resolution: float, centre: np.ndarray) -> Esdf:
-        """The ESDF over the window around `centre` [m] of the map `occupied` (see local_esdf)."""
-        si, sj = window_slices(occupied.shape, origin, resolution, centre, self.half_window)
-        window = np.asarray(occupied[si, sj], dtype=bool)
-        key = (si.start, si.stop, sj.start, sj.stop, float(resolution), *np.asarray(origin, dtype=float).tolist())
-        if self._esdf is not None and key == self._key and np.array_equal(window, self._window):
-            self.hits += 1
+    def update(self, occupied: np.ndarray) -> Esdf:
+        """Bring the field up to date with the map's occupied cells (nx, ny) bool; returns it."""
+        occupied = np.asarray(occupied, dtype=bool)
+        changed = np.flatnonzero(occupied != self._occupied)  # flat indices: argwhere is ~20x slower
+        if changed.shape[0] == 0:
             return self._esdf
-        self.misses += 1
-        window_origin = np.asarray(origin, dtype=float) + np.array([si.start, sj.start]) * resolution
-        self._key, self._window = key, window.copy()
-        self._esdf = esdf_from_occupied(window, window_origin, resolution, self.max_distance)
+        ny = self.values.shape[1]
+        now = occupied.reshape(-1)[changed]
+        added, removed = changed[now], changed[~now]
+        if changed.shape[0] > self.rebuild_cells:
+            full = esdf_from_occupied(occupied, self.origin, self.resolution, self.max_distance)
+            np.copyto(self.values, full.values)
+            self.rebuilds += 1
+        else:
+            if removed.shape[0]:
+                self._clear(removed, occupied)
+            for flat in added.tolist():
+                self._stamp_at(*divmod(flat, ny))
+            self.increments += 1
+        np.copyto(self._occupied, occupied)
+        self._esdf = Esdf(self.values, self.origin, self.resolution)
         return self._esdf
+
+    def _window(self, i: int, j: int) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
+        """(map slices, stamp slices) of the disc around cell (i, j), clipped to the map."""
+        r = self._radius
+        nx, ny = self.values.shape
+        i0, i1, j0, j1 = max(i - r, 0), min(i + r + 1, nx), max(j - r, 0), min(j + r + 1, ny)
+        return (slice(i0, i1), slice(j0, j1)), (slice(i0 - i + r, i1 - i + r), slice(j0 - j + r, j1 - j + r))
+
+    def _stamp_at(self, i: int, j: int) -> None:
+        cells, stamp = self._window(i, j)
+        np.minimum(self.values[cells], self._stamp[stamp], out=self.values[cells])
+
+    def _clear(self, removed: np.ndarray, occupied: np.ndarray) -> None:
+        """Recompute the cells whose nearest occupied cell was one of `removed` (flat indices)."""
+        nx, ny = self.values.shape
+        stale = np.zeros(self.values.shape, dtype=bool)
+        for flat in removed.tolist():
+            cells, stamp = self._window(*divmod(flat, ny))
+            from_it = np.abs(self.values[cells] - self._stamp[stamp]) <= 1e-9
+            stale[cells] |= from_it & (self.values[cells] < self.max_distance)
+        targets = np.flatnonzero(stale)
+        if targets.shape[0] == 0:
+            return
+        # Only occupied cells within the disc radius of a target can be its nearest unsaturated source.
+        ti, tj = np.divmod(targets, ny)
+        r = self._radius
+        i0, i1 = max(int(ti.min()) - r, 0), min(int(ti.max()) + r + 1, nx)
+        j0, j1 = max(int(tj.min()) - r, 0), min(int(tj.max()) + r + 1, ny)
+        si, sj = np.divmod(np.flatnonzero(occupied[i0:i1, j0:j1]), j1 - j0)
+        fresh = np.full(targets.shape[0], self.max_distance)
+        if si.shape[0]:
+            offset = SURFACE_OFFSET_CELLS * self.resolution
+            bound = (self.max_distance + offset) / self.resolution + 1e-6  # [cells]: farther ones saturate
+            tree = cKDTree(np.stack([si + i0, sj + j0], axis=1).astype(float))
+            dist, _ = tree.query(np.stack([ti, tj], axis=1).astype(float), k=1, distance_upper_bound=bound)
+            near = np.isfinite(dist)
+            fresh[near] = np.minimum(dist[near] * self.resolution - offset, self.max_distance)
+        self.values.reshape(-1)[targets] = fresh

@@ -12,6 +12,13 @@ Log-odds stay within [-L_CLAMP, L_CLAMP] so the map can change its mind.
 Beam traversal is sampled: points every SAMPLE_STEP_CELLS cells along each beam, so a cell a beam only
 clips may be skipped (never marked), but a cell is never marked that no beam reaches.
 
+Near the sensor evenly spaced beams are far denser than the grid (720 beams over 270 degrees lie 0.7 cm
+apart at 1 m), so free space is traced with beams thinned by distance: at range r only every m-th beam,
+m the largest power of two (<= MAX_THINNING) that keeps neighbouring traced beams within one cell
+(m * spacing * r <= resolution). Beam b is traced from the range where its level (the largest power of two
+dividing b) is first needed. The traced lines stay at most a cell apart everywhere, as the dense scan's
+are within 7.6 m, for ~half the samples in clutter; hits are registered for every beam.
+
 Pure: numpy only. Units: metres.
 """
 
@@ -31,6 +38,8 @@ L_CLAMP: float = 3.5
 #: Spacing of the free-space samples along a beam [cells]. One cell, not half: within 7.6 m the 720 beams
 #: are closer together than a cell, so neighbours fill what one beam skips, at half the cost (6 -> 3 ms).
 SAMPLE_STEP_CELLS: float = 1.0
+#: Largest thinning of the beams traced for free space near the sensor [beams] (see module doc).
+MAX_THINNING: int = 16
 
 
 @dataclass(frozen=True)
@@ -38,13 +47,11 @@ class MapParams:
     """Sensed-map settings.
 
     resolution: cell size [m]. margin: extent of the map beyond the world bounds on every side [m].
-    esdf_half_window: half-side of the square ESDF window around the robot [m].
     esdf_max_distance: distance at which d_o saturates [m].
     """
 
     resolution: float
     margin: float
-    esdf_half_window: float
     esdf_max_distance: float
 
 
@@ -59,7 +66,8 @@ class OccupancyGrid:
         ny = int(np.ceil((ymax - ymin + 2.0 * margin) / resolution))
         self.log_odds = np.zeros((nx, ny), dtype=np.float32)
         self.known = np.zeros((nx, ny), dtype=bool)
-        self.version = 0  # bumped whenever the occupied set changes (lets users cache derived fields)
+        self._trace_key: tuple[int, float] | None = None
+        self._trace = np.zeros(0)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -97,60 +105,87 @@ class OccupancyGrid:
         ranges >= range_max (or inf) are no-return beams.
         """
         origin = np.asarray(origin, dtype=float)
+        angles = np.asarray(angles, dtype=float)
         ranges = np.asarray(ranges, dtype=float)
+        trig = (np.cos(angles), np.sin(angles))  # once: the three passes below all need them
         hit = ranges < range_max
-        reach = np.minimum(np.where(hit, ranges, range_max), self._exit_distance(origin, angles))
-        flat_size = self.log_odds.size
-        hit_mask = np.zeros(flat_size, dtype=bool)
-        hit_mask[self._hit_cells(origin, angles[hit], ranges[hit])] = True
-        free_mask = self._free_mask(origin, angles, reach).reshape(-1) & ~hit_mask
-        before = self.occupied
+        reach = np.minimum(np.where(hit, ranges, range_max), self._exit_distance(origin, trig))
+        hit_cells = self._hit_cells(origin, trig[0][hit], trig[1][hit], ranges[hit])  # repeats: same value
+        free_mask = self._free_mask(origin, trig, reach, self._trace_start(angles)).reshape(-1)
+        # Whole-grid float32 passes: a scan touches ~1/3 of a BARN map, where gathering and scattering the
+        # touched cells costs ~3x more than sweeping them all.
+        delta = np.where(free_mask, np.float32(L_FREE), np.float32(0.0))
+        delta[hit_cells] = L_HIT  # once per cell, however many beams end in it; not freed by its own scan
         flat = self.log_odds.reshape(-1)
-        flat[free_mask] += L_FREE
-        flat[hit_mask] += L_HIT
-        np.clip(flat, -L_CLAMP, L_CLAMP, out=flat)
-        self.known.reshape(-1)[free_mask | hit_mask] = True
-        if not np.array_equal(before, self.occupied):
-            self.version += 1
+        flat += delta
+        np.minimum(flat, np.float32(L_CLAMP), out=flat)
+        np.maximum(flat, np.float32(-L_CLAMP), out=flat)
+        known = self.known.reshape(-1)
+        known |= free_mask
+        known[hit_cells] = True
 
-    def _exit_distance(self, origin: np.ndarray, angles: np.ndarray) -> np.ndarray:
-        """Distance along each beam at which it leaves the map rectangle [m] (0 if it never is inside)."""
+    def _trace_start(self, angles: np.ndarray) -> np.ndarray:
+        """Range [m] from which each beam is traced for free space (module doc); zeros unless evenly spaced."""
+        n = angles.shape[0]
+        if n < 2 or np.ptp(np.diff(angles)) > 1e-9:
+            return np.zeros(n)
+        spacing = abs(float(angles[1] - angles[0]))
+        key = (n, round(spacing, 12))
+        if key != self._trace_key:  # the same scan pattern every cycle: computed once
+            self._trace_key, self._trace = key, self._thinned_start(n, spacing)
+        return self._trace
+
+    def _thinned_start(self, n: int, spacing: float) -> np.ndarray:
+        """Trace start [m] of n beams `spacing` [rad] apart: resolution / (2 level spacing), 0 at the top level."""
+        level = np.full(n, MAX_THINNING)
+        b = np.arange(1, n)
+        level[1:] = np.minimum(b & -b, MAX_THINNING)  # largest power of two dividing b
+        return np.where(level >= MAX_THINNING, 0.0, self.resolution / (2.0 * level * max(spacing, 1e-12)))
+
+    def _exit_distance(self, origin: np.ndarray, trig: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """Distance along each beam (cos, sin of its angle) at which it leaves the map rectangle [m] (0 if it
+        never is inside)."""
         upper = self.origin + np.array(self.shape) * self.resolution
         t_far = None
-        for axis, d in enumerate((np.cos(angles), np.sin(angles))):  # per axis: no (n, 2) temporaries
+        for axis, d in enumerate(trig):  # per axis: no (n, 2) temporaries
             d = np.where(np.abs(d) < 1e-12, 1e-12, d)
             far = np.maximum((self.origin[axis] - origin[axis]) / d, (upper[axis] - origin[axis]) / d)
             t_far = far if t_far is None else np.minimum(t_far, far)
         return np.maximum(t_far, 0.0)
 
-    def _free_mask(self, origin: np.ndarray, angles: np.ndarray, reach: np.ndarray) -> np.ndarray:
-        """(nx, ny) bool: cells holding a sample strictly before some beam's reach.
+    def _free_mask(self, origin: np.ndarray, trig: tuple[np.ndarray, np.ndarray], reach: np.ndarray,
+                   trace_start: np.ndarray) -> np.ndarray:
+        """(nx, ny) bool: cells holding a sample strictly before some beam's reach (beams as cos, sin).
 
-        Sample k of a beam lies at floor(u0 + k du) (float32, k < ceil(reach / step)); the arithmetic is kept
-        exactly as it was when this returned flat indices for a bincount, with fewer passes over the samples.
+        Sample k of a beam lies at floor(u0 + k du) (float32, k0 <= k < ceil(reach / step), k0 the first sample
+        at or beyond the beam's trace_start [m]).
         """
         step = SAMPLE_STEP_CELLS
-        counts = np.ceil(reach / (step * self.resolution)).astype(np.int64)  # samples k step, k < count
-        starts = (np.cumsum(counts) - counts).astype(np.float32)  # exact: sample counts stay far below 2**24
+        last = np.ceil(reach / (step * self.resolution)).astype(np.int64)  # samples k step, k < last
+        first = np.minimum(np.ceil(trace_start / (step * self.resolution)).astype(np.int64), last)
+        counts = last - first
+        # k = first + (position within the beam's run); exact in float32: sample counts stay far below 2**24
+        offsets = (np.cumsum(counts) - counts - first).astype(np.float32)
         k = np.arange(int(counts.sum()), dtype=np.float32)
-        k -= np.repeat(starts, counts)  # index of each sample along its own beam
+        k -= np.repeat(offsets, counts)
         u0 = (origin - self.origin) / self.resolution  # [cells]
         nx, ny = self.shape
         index = []
-        for axis, (d, n) in enumerate(((np.cos(angles), nx), (np.sin(angles), ny))):
+        for axis, (d, n) in enumerate(((trig[0], nx), (trig[1], ny))):
             u = k * np.repeat((step * d).astype(np.float32), counts)
             u += np.float32(u0[axis])
             # Reach is clipped to the map's exit, so only rounding at the far edge can step outside: clip.
             cell = np.floor(u, out=u).astype(np.int64)  # int64: numpy scatters with intp indices ~2x faster
-            index.append(np.clip(cell, 0, n - 1, out=cell))
+            np.maximum(cell, 0, out=cell)  # not np.clip: its Python wrapper costs more than the work here
+            index.append(np.minimum(cell, n - 1, out=cell))
         flat = index[0] * ny
         flat += index[1]
         mask = np.zeros(nx * ny, dtype=bool)
         mask[flat] = True
         return mask.reshape(nx, ny)
 
-    def _hit_cells(self, origin: np.ndarray, angles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
-        """Flat indices of the cells holding the beams' end points (those on the map)."""
-        xy = origin + ranges[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    def _hit_cells(self, origin: np.ndarray, cos: np.ndarray, sin: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+        """Flat indices of the cells holding the end points of the beams (cos, sin of their angles) on the map."""
+        xy = origin + ranges[:, None] * np.stack([cos, sin], axis=1)
         i, j, inside = self.cell_index(xy)
         return i[inside] * self.shape[1] + j[inside]

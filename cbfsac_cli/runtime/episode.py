@@ -22,7 +22,7 @@ import numpy as np
 from cbfsac_cli.config import Config
 from cbfsac_cli.control import zcbf
 from cbfsac_cli.geometry import barn
-from cbfsac_cli.geometry.esdf import LocalEsdfCache
+from cbfsac_cli.geometry.esdf import IncrementalEsdf
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.world import World, WorldGeometry
 from cbfsac_cli.planning.planner import GridView, Planner
@@ -119,14 +119,14 @@ class EpisodeRunner:
                 | (centres[..., 1] > ymax))
 
     def _perceive(self, obs: StepResult, grid: OccupancyGrid, planner: Planner, t: float,
-                  outside: np.ndarray, esdf: LocalEsdfCache) -> Perception:
+                  outside: np.ndarray, esdf: IncrementalEsdf) -> Perception:
         cfg = self.cfg
         st = obs.state
         x = np.array([st.x, st.y, st.theta, st.v])
         scan = obs.scan
         grid.update(scan.origin, scan.world_angles, scan.ranges, scan.range_max)
         occupied = grid.occupied
-        field = esdf(occupied, grid.origin, grid.resolution, x[:2])
+        field = esdf.update(occupied)
         traj = planner.update(x, GridView(occupied | outside, grid.origin, grid.resolution), t)
         sample = field.sample(st.x, st.y)
         h = zcbf.h(x, sample, cfg.barrier_radius, cfg.zcbf.d1)
@@ -150,7 +150,7 @@ class EpisodeRunner:
         grid = OccupancyGrid(geometry.bounds, cfg.map.resolution, cfg.map.margin)
         outside = self._outside(grid, geometry.bounds)
         planner = Planner(params.planner_params(cfg), np.asarray(geometry.goal, dtype=float))
-        esdf = LocalEsdfCache(cfg.map.esdf_half_window, cfg.map.esdf_max_distance)  # reused while nothing changed
+        esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, cfg.map.esdf_max_distance)
         controller.reset()
         alpha = alpha_source.reset()
         learns = alpha_source.learns

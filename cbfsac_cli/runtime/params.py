@@ -37,13 +37,13 @@ def lidar_params(cfg: Config) -> LidarParams:
 
 def sim_params(cfg: Config) -> SimParams:
     return SimParams(control_hz=cfg.rates.control_hz, physics_hz=cfg.rates.physics_hz,
+                     solver_iterations=cfg.rates.solver_iterations,
                      timeout_s=cfg.episode.timeout_s, success_radius=cfg.episode.success_radius)
 
 
 def map_params(cfg: Config) -> MapParams:
     m = cfg.map
-    return MapParams(resolution=m.resolution, margin=m.margin, esdf_half_window=m.esdf_half_window,
-                     esdf_max_distance=m.esdf_max_distance)
+    return MapParams(resolution=m.resolution, margin=m.margin, esdf_max_distance=m.esdf_max_distance)
 
 
 def input_bounds(cfg: Config) -> InputBounds:

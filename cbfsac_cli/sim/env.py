@@ -34,10 +34,12 @@ from cbfsac_cli.sim.scene import add_ground, add_obstacles
 @dataclass(frozen=True)
 class SimParams:
     """control_hz: control cycle rate [Hz]; physics_hz: PyBullet step rate [Hz] (>= 100, a multiple of
-    control_hz); timeout_s: episode limit [s of simulated time]; success_radius: goal tolerance [m]."""
+    control_hz); solver_iterations: PyBullet constraint-solver iterations per step [-]; timeout_s: episode
+    limit [s of simulated time]; success_radius: goal tolerance [m]."""
 
     control_hz: float
     physics_hz: float
+    solver_iterations: int
     timeout_s: float
     success_radius: float
 
@@ -81,11 +83,6 @@ class StepResult:
 Observation = StepResult  # reset() returns the same record, at time 0 with status RUNNING
 
 
-def _solver_iterations(physics_hz: float) -> int:
-    """Solver iterations that keep skid-steer turning clean (DESIGN.md: 50 at 240 Hz, 100 at 100 Hz)."""
-    return 50 if physics_hz >= 200.0 else 100
-
-
 class JackalSim:
     """A PyBullet simulation of one robot in one world (see module doc)."""
 
@@ -117,7 +114,7 @@ class JackalSim:
         # Cone friction off and many solver iterations: turning independent of the world heading (DESIGN.md).
         # numSubSteps stays 0: sub-stepping multiplies the motor torque limit.
         p.setPhysicsEngineParameter(fixedTimeStep=1.0 / self.params.physics_hz, numSubSteps=0,
-                                    numSolverIterations=_solver_iterations(self.params.physics_hz),
+                                    numSolverIterations=self.params.solver_iterations,
                                     enableConeFriction=0, deterministicOverlappingPairs=1, physicsClientId=c)
         if self.gui:
             p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 0, physicsClientId=c)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbfsac_cli.geometry.raycast import beam_angles, cast_world
+from cbfsac_cli.geometry.raycast import WorldCaster, beam_angles
 from cbfsac_cli.geometry.world import WorldGeometry
 
 
@@ -63,13 +63,14 @@ class Lidar:
         self.geometry = geometry
         self.params = params
         self.angles = beam_angles(params.fov_deg, params.beams)
+        self._cast = WorldCaster(geometry)
 
     def scan(self, pose: tuple[float, float, float], rng: np.random.Generator | None = None) -> Scan:
         """A scan from robot pose (x [m], y [m], theta [rad]); `rng` draws the range noise (if noise_std > 0)."""
         prm = self.params
         x, y, theta = pose
         origin = np.array([x + prm.mount_x * math.cos(theta), y + prm.mount_x * math.sin(theta)])
-        exact = cast_world(origin, self.angles + theta, self.geometry, prm.range_max)
+        exact = self._cast(origin, self.angles + theta, prm.range_max)
         ranges = np.minimum(exact, prm.range_max)
         if prm.noise_std > 0.0:
             if rng is None:

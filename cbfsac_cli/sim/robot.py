@@ -111,7 +111,7 @@ def wheel_speeds(v: float, omega: float, profile: RobotProfile) -> tuple[float, 
 
 def _ramp(current: float, target: float, max_step: float) -> float:
     """`current` moved toward `target` by at most `max_step`."""
-    return current + min(max(target - current, -max_step), max_step)  # plain floats: called 24x per cycle
+    return current + min(max(target - current, -max_step), max_step)  # plain floats: called every physics step
 
 
 class SkidSteerBody:

@@ -1,4 +1,4 @@
-"""The ESDF: grid values vs brute force, interpolant derivatives, windowing, and bias on a sensed map."""
+"""The ESDF: grid values vs brute force, interpolant derivatives, incremental updates, and bias on a sensed map."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from cbfsac_cli.geometry.esdf import SURFACE_OFFSET_CELLS, esdf_from_occupied, local_esdf
+from cbfsac_cli.geometry.esdf import SURFACE_OFFSET_CELLS, IncrementalEsdf, esdf_from_occupied
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.raycast import beam_angles, cast_world
 
@@ -70,17 +70,40 @@ def test_straight_wall_has_unit_gradient_and_exact_distance() -> None:
         np.testing.assert_allclose(s.hess, np.zeros((2, 2)), atol=1e-9)
 
 
-def test_empty_map_is_saturated_and_window_matches_full_map_inside() -> None:
+def test_empty_map_is_saturated() -> None:
     empty = esdf_from_occupied(np.zeros((10, 10), bool), ORIGIN, RES, max_distance=2.0)
     assert np.all(empty.distance(np.array([[0.0, 0.0], [-0.8, 2.2]])) == 2.0)
-    rng = np.random.default_rng(1)
-    occupied = rng.random((200, 200)) < 0.01
-    full = esdf_from_occupied(occupied, ORIGIN, RES, max_distance=1.0)
-    centre = ORIGIN + np.array([5.0, 5.0])
-    local = local_esdf(occupied, ORIGIN, RES, centre, half_window=2.5, max_distance=1.0)
-    assert local.values.shape == (100, 100)
-    pts = centre + rng.uniform(-1.4, 1.4, size=(500, 2))  # >= max_distance inside the window edge
-    np.testing.assert_allclose(local.distance(pts), full.distance(pts), atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), steps=st.integers(1, 8), density=st.sampled_from([0.002, 0.01, 0.05]))
+def test_incremental_esdf_equals_the_full_transform_after_any_changes(seed: int, steps: int,
+                                                                      density: float) -> None:
+    rng = np.random.default_rng(seed)
+    shape = (70, 50)
+    field = IncrementalEsdf(shape, ORIGIN, RES, max_distance=0.6, rebuild_cells=30)
+    occupied = rng.random(shape) < density
+    for _ in range(steps):
+        esdf = field.update(occupied)
+        ref = esdf_from_occupied(occupied, ORIGIN, RES, max_distance=0.6)
+        np.testing.assert_allclose(esdf.values, ref.values, rtol=0, atol=1e-12)
+        flip = rng.random(shape) < rng.choice([0.0005, 0.003, 0.02])  # few or many cells, both directions
+        occupied = occupied ^ flip
+    assert field.update(occupied.copy()) is not None
+
+
+def test_incremental_esdf_hands_back_the_same_field_while_the_map_is_unchanged() -> None:
+    occupied = np.zeros((40, 40), bool)
+    occupied[10, 12] = True
+    field = IncrementalEsdf(occupied.shape, ORIGIN, RES, max_distance=1.0)
+    first = field.update(occupied)
+    assert field.update(occupied.copy()) is first
+    occupied[30, 30] = True
+    second = field.update(occupied)
+    assert second is not first and field.increments == 2 and field.rebuilds == 0
+    occupied[10, 12] = False  # the only source near (10, 12) goes: its disc now reads the far cell or saturates
+    third = field.update(occupied)
+    np.testing.assert_allclose(third.values, esdf_from_occupied(occupied, ORIGIN, RES, 1.0).values, atol=1e-12)
 
 
 def test_sensed_esdf_is_within_a_cell_of_the_true_clearance() -> None:

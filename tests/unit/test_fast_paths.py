@@ -1,7 +1,7 @@
 """The per-cycle fast paths give the same values as the straightforward computations they replaced.
 
 Trajectory scalar queries vs the scipy spline, Esdf.sample vs Esdf.distance and its own finite differences,
-LocalEsdfCache vs local_esdf, FootprintClearance's wall pruning vs every wall, coarsen vs a block reduction,
+FootprintClearance's wall pruning vs every wall, coarsen vs a block reduction,
 and the planner's search-grid cache vs a fresh build.
 """
 
@@ -14,7 +14,7 @@ from _control_helpers import planner_params
 from _geometry_helpers import open_world
 
 from cbfsac_cli.geometry.clearance import FootprintClearance, polygon_distance, rectangle_to_circles
-from cbfsac_cli.geometry.esdf import LocalEsdfCache, esdf_from_occupied, local_esdf
+from cbfsac_cli.geometry.esdf import esdf_from_occupied
 from cbfsac_cli.planning.planner import GridView, Planner
 from cbfsac_cli.planning.search import build_search_grid, coarsen
 from cbfsac_cli.planning.trajectory import Trajectory
@@ -58,25 +58,6 @@ def test_esdf_sample_agrees_with_distance_and_its_derivatives() -> None:
         assert math.isclose(s.d, d, rel_tol=1e-12, abs_tol=1e-12)  # the same interpolant
         numeric = (field.distance(np.array([[x + eps, y], [x, y + eps]])) - d) / eps
         np.testing.assert_allclose(s.grad, numeric, atol=1e-3)
-
-
-def test_local_esdf_cache_reuses_only_an_unchanged_window() -> None:
-    rng = np.random.default_rng(7)
-    occupied = rng.random((200, 260)) < 0.02
-    origin = np.array([-5.0, -1.0])
-    cache = LocalEsdfCache(half_window=2.0, max_distance=1.0)
-    first = cache(occupied, origin, RES, np.array([0.0, 5.0]))
-    again = cache(occupied.copy(), origin.copy(), RES, np.array([0.0, 5.0]))  # equal contents, new arrays
-    assert again is first and cache.hits == 1
-    ref = local_esdf(occupied, origin, RES, np.array([0.0, 5.0]), 2.0, 1.0)
-    assert np.array_equal(first.values, ref.values) and np.array_equal(first.origin, ref.origin)
-    changed = occupied.copy()
-    changed[100, 120] = ~changed[100, 120]  # inside the window
-    fresh = cache(changed, origin, RES, np.array([0.0, 5.0]))
-    assert fresh is not first
-    assert np.array_equal(fresh.values, local_esdf(changed, origin, RES, np.array([0.0, 5.0]), 2.0, 1.0).values)
-    moved = cache(changed, origin, RES, np.array([0.5, 5.0]))
-    assert np.array_equal(moved.values, local_esdf(changed, origin, RES, np.array([0.5, 5.0]), 2.0, 1.0).values)
 
 
 def _all_walls_clearance(pose: tuple[float, float, float], geometry, length: float, width: float) -> float:

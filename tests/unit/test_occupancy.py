@@ -9,6 +9,7 @@ from _geometry_helpers import open_world
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from cbfsac_cli.geometry import occupancy
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.raycast import beam_angles, cast_world
 
@@ -80,7 +81,6 @@ def test_hits_land_on_obstacles_and_free_cells_avoid_them() -> None:
     free = grid.cell_centres(*np.nonzero(grid.free))
     dist_free = np.hypot(*(free[:, None] - world.cylinders[None]).transpose(2, 0, 1)).min(axis=1)
     assert np.all(dist_free > 0.075 - 1e-9)  # no free cell centre lies inside a cylinder
-    assert grid.version > 0
 
 
 def test_contrary_evidence_flips_a_cell() -> None:
@@ -91,3 +91,20 @@ def test_contrary_evidence_flips_a_cell() -> None:
     for _ in range(4):  # the obstacle moved away: beams now pass through the cell
         grid.update(origin, np.array([0.0]), np.array([1.9]), 30.0)
     assert grid.free[20, 10]
+
+
+def test_thinned_free_space_trace_frees_what_the_dense_scan_frees(monkeypatch) -> None:
+    world = open_world([[0.0, 2.0], [1.0, 1.0], [-1.0, 1.5], [0.4, 3.5], [-0.5, 6.0]])
+    scans = [(np.array([0.0, y]), _scan(world, np.array([0.0, y]), math.pi / 2)) for y in (0.0, 0.1, 0.2)]
+    grids = []
+    for thinning in (occupancy.MAX_THINNING, 1):  # 1: every beam traced from the sensor
+        monkeypatch.setattr(occupancy, "MAX_THINNING", thinning)
+        grid = OccupancyGrid(world.bounds, RES, 0.5)
+        for origin, scan in scans:
+            grid.update(origin, *scan, 30.0)
+        grids.append(grid)
+    thinned, dense = grids
+    assert np.array_equal(thinned.occupied, dense.occupied)  # hits: every beam, either way
+    assert not np.any(thinned.free & ~dense.free)  # never frees a cell the dense trace does not
+    # Misses sit along shadow edges and fill in as the robot moves: 1.8 % after one scan, 0.3 % after three.
+    assert (dense.free & ~thinned.free).sum() < 0.01 * dense.free.sum()

@@ -9,7 +9,13 @@ from _geometry_helpers import open_world
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from cbfsac_cli.geometry.clearance import footprint_clearance, polygon_distance, rectangle_to_circles
+from cbfsac_cli.geometry.clearance import (
+    _box_corners,
+    footprint_clearance,
+    polygon_distance,
+    rectangle_box_distance,
+    rectangle_to_circles,
+)
 from cbfsac_cli.geometry.raycast import beam_angles, cast_boxes, cast_circles, cast_world
 
 
@@ -107,3 +113,18 @@ def test_footprint_clearance_takes_walls_and_cylinders() -> None:
     # Wall box spans y in [0.525, 0.675]; robot half-width 0.2 -> gap 0.325; cylinder gap 1 - 0.25 - 0.075.
     assert math.isclose(footprint_clearance((0.0, 0.0, 0.0), 0.5, 0.4, world), 0.325, abs_tol=1e-12)
     assert math.isclose(footprint_clearance((0.5, 0.0, 0.0), 0.5, 0.4, world), 0.175, abs_tol=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(x=st.floats(-1.5, 1.5), y=st.floats(-1.5, 1.5), theta=st.floats(-math.pi, math.pi),
+       wall_angle=st.floats(-math.pi, math.pi), wall_len=st.floats(0.2, 3.0), thickness=st.floats(0.05, 0.4))
+def test_rectangle_box_distance_equals_the_general_polygon_distance(x: float, y: float, theta: float,
+                                                                    wall_angle: float, wall_len: float,
+                                                                    thickness: float) -> None:
+    axis = np.array([[math.cos(wall_angle), math.sin(wall_angle)]])
+    half = np.array([[wall_len / 2.0, thickness / 2.0]])
+    centre = np.array([[0.1, -0.2]])
+    fast = rectangle_box_distance((x, y, theta), 0.508, 0.43, (*centre[0], *axis[0], *half[0]))
+    robot = _box_corners(np.array([x, y]), np.array([math.cos(theta), math.sin(theta)]), np.array([0.254, 0.215]))
+    box = _box_corners(centre[0], axis[0], half[0])
+    assert math.isclose(fast, polygon_distance(robot, box), abs_tol=1e-12)

@@ -1,8 +1,9 @@
 """Benchmark of the tracking MPC + ZCBF (cbfsac_cli.control.mpc): solve time, SQP iterations, control-cycle time.
 
 Closed loop on the ideal unicycle (RK4, no actuator lag) through an analytic field of discs, then a sweep of
-barrier form x SQP iterations in front of a wall, and the QP value-update vs. rebuild cost. Numbers on a shared
-machine are noisy: compare medians, not single runs. Prints a table, then exactly one JSON line.
+barrier form x SQP iterations in front of a wall (a fixed count: no early stop), and the QP value-update vs.
+rebuild cost. The episode cases run the configured SQP limit and early stop (configs/default.toml [mpc]).
+Numbers on a shared machine are noisy: compare medians, not single runs. Prints a table, then exactly one JSON line.
 
     .venv/bin/python bench/mpc.py [--seconds 20] [--one-core]
 """
@@ -17,6 +18,7 @@ import time
 
 import numpy as np
 
+from cbfsac_cli.config import load_config
 from cbfsac_cli.control.mpc import MPCParams, TrackingMPC, predict_step
 from cbfsac_cli.control.mpc_qp import ClarabelQP
 from cbfsac_cli.control.mpc_reference import sample_reference
@@ -27,7 +29,7 @@ BOUNDS = InputBounds(a_min=-3.0, a_max=3.0, omega_max=1.8, v_min=0.0, v_max=2.0)
 R_V, D1 = 0.333, 0.3
 
 
-def make_params(form: str, iterations: int) -> MPCParams:
+def make_params(form: str, iterations: int, step_tol: float = 0.0) -> MPCParams:
     """The values of configs/default.toml [mpc] / [zcbf] / [robot] (copied here so the bench runs alone)."""
     return MPCParams(
         horizon=15,
@@ -40,6 +42,7 @@ def make_params(form: str, iterations: int) -> MPCParams:
         d1=D1,
         barrier_form=form,  # type: ignore[arg-type]
         sqp_iterations=iterations,
+        sqp_step_tol=step_tol,
         time_budget_ms=50.0,
         slack_weight=1.0e5,
     )
@@ -59,6 +62,17 @@ class Discs:
         hess = np.array([[1.0 - nx * nx, -nx * ny], [-nx * ny, 1.0 - ny * ny]]) / norm
         return FieldSample(norm - float(self.radii[best]), np.array([nx, ny]), hess)
 
+    def samples(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Batched `sample` (the MPC's fast path, as the ESDF offers it): d (n,), grad (n, 2), hess (n, 2, 2)."""
+        rel = xy[:, None, :] - self.centres[None]
+        norms = np.linalg.norm(rel, axis=2)
+        best = np.argmin(norms - self.radii[None], axis=1)
+        rows = np.arange(xy.shape[0])
+        norm = norms[rows, best]
+        unit = rel[rows, best] / norm[:, None]
+        hess = (np.eye(2)[None] - unit[:, :, None] * unit[:, None, :]) / norm[:, None, None]
+        return norm - self.radii[best], unit, hess
+
     def distance(self, xy: np.ndarray) -> np.ndarray:
         norms = np.linalg.norm(xy[:, None, :] - self.centres[None], axis=2)
         return (norms - self.radii[None]).min(axis=1)
@@ -72,6 +86,10 @@ class Wall:
 
     def sample(self, x: float, y: float) -> FieldSample:
         return FieldSample(self.x_wall - x, np.array([-1.0, 0.0]), np.zeros((2, 2)))
+
+    def samples(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = xy.shape[0]
+        return self.x_wall - xy[:, 0], np.tile([-1.0, 0.0], (n, 1)), np.zeros((n, 2, 2))
 
     def distance(self, xy: np.ndarray) -> np.ndarray:
         return self.x_wall - xy[:, 0]
@@ -199,11 +217,15 @@ def main() -> None:
     results: dict = {}
     wave = Wave(v=1.2, amplitude=0.6, wavenumber=math.pi / 3.0)
     start = np.array([0.0, 0.0, 0.5, 1.2])
+    cfg_mpc = load_config().mpc  # the headline case runs what `cbfsac eval --controller mpc` runs
+    sqp, tol = cfg_mpc.sqp_iterations, cfg_mpc.sqp_step_tol
     for form in ("continuous", "discrete"):
-        mpc = TrackingMPC(make_params(form, 1))
-        results[f"episode_discs_{form}_alpha0.5"] = episode(mpc, wave, discs, 0.5, args.seconds, start)
-    mpc = TrackingMPC(make_params("continuous", 1))
-    results["episode_discs_nocbf"] = episode(mpc, wave, discs, None, args.seconds, start)
+        for iterations in sorted({1, sqp}):
+            mpc = TrackingMPC(make_params(form, iterations, tol))
+            results[f"episode_discs_{form}_sqp{iterations}_alpha0.5"] = episode(
+                mpc, wave, discs, 0.5, args.seconds, start)
+    mpc = TrackingMPC(make_params("continuous", sqp, tol))
+    results[f"episode_discs_nocbf_sqp{sqp}"] = episode(mpc, wave, discs, None, args.seconds, start)
     for form in ("continuous", "discrete"):
         for iterations in (1, 2, 3):
             for alpha in (0.025, 0.5):
@@ -219,13 +241,14 @@ def main() -> None:
             cells = [("-" if res[c] is None else f"{res[c]:.4g}") for c in cols]
             print(f"{name:40s} " + " ".join(f"{c:>14s}" for c in cells))
     print({k: round(v, 4) for k, v in results.items() if not isinstance(v, dict)})
-    main_case = results["episode_discs_continuous_alpha0.5"]
+    main_case = results[f"episode_discs_continuous_sqp{sqp}_alpha0.5"]
     summary = {
         "bench": "mpc",
         "solve_ms_median": round(main_case["solve_ms_median"], 3),
         "solve_ms_p99": round(main_case["solve_ms_p99"], 3),
         "cycle_ms_median": round(main_case["cycle_ms_median"], 3),
         "cycle_ms_p99": round(main_case["cycle_ms_p99"], 3),
+        "main_case": f"episode_discs_continuous_sqp{sqp}_alpha0.5",
         "sqp_iterations": main_case["sqp_iterations_mean"],
         "violations": main_case["violations"],
         "fallbacks": main_case["fallbacks"],

@@ -143,6 +143,7 @@ class MPC(_Section):
     m: Annotated[list[NonNeg], Field(min_length=6, max_length=6)]
     barrier_form: Literal["discrete", "continuous"]
     sqp_iterations: Annotated[int, Field(ge=1, le=20)]
+    sqp_step_tol: NonNeg
     time_budget_ms: Pos
     slack_weight: Pos
 

@@ -20,10 +20,11 @@ slack s_k >= 0 with penalty rho (s_k + s_k^2) so the QP is always feasible; s_k 
   * barrier_form "discrete": h(x_{k+1}) >= (1 - alpha) h(x_k), alpha in (0, 1] per step of dt. With the same bounds
     alpha = 0.5 lets h halve every 0.1 s: it reaches the boundary exactly on the ideal model and crosses it by
     0.13 m with the actuator lag; kept as an option (cheaper rows: h and grad h only).
-Nonlinear dynamics and the ESDF barrier are handled by sequential linearisation (SQP) around the previous solution
-shifted by one step, with a fixed number of iterations per cycle. 1 (real-time iteration) is the choice: in
-bench/mpc.py 2 and 3 iterations gave the same tracking error and clearances to 3 digits at 2-3x the time, because the
-shifted plan is already an accurate linearisation point (prediction-model mismatch of the plan ~1 cm).
+Nonlinear dynamics and the ESDF barrier are handled by sequential linearisation (SQP): the first QP is linearised
+around the previous plan's inputs rolled out from the measured state, each further one around the last QP's plan,
+up to sqp_iterations (2 by default: on cluttered test worlds 1 left 0-5 of 12 safe, 2 gave 9-10 of 12), stopping
+early when a plan lies within sqp_step_tol of its linearisation point (bench/mpc.py: in half the cycles the first
+plan moves < 2 mm and < 0.01 rad, where a second QP only repeats it).
 
 On a failed QP or a solve over the time budget the MPC falls back, never raises: the previous plan shifted by the
 cycles since it was made ("fallback_shift"), else braking to rest with omega = 0 ("fallback_brake").
@@ -33,6 +34,7 @@ Pure: numpy/scipy/clarabel; elapsed time comes from an injected clock.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -61,7 +63,9 @@ class MPCParams:
     p: input weights on [a - a_r, omega - omega_r] [s^4/m^2, s^2/rad^2].
     bounds: input box and speed range. r_v: robot radius [m]. d1: ZCBF speed weight [s/m].
     barrier_form: "discrete" (alpha per step, in (0, 1]) or "continuous" (alpha in 1/s); see the module docstring.
-    sqp_iterations: linearisations per cycle [-]. time_budget_ms: over this the cycle falls back [ms].
+    sqp_iterations: most linearisations per cycle [-]. sqp_step_tol: fewer when a QP's plan lies within this of
+    the point it was linearised at, in position [m] and heading [rad] at every stage (relinearising there changes
+    the plan by the square of that). time_budget_ms: over this the cycle falls back [ms].
     slack_weight: rho, penalty on the barrier slack [-].
     """
 
@@ -75,6 +79,7 @@ class MPCParams:
     d1: float
     barrier_form: BarrierForm
     sqp_iterations: int
+    sqp_step_tol: float
     time_budget_ms: float
     slack_weight: float
 
@@ -87,7 +92,8 @@ class MPCInfo:
     sqp_iterations: QPs solved successfully this cycle. qp_iterations: interior-point iterations summed.
     solve_time_ms: elapsed time of the cycle by the injected clock [ms] (None without a clock).
     states: (N+1, 4) predicted states; inputs: (N, 2) predicted inputs.
-    h: (N+1,) ZCBF values at the predicted states [m] (NaN without a field).
+    h: (N+1,) ZCBF values at the predicted states [m] (NaN without a field); computed on first access (a
+    diagnostic: the control loop never needs it, and it costs another field query per stage).
     slack_max: largest barrier slack (0 without the ZCBF); violated: slack_max > SLACK_TOL.
     fallback_count: fallbacks since reset().
     """
@@ -99,10 +105,19 @@ class MPCInfo:
     solve_time_ms: float | None
     states: np.ndarray
     inputs: np.ndarray
-    h: np.ndarray
     slack_max: float
     violated: bool
     fallback_count: int
+    field: DistanceField | None = None
+    r_v: float = 0.0
+    d1: float = 0.0
+
+    @functools.cached_property
+    def h(self) -> np.ndarray:
+        if self.field is None:
+            return np.full(self.states.shape[0], np.nan)
+        d, grad, _ = field_samples(self.field, self.states[:, :2])
+        return zcbf.h_batch(self.states, d, grad, self.r_v, self.d1)
 
 
 # ----------------------------------------------------------------------------------------------- prediction model
@@ -147,11 +162,19 @@ def rollout(
     x0: np.ndarray, inputs: np.ndarray, dt: float, bounds: InputBounds
 ) -> tuple[np.ndarray, np.ndarray]:
     """(states (n+1, 4), inputs (n, 2)): inputs clipped to the box and to the speed range, then predicted."""
-    states = [np.asarray(x0, dtype=float)]
     used = np.clip(np.asarray(inputs, dtype=float), bounds.lower, bounds.upper)
-    for k in range(used.shape[0]):
-        used[k, 0] = feasible_accel(float(states[-1][3]), float(used[k, 0]), dt, bounds)
-        states.append(predict_step(states[-1], used[k], dt))
+    x, y, th, v = (float(c) for c in np.asarray(x0, dtype=float))
+    states = [(x, y, th, v)]
+    accel = used[:, 0].tolist()
+    omega = used[:, 1].tolist()
+    for k in range(used.shape[0]):  # plain floats: predict_step on one state costs ~20x more in numpy calls
+        a = min(max(speed_limited_accel(v, accel[k], dt, bounds), bounds.a_min), bounds.a_max)
+        accel[k] = a
+        speed, heading = v + 0.5 * dt * a, th + 0.5 * dt * omega[k]
+        x, y = x + dt * speed * math.cos(heading), y + dt * speed * math.sin(heading)
+        th, v = th + dt * omega[k], v + dt * a
+        states.append((x, y, th, v))
+    used[:, 0] = accel
     return np.array(states), used
 
 
@@ -180,62 +203,104 @@ def aligned_reference_states(ref: Reference, theta0: float) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------- barrier rows
-def bounded_curvature(sample: FieldSample) -> FieldSample:
-    """The sample with the Hessian of d_o replaced by its eigenvalues clipped to [0, 1/d_o] [1/m].
+def field_samples(field: DistanceField, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(d (n,) [m], grad (n, 2), Hessian (n, 2, 2) [1/m]) of the field at points xy (n, 2) [m]: one batched query
+    where the field offers `samples` (the ESDF does), else point by point."""
+    batch = getattr(field, "samples", None)
+    if batch is not None:
+        return batch(xy)
+    points = [field.sample(float(px), float(py)) for px, py in xy]
+    return (np.array([pt.d for pt in points], dtype=float), np.array([pt.grad for pt in points], dtype=float),
+            np.array([pt.hess for pt in points], dtype=float))
+
+
+def bounded_curvature(d: np.ndarray, hess: np.ndarray) -> np.ndarray:
+    """Hessians (n, 2, 2) of d_o with their eigenvalues clipped to [0, 1/d_o] [1/m] (d (n,) [m]).
 
     Away from obstacles' medial axis a distance field to convex obstacles has a PSD Hessian of norm <= 1/d_o
     (the curvature of the level set through the point). Where the nearest obstacle switches (the ridges between
     obstacles) the ESDF's bicubic interpolant smooths the kink over a cell and its Hessian reaches -60..+20 1/m:
     the barrier rows, which contain it, then demand metres of motion for a tiny gain (e.g. "be past the ridge":
-    accelerate to v_max), and the plan chatters from cycle to cycle. d and grad are kept as they are, so h is
+    accelerate to v_max), and the plan chatters from cycle to cycle. d and grad stay as they are, so h is
     unchanged; only the rows' curvature terms (and h's gradient through grad d_o . e_theta) are tamed.
     """
-    hess = sample.hess
-    a, b, c = float(hess[0][0]), 0.5 * float(hess[0][1] + hess[1][0]), float(hess[1][1])
-    cap = 1.0 / max(float(sample.d), 1e-3)
-    mean, rad = 0.5 * (a + c), math.hypot(0.5 * (a - c), b)  # eigenvalues mean -/+ rad (closed form, 2x2)
-    lo, hi = mean - rad, mean + rad
-    if lo >= 0.0 and hi <= cap:
-        return sample
-    lo_c, hi_c = min(max(lo, 0.0), cap), min(max(hi, 0.0), cap)
-    if rad < 1e-12:
-        return FieldSample(d=sample.d, grad=sample.grad, hess=np.eye(2) * lo_c)
-    # eigenvector of hi: (b, hi - a) or (hi - c, b), whichever is better conditioned
-    vec = np.array([b, hi - a]) if abs(hi - a) >= abs(hi - c) else np.array([hi - c, b])
-    vec /= math.hypot(vec[0], vec[1])
-    outer = np.outer(vec, vec)
-    return FieldSample(d=sample.d, grad=sample.grad, hess=hi_c * outer + lo_c * (np.eye(2) - outer))
+    a, b, c = hess[:, 0, 0], 0.5 * (hess[:, 0, 1] + hess[:, 1, 0]), hess[:, 1, 1]
+    cap = 1.0 / np.maximum(d, 1e-3)
+    mean, rad = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)  # eigenvalues mean -/+ rad (closed form, 2x2)
+    hi_raw = mean + rad
+    keep = (mean - rad >= 0.0) & (hi_raw <= cap)
+    if keep.all():
+        return hess
+    lo, hi = np.minimum(np.maximum(mean - rad, 0.0), cap), np.minimum(np.maximum(hi_raw, 0.0), cap)
+    # eigenvector of the larger eigenvalue: (b, hi - a) or (hi - c, b), whichever is better conditioned;
+    # a multiple of the identity (rad ~ 0) takes any direction
+    first = np.abs(hi_raw - a) >= np.abs(hi_raw - c)
+    round_ = rad < 1e-12
+    vx = np.where(round_, 1.0, np.where(first, b, hi_raw - c))
+    vy = np.where(round_, 0.0, np.where(first, hi_raw - a, b))
+    norm = np.hypot(vx, vy)
+    vx, vy = vx / norm, vy / norm
+    off = (hi - lo) * vx * vy
+    clipped = np.stack([hi * vx * vx + lo * (1.0 - vx * vx), off, off, hi * vy * vy + lo * (1.0 - vy * vy)], axis=1)
+    return np.where(keep[:, None, None], hess, clipped.reshape(-1, 2, 2))
 
 
-def _taylor_sample(sample: FieldSample, delta: np.ndarray) -> FieldSample:
-    """The field sample moved by delta (2,) [m], from its own second-order expansion (no new ESDF query)."""
-    hd = sample.hess @ delta
-    d = sample.d + float(sample.grad @ delta) + 0.5 * float(delta @ hd)
-    return FieldSample(d=d, grad=sample.grad + hd, hess=sample.hess)
-
-
-def continuous_barrier_row(
-    x: np.ndarray, u: np.ndarray, sample: FieldSample, alpha: float, r_v: float, d1: float
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """(b_x (4,), b_u (2,), rhs): linearisation of psi = L_f h + L_g h u + alpha h >= 0 around (x, u), as
-    b_x x + b_u u >= rhs.
+def continuous_barrier_rows(
+    x: np.ndarray, u: np.ndarray, d: np.ndarray, grad: np.ndarray, hess: np.ndarray, alpha: float, r_v: float,
+    d1: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(b_x (n, 4), b_u (n, 2), rhs (n,)): linearisation of psi = L_f h + L_g h u + alpha h >= 0 around each
+    (x_k, u_k) (n stages; field values d, grad, hess at their positions), as b_x x + b_u u >= rhs.
 
     L_f h + L_g h u = grad h . F with F = f(x) + g u (the definition of the Lie derivatives), so
     d psi/dx = Hess(h) F + J_F^T grad h + alpha grad h and d psi/du = L_g h = [dh/dv, dh/dtheta]. Hess(h) F is a
     forward difference of grad h along F, the field moved by its own second-order Taylor expansion: no extra ESDF
     query, and d_o's third derivatives (which h's Hessian would need and an ESDF cannot give) are neglected.
     """
-    grad = zcbf.grad_h(x, sample, r_v, d1)
-    lg = np.array([grad[3], grad[2]])
-    cos_t, sin_t, v = math.cos(x[2]), math.sin(x[2]), float(x[3])
-    flow = np.array([v * cos_t, v * sin_t, u[1], u[0]])
-    psi = float(grad @ flow) + alpha * zcbf.h(x, sample, r_v, d1)
-    step = _FD_STEP * flow
-    ahead = zcbf.grad_h(x + step, _taylor_sample(sample, step[:2]), r_v, d1)
-    b_x = (ahead - grad) * (1.0 / _FD_STEP) + alpha * grad  # Hess(h) F + alpha grad h
-    b_x[2] += v * (cos_t * grad[1] - sin_t * grad[0])  # + J_F^T grad h: F depends on theta and v only
-    b_x[3] += cos_t * grad[0] + sin_t * grad[1]
-    return b_x, lg, float(-psi + b_x @ x + lg @ u)
+    # 1-D columns throughout: a dozen (n, 4) einsums and stacks cost more than the arithmetic (n = 15).
+    th, v, ua, uw = x[:, 2], x[:, 3], u[:, 0], u[:, 1]
+    gx, gy = grad[:, 0], grad[:, 1]
+    hxx, hxy, hyx, hyy = hess[:, 0, 0], hess[:, 0, 1], hess[:, 1, 0], hess[:, 1, 1]
+    cos_t, sin_t = np.cos(th), np.sin(th)
+    g = _grad_h_columns(cos_t, sin_t, v, d - r_v, gx, gy, hxx, hxy, hyx, hyy, d1)
+    fx, fy = v * cos_t, v * sin_t  # F = f(x) + g u = [v cos, v sin, omega, a]
+    h_val = (d - r_v) * np.exp(gx * cos_t + gy * sin_t - v * d1)
+    psi = g[0] * fx + g[1] * fy + g[2] * uw + g[3] * ua + alpha * h_val
+    # grad h a step _FD_STEP * F ahead, the field moved by its own second-order Taylor expansion
+    dx, dy = _FD_STEP * fx, _FD_STEP * fy
+    hdx, hdy = hxx * dx + hxy * dy, hyx * dx + hyy * dy
+    d_ahead = d + gx * dx + gy * dy + 0.5 * (dx * hdx + dy * hdy)
+    th_ahead, v_ahead = th + _FD_STEP * uw, v + _FD_STEP * ua
+    ahead = _grad_h_columns(np.cos(th_ahead), np.sin(th_ahead), v_ahead, d_ahead - r_v, gx + hdx, gy + hdy,
+                            hxx, hxy, hyx, hyy, d1)
+    # Hess(h) F + alpha grad h, + J_F^T grad h (F depends on theta and v only)
+    bx = [(ahead[i] - g[i]) * (1.0 / _FD_STEP) + alpha * g[i] for i in range(4)]
+    bx[2] = bx[2] + v * (cos_t * g[1] - sin_t * g[0])
+    bx[3] = bx[3] + cos_t * g[0] + sin_t * g[1]
+    b_x = np.stack(bx, axis=1)
+    lg = np.stack([g[3], g[2]], axis=1)
+    rhs = -psi + bx[0] * x[:, 0] + bx[1] * x[:, 1] + bx[2] * th + bx[3] * v + g[3] * ua + g[2] * uw
+    return b_x, lg, rhs
+
+
+def _grad_h_columns(cos_t: np.ndarray, sin_t: np.ndarray, v: np.ndarray, margin: np.ndarray, gx: np.ndarray,
+                    gy: np.ndarray, hxx: np.ndarray, hxy: np.ndarray, hyx: np.ndarray, hyy: np.ndarray,
+                    d1: float) -> list[np.ndarray]:
+    """zcbf.grad_h_batch on 1-D columns (margin = d_o - r_v): [dh/dx, dh/dy, dh/dtheta, dh/dv]."""
+    expo = np.exp(gx * cos_t + gy * sin_t - v * d1)
+    me = margin * expo
+    return [expo * gx + me * (hxx * cos_t + hxy * sin_t), expo * gy + me * (hyx * cos_t + hyy * sin_t),
+            me * (gy * cos_t - gx * sin_t), -me * d1]
+
+
+def continuous_barrier_row(
+    x: np.ndarray, u: np.ndarray, sample: FieldSample, alpha: float, r_v: float, d1: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """continuous_barrier_rows for one stage from one field sample: (b_x (4,), b_u (2,), rhs)."""
+    b_x, b_u, rhs = continuous_barrier_rows(
+        np.asarray(x, dtype=float)[None], np.asarray(u, dtype=float)[None], np.array([float(sample.d)]),
+        np.asarray(sample.grad, dtype=float)[None], np.asarray(sample.hess, dtype=float)[None], alpha, r_v, d1)
+    return b_x[0], b_u[0], float(rhs[0])
 
 
 # ----------------------------------------------------------------------------------------------- the controller
@@ -255,8 +320,6 @@ class TrackingMPC:
         self._plan: tuple[np.ndarray, np.ndarray] | None = None
         self._plan_age = 0
         self._fallback_count = 0
-        self._samples: dict[tuple[float, float], FieldSample] = {}
-        self._samples_field: DistanceField | None = None
 
     @property
     def fallback_count(self) -> int:
@@ -294,8 +357,9 @@ class TrackingMPC:
                 reason = f"QP {sol.status}"
                 break
             best, sqp_done = sol, sqp_done + 1
+            step = float(np.max(np.abs(sol.states[:, :3] - x_lin[:, :3])))  # x, y [m] and theta [rad]
             x_lin, u_lin = sol.states, sol.inputs
-            if self._over_budget(clock, start):
+            if step <= self.params.sqp_step_tol or self._over_budget(clock, start):
                 break
         if best is not None and self._over_budget(clock, start):
             best, reason = None, "time budget exceeded"
@@ -311,10 +375,12 @@ class TrackingMPC:
             solve_time_ms=self._elapsed_ms(clock, start),
             states=best.states,
             inputs=best.inputs,
-            h=self._barrier_values(best.states, field),
             slack_max=slack_max,
             violated=slack_max > SLACK_TOL,
             fallback_count=self._fallback_count,
+            field=field,
+            r_v=self.params.r_v,
+            d1=self.params.d1,
         )
         return best.inputs[0].copy(), info
 
@@ -344,15 +410,6 @@ class TrackingMPC:
         # test worlds the splice made the plan chatter a = +-3 m/s^2 and cbf const collide on 12/12 worlds
         # (rollout: 4/12; with sqp_iterations = 2 as well, 10/12).
         return rollout(x0, u_lin, p.dt, p.bounds)
-
-    def _sample(self, field: DistanceField, x: float, y: float) -> FieldSample:
-        """Field sample at (x, y) [m], reused when the shifted plan asks for the same point again."""
-        if field is not self._samples_field:  # samples of another (older) field are stale
-            self._samples, self._samples_field = {}, field
-        key = (x, y)
-        if key not in self._samples:
-            self._samples[key] = bounded_curvature(field.sample(x, y))
-        return self._samples[key]
 
     def _qp_data(
         self,
@@ -397,45 +454,24 @@ class TrackingMPC:
         p, n = self.params, self.params.horizon
         bar_x, bar_xn, bar_u, rhs = np.zeros((n, NX)), np.zeros((n, NX)), np.zeros((n, NU)), np.zeros(n)
         cutoff = math.inf if self.barrier_cutoff is None else self.barrier_cutoff
+        stages = x_lin if p.barrier_form == "discrete" else x_lin[:-1]  # the discrete rows also need h(x_N)
+        d, grad, hess = field_samples(field, stages[:, :2])
+        hess = bounded_curvature(d, hess)
         if p.barrier_form == "continuous":
-            for k in range(n):
-                sample = self._sample(field, float(x_lin[k, 0]), float(x_lin[k, 1]))
-                if sample.d >= cutoff:
-                    rhs[k] = -1.0  # 0 + s_k >= -1: no row
-                    continue
-                bar_x[k], bar_u[k], rhs[k] = continuous_barrier_row(
-                    x_lin[k], u_lin[k], sample, alpha, p.r_v, p.d1
-                )
+            bar_x, bar_u, rhs = continuous_barrier_rows(x_lin[:-1], u_lin, d, grad, hess, alpha, p.r_v, p.d1)
+            off = d >= cutoff
+            bar_x[off], bar_u[off], rhs[off] = 0.0, 0.0, -1.0  # 0 + s_k >= -1: no row
             return bar_x, bar_xn, bar_u, rhs
         # discrete: h(x_{k+1}) - (1 - alpha) h(x_k) >= 0, each h linearised with its gradient.
-        h_lin, grad_lin, d_lin = np.zeros(n + 1), np.zeros((n + 1, NX)), np.zeros(n + 1)
-        for k in range(n + 1):
-            sample = self._sample(field, float(x_lin[k, 0]), float(x_lin[k, 1]))
-            h_lin[k] = zcbf.h(x_lin[k], sample, p.r_v, p.d1)
-            grad_lin[k] = zcbf.grad_h(x_lin[k], sample, p.r_v, p.d1)
-            d_lin[k] = sample.d
+        h_lin = zcbf.h_batch(x_lin, d, grad, p.r_v, p.d1)
+        grad_lin = zcbf.grad_h_batch(x_lin, d, grad, hess, p.r_v, p.d1)
         affine = h_lin - np.einsum("ki,ki->k", grad_lin, x_lin)  # h(x) ~ grad . x + affine
         bar_xn[:] = grad_lin[1:]
         bar_x[:] = -(1.0 - alpha) * grad_lin[:-1]
         rhs[:] = -affine[1:] + (1.0 - alpha) * affine[:-1]
-        off = np.maximum(d_lin[1:], d_lin[:-1]) >= cutoff  # either end in the saturation band: no row
+        off = np.maximum(d[1:], d[:-1]) >= cutoff  # either end in the saturation band: no row
         bar_x[off], bar_xn[off], rhs[off] = 0.0, 0.0, -1.0
         return bar_x, bar_xn, bar_u, rhs
-
-    def _barrier_values(self, states: np.ndarray, field: DistanceField | None) -> np.ndarray:
-        """h at each predicted state [m]; the samples are kept for the next cycle's shifted linearisation."""
-        if field is None:
-            self._samples, self._samples_field = {}, None
-            return np.full(states.shape[0], np.nan)
-        previous = self._samples if field is self._samples_field else {}
-        self._samples, self._samples_field = {}, field
-        values = np.empty(states.shape[0])
-        for k, x in enumerate(states):
-            key = (float(x[0]), float(x[1]))
-            sample = previous.get(key) or self._sample(field, *key)
-            self._samples[key] = sample
-            values[k] = zcbf.h(x, sample, self.params.r_v, self.params.d1)
-        return values
 
     # --------------------------------------------------------------------------------------- fallback
     def _fallback(
@@ -474,10 +510,12 @@ class TrackingMPC:
             solve_time_ms=self._elapsed_ms(clock, start),
             states=states,
             inputs=inputs,
-            h=self._barrier_values(states, field),
             slack_max=0.0,
             violated=False,
             fallback_count=self._fallback_count,
+            field=field,
+            r_v=self.params.r_v,
+            d1=self.params.d1,
         )
         return u0, info
 

@@ -17,6 +17,7 @@ Pure: numpy/scipy/clarabel (cvxpy imported lazily by CvxpyQP only).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -144,13 +145,16 @@ def _a_pattern(lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
     return rows, cols
 
 
+_IU, _JU = np.triu_indices(NX)
+_IU_FLAT = _IU * NX + _JU  # upper-triangle positions in a flattened 4 x 4 block
+
+
 def _p_values(data: QPData) -> np.ndarray:
-    iu, ju = np.triu_indices(NX)
     n = data.horizon
     # Clarabel minimises 1/2 z^T P z + q^T z, hence the factors 2.
     return np.concatenate(
         [
-            2.0 * data.state_weight[:, iu, ju].ravel(),
+            2.0 * data.state_weight.reshape(-1, NX * NX)[:, _IU_FLAT].ravel(),
             np.tile(2.0 * data.input_weight, n),
             np.full(n, 2.0 * data.slack_weight),
         ]
@@ -231,6 +235,9 @@ class ClarabelQP:
         self._settings.tol_gap_abs = self._settings.tol_gap_rel = self._settings.tol_feas = _TOL
         self._settings.presolve_enable = False  # data updates need the problem as given
         self._settings.input_sparse_dropzeros = False  # keep explicit zeros: the pattern must not change
+        # Iterative refinement of the KKT solves off: on the 200 QPs of bench/mpc.py's episode it cost 35 % of the
+        # solve time and the inputs stayed as close to a 1e-10 reference (max |du| 9e-5 without, 2e-4 with).
+        self._settings.iterative_refinement_enable = False
         if time_limit_s > 0.0:
             self._settings.time_limit = time_limit_s
         self._rebuild = rebuild
@@ -245,14 +252,16 @@ class ClarabelQP:
         p_data = _p_values(data)[self._p_order]
         a_data = _a_values(data)[self._a_order]
         q, b = _q_values(data), _b_values(data)
-        if not all(np.all(np.isfinite(arr)) for arr in (p_data, a_data, q, b)):
+        # One reduction per array: a NaN or inf anywhere makes its sum non-finite (the data are far from overflow).
+        if not math.isfinite(float(p_data.sum()) + float(a_data.sum()) + float(q.sum()) + float(b.sum())):
             return self._failed("NonFiniteData")
         if self._solver is None or self._rebuild:
             self._p_mat.data[:] = p_data
             self._a_mat.data[:] = a_data
             self._solver = clarabel.DefaultSolver(self._p_mat, q, self._a_mat, b, self._cones, self._settings)
         else:
-            self._solver.update(P=p_data, q=q, A=a_data, b=b)
+            # Lists, not arrays: the binding converts a list ~3x faster (52 us vs 140 us for the four).
+            self._solver.update(P=p_data.tolist(), q=q.tolist(), A=a_data.tolist(), b=b.tolist())
         sol = self._solver.solve()
         return self._unpack(sol)
 

@@ -72,6 +72,11 @@ def tangential_acceleration(velocity: np.ndarray, acceleration: np.ndarray) -> n
 def sample_reference(trajectory: TrajectoryLike, t0: float, dt: float, horizon: int) -> Reference:
     """Sample `trajectory` at t0 + k dt, k = 0..horizon, into a Reference (t0, dt in seconds)."""
     times = t0 + dt * np.arange(horizon + 1)
+    batch = getattr(trajectory, "kinematics", None)  # the planner's Trajectory: one vectorised evaluation
+    if batch is not None:
+        position, velocity, acceleration, theta, omega = batch(times)
+        return Reference(position=position, theta=np.unwrap(theta), v=np.linalg.norm(velocity, axis=1),
+                         a=tangential_acceleration(velocity, acceleration), omega=omega)
     position = np.array([np.asarray(trajectory.position(t), dtype=float) for t in times])
     velocity = np.array([np.asarray(trajectory.velocity(t), dtype=float) for t in times])
     acceleration = np.array([np.asarray(trajectory.acceleration(t), dtype=float) for t in times])

@@ -67,7 +67,8 @@ def clip_input(u: np.ndarray, bounds: InputBounds) -> np.ndarray:
 
 def speed_limited_accel(v: float, a: float, dt: float, bounds: InputBounds) -> float:
     """The acceleration [m/s^2] that keeps v + a dt inside [v_min, v_max] (so the robot never reverses)."""
-    return float(np.clip(a, (bounds.v_min - v) / dt, (bounds.v_max - v) / dt))
+    # min(max()) as np.clip does, on floats: the MPC's rollout calls this per stage
+    return min(max(float(a), (bounds.v_min - v) / dt), (bounds.v_max - v) / dt)
 
 
 def wrap_angle(theta: float | np.ndarray) -> float | np.ndarray:

@@ -47,6 +47,24 @@ def grad_h(x: np.ndarray, sample: FieldSample, r_v: float, d1: float) -> np.ndar
     return np.array([d_pos[0], d_pos[1], d_theta, d_v])
 
 
+def h_batch(x: np.ndarray, d: np.ndarray, grad: np.ndarray, r_v: float, d1: float) -> np.ndarray:
+    """h at n states x (n, 4) from field values d (n,) [m] and gradients grad (n, 2) [-] -> (n,) [m]."""
+    expo = np.exp(grad[:, 0] * np.cos(x[:, 2]) + grad[:, 1] * np.sin(x[:, 2]) - x[:, 3] * d1)
+    return (d - r_v) * expo
+
+
+def grad_h_batch(x: np.ndarray, d: np.ndarray, grad: np.ndarray, hess: np.ndarray, r_v: float,
+                 d1: float) -> np.ndarray:
+    """grad_h at n states at once: x (n, 4), d (n,), grad (n, 2), hess (n, 2, 2) -> (n, 4) (same formulas)."""
+    cos_t, sin_t = np.cos(x[:, 2]), np.sin(x[:, 2])
+    margin = d - r_v
+    expo = np.exp(grad[:, 0] * cos_t + grad[:, 1] * sin_t - x[:, 3] * d1)
+    he_x = hess[:, 0, 0] * cos_t + hess[:, 0, 1] * sin_t  # (H e_theta)
+    he_y = hess[:, 1, 0] * cos_t + hess[:, 1, 1] * sin_t
+    return np.stack([expo * (grad[:, 0] + margin * he_x), expo * (grad[:, 1] + margin * he_y),
+                     margin * expo * (grad[:, 1] * cos_t - grad[:, 0] * sin_t), -margin * expo * d1], axis=1)
+
+
 def lie_derivatives(x: np.ndarray, sample: FieldSample, r_v: float, d1: float) -> tuple[float, np.ndarray]:
     """(L_f h [m/s], L_g h (2,) ordered [a, omega] [s, m/rad]) along eq:unicycle_dynamics.
 

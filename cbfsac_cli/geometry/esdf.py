@@ -39,12 +39,39 @@ from cbfsac_cli.geometry.field import FieldSample
 
 #: Offset from occupied cell centres to the modelled surface [cells] (see module doc).
 SURFACE_OFFSET_CELLS: float = 0.25
+#: Up to this many points a query gathers its 4 x 4 stencils directly; beyond, through a padded block view of the
+#: whole grid, whose one-off padding (~0.1 ms for a BARN map) pays for itself only on large queries (DWA).
+_DIRECT_GATHER_MAX: int = 256
+_OFFSETS = np.arange(-1, 3)  # stencil rows/columns relative to the base cell
 
 
 def _value_weights(t: np.ndarray) -> np.ndarray:
     """Catmull-Rom weights of the 4 neighbours for fractions t (n,): (n, 4) (no derivatives: `distance` needs none)."""
     t2, t3 = t * t, t * t * t
     return 0.5 * np.stack([-t3 + 2 * t2 - t, 3 * t3 - 5 * t2 + 2, -3 * t3 + 4 * t2 + t, t3 - t2], axis=1)
+
+
+def _catmull_rom_basis() -> np.ndarray:
+    """(4, 12): [1, t, t^2, t^3] @ this = the 4 neighbours' Catmull-Rom weights, then their 1st, 2nd derivatives."""
+    c = 0.5 * np.array([[0.0, 2.0, 0.0, 0.0], [-1.0, 0.0, 1.0, 0.0], [2.0, -5.0, 4.0, -1.0], [-1.0, 3.0, -3.0, 1.0]])
+    d1, d2 = np.zeros_like(c), np.zeros_like(c)
+    for p in range(1, 4):
+        d1[p - 1] = p * c[p]
+    for p in range(2, 4):
+        d2[p - 2] = p * (p - 1) * c[p]
+    return np.concatenate([c, d1, d2], axis=1)
+
+
+_BASIS = _catmull_rom_basis()
+# Where grad d_o and its Hessian sit in the (derivative along x, derivative along y) product matrix.
+_GRAD_I, _GRAD_J = np.array([1, 0]), np.array([0, 1])
+_HESS_I, _HESS_J = np.array([[2, 1], [1, 0]]), np.array([[0, 1], [1, 2]])
+_POWERS = np.arange(4.0)
+
+
+def _weights_with_derivatives(t: np.ndarray) -> np.ndarray:
+    """(n, 3, 4): Catmull-Rom weights of the 4 neighbours for fractions t (n,), then their 1st and 2nd derivatives."""
+    return (t[:, None] ** _POWERS @ _BASIS).reshape(-1, 3, 4)
 
 
 def _scalar_weights(t: float) -> tuple[list[float], list[float], list[float]]:
@@ -81,11 +108,13 @@ class Esdf:
         """4 x 4 neighbour values (n, 4, 4) and fractional offsets tx, ty (n,) of points xy (n, 2)."""
         nx, ny = self.values.shape
         u = (np.asarray(xy, dtype=float).reshape(-1, 2) - self.origin) / self.resolution - 0.5
-        u[:, 0] = np.clip(u[:, 0], 0.0, nx - 1.0)
-        u[:, 1] = np.clip(u[:, 1], 0.0, ny - 1.0)
-        base = np.minimum(np.floor(u).astype(np.int64), np.array([nx - 2, ny - 2]))
-        base = np.maximum(base, 0)
+        u = np.minimum(np.maximum(u, 0.0), (nx - 1.0, ny - 1.0))  # not np.clip: its wrapper costs more here
+        base = np.maximum(np.minimum(u.astype(np.int64), (nx - 2, ny - 2)), 0)  # u >= 0: truncation is floor
         frac = u - base
+        if base.shape[0] <= _DIRECT_GATHER_MAX:  # few points: gather the clipped rows and columns directly
+            rows = np.minimum(np.maximum(base[:, :1] + _OFFSETS, 0), nx - 1)
+            cols = np.minimum(np.maximum(base[:, 1:] + _OFFSETS, 0), ny - 1)
+            return self.values[rows[:, :, None], cols[:, None, :]], frac[:, 0], frac[:, 1]
         patch = self._block_view()[base[:, 0], base[:, 1]]  # edge values repeat beyond the grid
         return patch, frac[:, 0], frac[:, 1]
 
@@ -121,6 +150,21 @@ class Esdf:
         dxy = dwxp @ dwy
         hess = np.array([[ddwx @ p @ wy, dxy], [dxy, wxp @ ddwy]]) / res**2
         return FieldSample(d=d, grad=grad, hess=hess)
+
+
+    def samples(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`sample` at many points xy (n, 2) [m] at once: d (n,) [m], grad (n, 2) [-], Hessian (n, 2, 2) [1/m].
+
+        One stencil gather and two batched matrix products for all points: the MPC asks for every stage of its horizon.
+        """
+        patch, tx, ty = self._stencil(xy)
+        # m[:, i, j] = (i-th derivative weights along x) . patch . (j-th along y): two batched matmuls, not einsums
+        m = _weights_with_derivatives(tx) @ patch @ _weights_with_derivatives(ty).transpose(0, 2, 1)
+        res = self.resolution
+        d = m[:, 0, 0]
+        grad = m[:, _GRAD_I, _GRAD_J] / res
+        hess = m[:, _HESS_I, _HESS_J] / res**2
+        return d, grad, hess
 
 
 def esdf_from_occupied(occupied: np.ndarray, origin: np.ndarray, resolution: float,

@@ -142,6 +142,25 @@ class Trajectory:
         speed = math.hypot(vel[0], vel[1])
         return float(vel @ acc) / speed if speed > _V_EPS else 0.0
 
+    def kinematics(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """position, velocity, acceleration (m, 2) and theta_r, omega_r (m,) at many absolute times (m,), by the
+        rules of the scalar queries (one vectorised spline evaluation each: the MPC samples its whole horizon)."""
+        rel = np.asarray(times, dtype=float) - self.t0
+        tau = np.clip(rel, 0.0, self._duration)
+        inside = ((rel >= 0.0) & (rel <= self._duration))[:, None]
+        pos = self._spline(tau)
+        vel_raw = self._d1(tau)
+        vel = np.where(inside, vel_raw, 0.0)
+        acc = np.where(inside, self._d2(tau), 0.0)
+        moving = np.hypot(vel_raw[:, 0], vel_raw[:, 1]) > _V_EPS
+        rest = self.headings[np.minimum(np.searchsorted(self.times, tau), self.headings.size - 1)]
+        theta = np.where(moving, np.arctan2(vel_raw[:, 1], vel_raw[:, 0]), rest)
+        speed2 = vel[:, 0] ** 2 + vel[:, 1] ** 2
+        turning = speed2 > _V_EPS**2
+        cross = vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0]
+        omega = np.where(turning, cross / np.where(turning, speed2, 1.0), 0.0)
+        return pos, vel, acc, theta, omega
+
     def positions_at(self, times: np.ndarray) -> np.ndarray:
         """r at many absolute times (m,) -> (m, 2) [m], clamped to [t0, tf]."""
         return self._spline(np.clip(np.asarray(times, dtype=float) - self.t0, 0.0, self.duration))

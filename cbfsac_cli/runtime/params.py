@@ -75,7 +75,8 @@ def mpc_params(cfg: Config) -> MPCParams:
     return MPCParams(
         horizon=m.horizon, dt=m.dt, q=tuple(m.q), p=tuple(m.p), m=tuple(m.m),  # type: ignore[arg-type]
         bounds=input_bounds(cfg), r_v=cfg.barrier_radius, d1=cfg.zcbf.d1, barrier_form=m.barrier_form,
-        sqp_iterations=m.sqp_iterations, time_budget_ms=m.time_budget_ms, slack_weight=m.slack_weight,
+        sqp_iterations=m.sqp_iterations, sqp_step_tol=m.sqp_step_tol, time_budget_ms=m.time_budget_ms,
+        slack_weight=m.slack_weight,
     )
 
 

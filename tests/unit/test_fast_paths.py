@@ -47,6 +47,20 @@ def test_trajectory_scalar_queries_equal_the_scipy_spline_bit_for_bit() -> None:
                 assert traj.theta_r(t) == math.atan2(vel[1], vel[0])
 
 
+def test_trajectory_kinematics_equal_the_scalar_queries() -> None:
+    rng = np.random.default_rng(4)
+    for k in range(40):
+        traj = _random_trajectory(rng, clamped=bool(k % 2))
+        times = np.r_[traj.t0 + traj.times, traj.t0 + rng.uniform(-0.3, traj.duration + 0.3, 50)]
+        pos, vel, acc, theta, omega = traj.kinematics(times)
+        for i, t in enumerate(times.tolist()):
+            assert np.array_equal(pos[i], traj.position(t))
+            assert np.array_equal(vel[i], traj.velocity(t))
+            assert np.array_equal(acc[i], traj.acceleration(t))
+            assert math.isclose(theta[i], traj.theta_r(t), rel_tol=1e-15, abs_tol=1e-15)
+            assert math.isclose(omega[i], traj.omega_r(t), rel_tol=1e-12, abs_tol=1e-12)
+
+
 def test_esdf_sample_agrees_with_distance_and_its_derivatives() -> None:
     rng = np.random.default_rng(5)
     field = esdf_from_occupied(rng.random((40, 30)) < 0.05, np.array([-1.0, 2.0]), RES, 2.0)
@@ -112,3 +126,15 @@ def test_planner_search_grid_cache_matches_a_fresh_build() -> None:
         for name in ("blocked", "cost", "clearance", "origin"):
             assert np.array_equal(getattr(got, name), getattr(ref, name))
         assert got.resolution == ref.resolution
+
+
+def test_esdf_samples_equal_sample_point_by_point() -> None:
+    rng = np.random.default_rng(11)
+    field = esdf_from_occupied(rng.random((40, 30)) < 0.05, np.array([-1.0, 2.0]), RES, 2.0)
+    points = np.array([-1.0, 2.0]) + rng.uniform(-0.2, 1.1, (300, 2)) * [2.0, 1.5]  # inside and past the edges
+    d, grad, hess = field.samples(points)
+    for k, (x, y) in enumerate(points):
+        s = field.sample(x, y)
+        assert math.isclose(d[k], s.d, rel_tol=1e-12, abs_tol=1e-12)
+        np.testing.assert_allclose(grad[k], s.grad, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(hess[k], s.hess, rtol=1e-12, atol=1e-8)

@@ -15,6 +15,7 @@ from cbfsac_cli.control import zcbf
 from cbfsac_cli.control.mpc import (
     MPCParams,
     TrackingMPC,
+    bounded_curvature,
     continuous_barrier_row,
     linearise_dynamics,
     predict_step,
@@ -40,6 +41,7 @@ def _params(**changes: object) -> MPCParams:
         d1=D1,
         barrier_form="continuous",
         sqp_iterations=1,
+        sqp_step_tol=0.0,
         time_budget_ms=50.0,
         slack_weight=1.0e5,
     )
@@ -257,6 +259,20 @@ def test_closed_loop_with_zcbf_stops_before_the_wall_and_smaller_alpha_stops_ear
     assert stops[0] < stops[1] - 1.0  # alpha = 0.025 is the conservative end
 
 
+def test_sqp_stops_early_only_once_the_plan_sits_at_its_linearisation_point() -> None:
+    ref = sample_reference(Line(v=1.5), 0.0, DT, N)
+    x0 = np.array([0.0, 0.4, 0.3, 0.5])  # off the reference: the first plan moves away from the rollout
+    fixed = TrackingMPC(_params(sqp_iterations=3))
+    _, info_fixed = fixed.solve(x0, ref, WALL, 0.5)
+    loose = TrackingMPC(_params(sqp_iterations=3, sqp_step_tol=10.0))
+    _, info_loose = loose.solve(x0, ref, WALL, 0.5)
+    tight = TrackingMPC(_params(sqp_iterations=3, sqp_step_tol=1e-3))
+    _, info_tight = tight.solve(x0, ref, WALL, 0.5)
+    assert info_fixed.sqp_iterations == 3 and info_loose.sqp_iterations == 1
+    assert 1 < info_tight.sqp_iterations <= 3  # the first plan moved more than 1 mm from its rollout
+    np.testing.assert_allclose(info_tight.inputs, info_fixed.inputs, atol=5e-3)  # converged to the same plan
+
+
 def test_without_field_no_barrier_values_and_no_violation() -> None:
     ref = sample_reference(Line(v=1.5), 2.0, DT, N)
     _, info = TrackingMPC(_params()).solve(np.array([3.0, 0.0, 0.0, 1.5]), ref, None, 0.5)
@@ -302,11 +318,25 @@ def _random_qp(rng: np.random.Generator) -> QPData:
     )
 
 
+def _objective(data: QPData, sol) -> float:
+    err = sol.states - data.state_ref
+    state = float(np.einsum("ki,kij,kj->", err, data.state_weight, err))
+    inputs = float(np.sum((sol.inputs - data.input_ref) ** 2 * data.input_weight))
+    return state + inputs + data.slack_weight * float(np.sum(sol.slacks + sol.slacks**2))
+
+
 def _assert_same_solution(data: QPData, hot: ClarabelQP) -> None:
+    """Same optimum: objectives to 1e-8 relative, states and slacks to 1e-4, inputs to 1e-3.
+
+    Inputs get the looser bound because random QPs can be flat along an input held near its box bound: there two
+    interior-point solvers at 1e-9 gap tolerance differ by up to ~4e-4 rad/s (hypothesis seed 4, before and after
+    the hot path dropped iterative refinement) while the objectives agree to 1e-8.
+    """
     mine, ref = hot.solve(data), _cvxpy_qp().solve(data)
     assert mine.ok and ref.ok
+    assert math.isclose(_objective(data, mine), _objective(data, ref), rel_tol=1e-8, abs_tol=1e-8)
     np.testing.assert_allclose(mine.states, ref.states, atol=1e-4)
-    np.testing.assert_allclose(mine.inputs, ref.inputs, atol=1e-4)
+    np.testing.assert_allclose(mine.inputs, ref.inputs, atol=1e-3)
     np.testing.assert_allclose(mine.slacks, ref.slacks, atol=1e-4)
 
 
@@ -364,3 +394,14 @@ def test_solver_failure_is_a_fallback_not_an_exception() -> None:
     u, info = mpc.solve(x0, bad, None, None)
     assert info.status == "fallback_shift" and "NonFiniteData" in info.reason
     np.testing.assert_allclose(u, first.inputs[1])
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-50, 50), st.floats(-50, 50), st.floats(-50, 50), st.floats(0.01, 2.0))
+def test_bounded_curvature_clips_the_eigenvalues_and_keeps_the_eigenvectors(a: float, b: float, c: float,
+                                                                            d: float) -> None:
+    hess = np.array([[[a, b], [b, c]]])
+    out = bounded_curvature(np.array([d]), hess)[0]
+    vals, vecs = np.linalg.eigh(hess[0])
+    expected = vecs @ np.diag(np.clip(vals, 0.0, 1.0 / d)) @ vecs.T
+    np.testing.assert_allclose(out, expected, atol=1e-9 * max(1.0, abs(a), abs(b), abs(c)))

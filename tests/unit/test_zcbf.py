@@ -9,8 +9,9 @@ from _control_helpers import D1, R_V, DiscField, WallField
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cbfsac_cli.control import unicycle
+from cbfsac_cli.control import unicycle, zcbf
 from cbfsac_cli.control.zcbf import grad_h, h, lie_derivatives
+from cbfsac_cli.geometry.field import FieldSample
 
 
 def _h_at(field, x: np.ndarray) -> float:
@@ -95,3 +96,20 @@ def test_the_hessian_term_matters() -> None:
     flat = type(sample)(d=sample.d, grad=sample.grad, hess=np.zeros((2, 2)))
     lf_flat, _ = lie_derivatives(x, flat, R_V, D1)
     assert abs(lf - lf_flat) > 1e-2
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_batch_h_and_grad_h_equal_the_per_state_functions(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n = 7
+    x = np.column_stack([rng.uniform(-2, 2, n), rng.uniform(-2, 2, n), rng.uniform(-4, 4, n), rng.uniform(0, 2, n)])
+    d = rng.uniform(0.0, 2.0, n)
+    grad = rng.normal(size=(n, 2))
+    hess = rng.normal(size=(n, 2, 2))
+    hs = zcbf.h_batch(x, d, grad, R_V, D1)
+    gs = zcbf.grad_h_batch(x, d, grad, hess, R_V, D1)
+    for k in range(n):
+        sample = FieldSample(d=float(d[k]), grad=grad[k], hess=hess[k])
+        assert math.isclose(hs[k], zcbf.h(x[k], sample, R_V, D1), rel_tol=1e-12, abs_tol=1e-12)
+        np.testing.assert_allclose(gs[k], zcbf.grad_h(x[k], sample, R_V, D1), rtol=1e-12, atol=1e-12)

@@ -35,7 +35,7 @@ from cbfsac_cli.sim.robot import RobotProfile  # noqa: E402
 JACKAL = RobotProfile(
     name="jackal", length=0.508, width=0.430, height=0.250, ground_clearance=0.065, mass=17.0,
     wheel_radius=0.098, track=0.376, wheelbase=0.262, v_min=0.0, v_max=2.0, a_max=3.0, omega_max=1.8,
-    wheel_torque_limit=3.0, effective_track_factor=1.04, omega_accel_max=6.0,
+    wheel_torque_limit=3.0, effective_track_factor=1.04, omega_accel_max=25.0,
 )
 LIDAR = LidarParams(fov_deg=270.0, beams=720, range_min=0.1, range_max=30.0, noise_std=0.0, mount_x=0.12,
                     mount_z=0.30)

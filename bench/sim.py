@@ -39,7 +39,7 @@ JACKAL = RobotProfile(
 )
 LIDAR = LidarParams(fov_deg=270.0, beams=720, range_min=0.1, range_max=30.0, noise_std=0.0, mount_x=0.12,
                     mount_z=0.30)
-SIM = SimParams(control_hz=10.0, physics_hz=100.0, solver_iterations=50, timeout_s=100.0, success_radius=1.0)
+SIM = SimParams(control_hz=10.0, physics_hz=100.0, solver_iterations=40, timeout_s=100.0, success_radius=1.0)
 MAP = MapParams(resolution=0.05, margin=1.0, esdf_max_distance=2.0)
 GRIDS = Path("/work/shared/barn/grid_files")
 

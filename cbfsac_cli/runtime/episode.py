@@ -1,7 +1,7 @@
 """One episode: the closed loop at the control rate, sim -> map/ESDF -> planner -> controller (-> ZCBF) -> sim.
 
 Per cycle k (paper Fig. 2):
-  1. perceive: fuse the LiDAR scan into the sensed map, ESDF window around the robot, replan when due,
+  1. perceive: fuse the LiDAR scan into the sensed map, ESDF kept current over the whole map, replan when due,
      d_o, grad d_o, h(x) and its Lie derivatives at the measured state;
   2. u_Lambda = the controller's desired input; s_k = [theta v a omega d_o gamma_d rho alpha h] with the alpha
      in force;

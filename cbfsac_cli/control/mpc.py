@@ -94,6 +94,7 @@ class MPCInfo:
     states: (N+1, 4) predicted states; inputs: (N, 2) predicted inputs.
     h: (N+1,) ZCBF values at the predicted states [m] (NaN without a field); computed on first access (a
     diagnostic: the control loop never needs it, and it costs another field query per stage).
+    field, r_v [m], d1 [s/m]: what h is computed from (the cycle's field, None without one).
     slack_max: largest barrier slack (0 without the ZCBF); violated: slack_max > SLACK_TOL.
     fallback_count: fallbacks since reset().
     """

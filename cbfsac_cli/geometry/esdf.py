@@ -15,8 +15,9 @@ everything ahead is seen out to 30 m long before the robot gets there.
 
 Whole map, updated incrementally. The reference is the exact Euclidean distance transform of the occupied
 cells (scipy.ndimage.distance_transform_edt, esdf_from_occupied); the runtime keeps the same values over
-the whole map with IncrementalEsdf, which touches only the cells a scan's changes can affect (~0.1 ms a
-cycle instead of ~2 ms). Beyond the map the field is extended by its edge values.
+the whole map with IncrementalEsdf, which touches only the cells a scan's changes can affect (bench/sim.py:
+0.26 ms median a cycle instead of ~2 ms for the whole map's transform). Beyond the map the field is
+extended by its edge values.
 
 Interpolation: Catmull-Rom bicubic over the 4 x 4 nearest grid values. It passes through the grid values,
 reproduces linear fields exactly (a straight wall has grad d_o of unit length), is C1 (grad d_o continuous,
@@ -150,7 +151,6 @@ class Esdf:
         dxy = dwxp @ dwy
         hess = np.array([[ddwx @ p @ wy, dxy], [dxy, wxp @ ddwy]]) / res**2
         return FieldSample(d=d, grad=grad, hess=hess)
-
 
     def samples(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`sample` at many points xy (n, 2) [m] at once: d (n,) [m], grad (n, 2) [-], Hessian (n, 2, 2) [1/m].

@@ -156,7 +156,8 @@ def linearise_dynamics(x: np.ndarray, u: np.ndarray, dt: float) -> tuple[np.ndar
 
 def feasible_accel(v: float, a: float, dt: float, bounds: InputBounds) -> float:
     """a [m/s^2] kept in the speed range where the box allows; the box [a_min, a_max] wins when both cannot hold."""
-    return float(np.clip(speed_limited_accel(v, a, dt, bounds), bounds.a_min, bounds.a_max))
+    # min(max()) on floats, as np.clip computes it: the rollout calls this per stage
+    return min(max(speed_limited_accel(v, a, dt, bounds), bounds.a_min), bounds.a_max)
 
 
 def rollout(
@@ -169,7 +170,7 @@ def rollout(
     accel = used[:, 0].tolist()
     omega = used[:, 1].tolist()
     for k in range(used.shape[0]):  # plain floats: predict_step on one state costs ~20x more in numpy calls
-        a = min(max(speed_limited_accel(v, accel[k], dt, bounds), bounds.a_min), bounds.a_max)
+        a = feasible_accel(v, accel[k], dt, bounds)
         accel[k] = a
         speed, heading = v + 0.5 * dt * a, th + 0.5 * dt * omega[k]
         x, y = x + dt * speed * math.cos(heading), y + dt * speed * math.sin(heading)
@@ -263,17 +264,16 @@ def continuous_barrier_rows(
     gx, gy = grad[:, 0], grad[:, 1]
     hxx, hxy, hyx, hyy = hess[:, 0, 0], hess[:, 0, 1], hess[:, 1, 0], hess[:, 1, 1]
     cos_t, sin_t = np.cos(th), np.sin(th)
-    g = _grad_h_columns(cos_t, sin_t, v, d - r_v, gx, gy, hxx, hxy, hyx, hyy, d1)
+    g = zcbf.grad_h_columns(cos_t, sin_t, v, d - r_v, gx, gy, hxx, hxy, hyx, hyy, d1)
     fx, fy = v * cos_t, v * sin_t  # F = f(x) + g u = [v cos, v sin, omega, a]
-    h_val = (d - r_v) * np.exp(gx * cos_t + gy * sin_t - v * d1)
-    psi = g[0] * fx + g[1] * fy + g[2] * uw + g[3] * ua + alpha * h_val
+    psi = g[0] * fx + g[1] * fy + g[2] * uw + g[3] * ua + alpha * zcbf.h_batch(x, d, grad, r_v, d1)
     # grad h a step _FD_STEP * F ahead, the field moved by its own second-order Taylor expansion
     dx, dy = _FD_STEP * fx, _FD_STEP * fy
     hdx, hdy = hxx * dx + hxy * dy, hyx * dx + hyy * dy
     d_ahead = d + gx * dx + gy * dy + 0.5 * (dx * hdx + dy * hdy)
     th_ahead, v_ahead = th + _FD_STEP * uw, v + _FD_STEP * ua
-    ahead = _grad_h_columns(np.cos(th_ahead), np.sin(th_ahead), v_ahead, d_ahead - r_v, gx + hdx, gy + hdy,
-                            hxx, hxy, hyx, hyy, d1)
+    ahead = zcbf.grad_h_columns(np.cos(th_ahead), np.sin(th_ahead), v_ahead, d_ahead - r_v, gx + hdx, gy + hdy,
+                                hxx, hxy, hyx, hyy, d1)
     # Hess(h) F + alpha grad h, + J_F^T grad h (F depends on theta and v only)
     bx = [(ahead[i] - g[i]) * (1.0 / _FD_STEP) + alpha * g[i] for i in range(4)]
     bx[2] = bx[2] + v * (cos_t * g[1] - sin_t * g[0])
@@ -282,16 +282,6 @@ def continuous_barrier_rows(
     lg = np.stack([g[3], g[2]], axis=1)
     rhs = -psi + bx[0] * x[:, 0] + bx[1] * x[:, 1] + bx[2] * th + bx[3] * v + g[3] * ua + g[2] * uw
     return b_x, lg, rhs
-
-
-def _grad_h_columns(cos_t: np.ndarray, sin_t: np.ndarray, v: np.ndarray, margin: np.ndarray, gx: np.ndarray,
-                    gy: np.ndarray, hxx: np.ndarray, hxy: np.ndarray, hyx: np.ndarray, hyy: np.ndarray,
-                    d1: float) -> list[np.ndarray]:
-    """zcbf.grad_h_batch on 1-D columns (margin = d_o - r_v): [dh/dx, dh/dy, dh/dtheta, dh/dv]."""
-    expo = np.exp(gx * cos_t + gy * sin_t - v * d1)
-    me = margin * expo
-    return [expo * gx + me * (hxx * cos_t + hxy * sin_t), expo * gy + me * (hyx * cos_t + hyy * sin_t),
-            me * (gy * cos_t - gx * sin_t), -me * d1]
 
 
 def continuous_barrier_row(

@@ -53,16 +53,22 @@ def h_batch(x: np.ndarray, d: np.ndarray, grad: np.ndarray, r_v: float, d1: floa
     return (d - r_v) * expo
 
 
+def grad_h_columns(cos_t: np.ndarray, sin_t: np.ndarray, v: np.ndarray, margin: np.ndarray, gx: np.ndarray,
+                   gy: np.ndarray, hxx: np.ndarray, hxy: np.ndarray, hyx: np.ndarray, hyy: np.ndarray,
+                   d1: float) -> list[np.ndarray]:
+    """grad_h on 1-D columns (n,): cos / sin theta, v, margin = d_o - r_v, grad d_o (gx, gy) and its Hessian;
+    returns [dh/dx, dh/dy, dh/dtheta, dh/dv]. Callers that already hold columns skip stacking (n, 4) arrays."""
+    expo = np.exp(gx * cos_t + gy * sin_t - v * d1)
+    me = margin * expo
+    return [expo * gx + me * (hxx * cos_t + hxy * sin_t), expo * gy + me * (hyx * cos_t + hyy * sin_t),
+            me * (gy * cos_t - gx * sin_t), -me * d1]
+
+
 def grad_h_batch(x: np.ndarray, d: np.ndarray, grad: np.ndarray, hess: np.ndarray, r_v: float,
                  d1: float) -> np.ndarray:
     """grad_h at n states at once: x (n, 4), d (n,), grad (n, 2), hess (n, 2, 2) -> (n, 4) (same formulas)."""
-    cos_t, sin_t = np.cos(x[:, 2]), np.sin(x[:, 2])
-    margin = d - r_v
-    expo = np.exp(grad[:, 0] * cos_t + grad[:, 1] * sin_t - x[:, 3] * d1)
-    he_x = hess[:, 0, 0] * cos_t + hess[:, 0, 1] * sin_t  # (H e_theta)
-    he_y = hess[:, 1, 0] * cos_t + hess[:, 1, 1] * sin_t
-    return np.stack([expo * (grad[:, 0] + margin * he_x), expo * (grad[:, 1] + margin * he_y),
-                     margin * expo * (grad[:, 1] * cos_t - grad[:, 0] * sin_t), -margin * expo * d1], axis=1)
+    return np.stack(grad_h_columns(np.cos(x[:, 2]), np.sin(x[:, 2]), x[:, 3], d - r_v, grad[:, 0], grad[:, 1],
+                                   hess[:, 0, 0], hess[:, 0, 1], hess[:, 1, 0], hess[:, 1, 1], d1), axis=1)
 
 
 def lie_derivatives(x: np.ndarray, sample: FieldSample, r_v: float, d1: float) -> tuple[float, np.ndarray]:

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from cbfsac_cli.geometry.raycast import box_frames
 from cbfsac_cli.geometry.world import WorldGeometry
 
 
@@ -90,21 +91,6 @@ def polygon_distance(p: np.ndarray, q: np.ndarray) -> float:
     return float(polygon_distances(p, np.asarray(q, dtype=float)[None])[0])
 
 
-def rectangle_to_walls(pose: tuple[float, float, float], length: float, width: float, walls: np.ndarray,
-                       thickness: float) -> np.ndarray:
-    """Signed distance from the rectangle (length x width at pose) to each wall box [m], (M,)."""
-    if walls.shape[0] == 0:
-        return np.zeros(0)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    robot = _box_corners(np.array(pose[:2]), np.array([c, s]), np.array([length / 2.0, width / 2.0]))
-    p0, p1 = walls[:, 0], walls[:, 1]
-    along = p1 - p0
-    wall_len = np.hypot(along[:, 0], along[:, 1])
-    half = np.stack([wall_len / 2.0, np.full_like(wall_len, thickness / 2.0)], axis=1)
-    boxes = _box_corners((p0 + p1) / 2.0, along / wall_len[:, None], half)
-    return polygon_distances(robot, boxes)
-
-
 def _points_to_box(points: list[tuple[float, float]], cx: float, cy: float, ax: float, ay: float, hx: float,
                    hy: float) -> tuple[float, float, float]:
     """Points against one box (centre, unit x axis, half-extents) [m]: (least corner-to-box distance, overlap of
@@ -161,11 +147,8 @@ class FootprintClearance:
         self.centres = np.asarray(geometry.cylinders, float).reshape(-1, 2)
         self.radius = geometry.cylinder_radius
         walls = np.asarray(geometry.walls, float).reshape(-1, 2, 2)
-        along = walls[:, 1] - walls[:, 0]
-        wall_len = np.hypot(along[:, 0], along[:, 1])
-        self.wall_centres = (walls[:, 0] + walls[:, 1]) / 2.0
-        self.wall_axes = along / wall_len[:, None]
-        self.wall_half = np.stack([wall_len / 2.0, np.full_like(wall_len, geometry.wall_thickness / 2.0)], axis=1)
+        # The same boxes the LiDAR casts against (centre, unit x axis along the wall, half-extents).
+        self.wall_centres, self.wall_axes, _, self.wall_half = box_frames(walls, geometry.wall_thickness)
         self._boxes = [tuple(float(v) for v in row)
                        for row in np.concatenate([self.wall_centres, self.wall_axes, self.wall_half], axis=1)]
 

@@ -19,18 +19,23 @@ import time
 import numpy as np
 
 from cbfsac_cli.config import load_config
+from cbfsac_cli.control.barrier import Barrier, PaperBarrier
 from cbfsac_cli.control.mpc import MPCParams, TrackingMPC, predict_step
 from cbfsac_cli.control.mpc_qp import ClarabelQP
 from cbfsac_cli.control.mpc_reference import sample_reference
 from cbfsac_cli.control.unicycle import InputBounds, step
 from cbfsac_cli.geometry.field import FieldSample
+from cbfsac_cli.runtime import params as runtime_params
 
 BOUNDS = InputBounds(a_min=-3.0, a_max=3.0, omega_max=1.8, v_min=0.0, v_max=2.0)
 R_V, D1 = 0.333, 0.3
+CFG = load_config()  # the headline case runs what `cbfsac eval --controller mpc` runs
+SHIPPED = runtime_params.barrier(CFG)  # the configured barrier (zcbf.form), as the episode loop builds it
+PAPER = PaperBarrier(R_V, D1)  # eq:h_func_def, the paper's form, for comparison
 
 
-def make_params(form: str, iterations: int, step_tol: float = 0.0) -> MPCParams:
-    """The values of configs/default.toml [mpc] / [zcbf] / [robot] (copied here so the bench runs alone)."""
+def make_params(form: str, iterations: int, step_tol: float = 0.0, barrier: Barrier = SHIPPED) -> MPCParams:
+    """The values of configs/default.toml [mpc] / [robot], with `barrier` (default: the configured one)."""
     return MPCParams(
         horizon=15,
         dt=0.1,
@@ -38,8 +43,7 @@ def make_params(form: str, iterations: int, step_tol: float = 0.0) -> MPCParams:
         p=(0.5, 0.5),
         m=(20.0, 20.0, 2.0, 2.0, 40.0, 10.0),
         bounds=BOUNDS,
-        r_v=R_V,
-        d1=D1,
+        barrier=barrier,
         barrier_form=form,  # type: ignore[arg-type]
         sqp_iterations=iterations,
         sqp_step_tol=step_tol,
@@ -217,21 +221,25 @@ def main() -> None:
     results: dict = {}
     wave = Wave(v=1.2, amplitude=0.6, wavenumber=math.pi / 3.0)
     start = np.array([0.0, 0.0, 0.5, 1.2])
-    cfg_mpc = load_config().mpc  # the headline case runs what `cbfsac eval --controller mpc` runs
-    sqp, tol = cfg_mpc.sqp_iterations, cfg_mpc.sqp_step_tol
+    cfg_mpc = CFG.mpc
+    sqp, tol, alpha = cfg_mpc.sqp_iterations, cfg_mpc.sqp_step_tol, CFG.zcbf.mpc.alpha_const
+    main_name = f"episode_discs_{cfg_mpc.barrier_form}_{SHIPPED.name}_sqp{sqp}_alpha{alpha:g}"
     for form in ("continuous", "discrete"):
         for iterations in sorted({1, sqp}):
             mpc = TrackingMPC(make_params(form, iterations, tol))
-            results[f"episode_discs_{form}_sqp{iterations}_alpha0.5"] = episode(
-                mpc, wave, discs, 0.5, args.seconds, start)
+            results[f"episode_discs_{form}_{SHIPPED.name}_sqp{iterations}_alpha{alpha:g}"] = episode(
+                mpc, wave, discs, alpha, args.seconds, start)
+    # the paper's form and bounds as they were shipped before the braking form (continuous, alpha 0.5)
+    mpc = TrackingMPC(make_params("continuous", sqp, tol, PAPER))
+    results[f"episode_discs_continuous_paper_sqp{sqp}_alpha0.5"] = episode(mpc, wave, discs, 0.5, args.seconds, start)
     mpc = TrackingMPC(make_params("continuous", sqp, tol))
     results[f"episode_discs_nocbf_sqp{sqp}"] = episode(mpc, wave, discs, None, args.seconds, start)
     for form in ("continuous", "discrete"):
         for iterations in (1, 2, 3):
-            for alpha in (0.025, 0.5):
+            for wall_alpha in (CFG.zcbf.mpc.alpha_min, CFG.zcbf.mpc.alpha_max):
                 mpc = TrackingMPC(make_params(form, iterations))
-                res = episode(mpc, Line(1.5), Wall(5.0), alpha, 6.0, np.array([0.0, 0.0, 0.0, 1.5]))
-                results[f"wall_{form}_sqp{iterations}_alpha{alpha}"] = res
+                res = episode(mpc, Line(1.5), Wall(5.0), wall_alpha, 6.0, np.array([0.0, 0.0, 0.0, 1.5]))
+                results[f"wall_{form}_sqp{iterations}_alpha{wall_alpha:g}"] = res
     results.update(qp_update_vs_rebuild())
     cols = ["solve_ms_median", "solve_ms_p99", "cycle_ms_median", "qp_iterations_mean", "tracking_error_mean_m"]
     cols += ["min_clearance_m", "final_x_m", "violations", "fallbacks", "linearisation_mismatch_max_m"]
@@ -241,14 +249,14 @@ def main() -> None:
             cells = [("-" if res[c] is None else f"{res[c]:.4g}") for c in cols]
             print(f"{name:40s} " + " ".join(f"{c:>14s}" for c in cells))
     print({k: round(v, 4) for k, v in results.items() if not isinstance(v, dict)})
-    main_case = results[f"episode_discs_continuous_sqp{sqp}_alpha0.5"]
+    main_case = results[main_name]
     summary = {
         "bench": "mpc",
         "solve_ms_median": round(main_case["solve_ms_median"], 3),
         "solve_ms_p99": round(main_case["solve_ms_p99"], 3),
         "cycle_ms_median": round(main_case["cycle_ms_median"], 3),
         "cycle_ms_p99": round(main_case["cycle_ms_p99"], 3),
-        "main_case": f"episode_discs_continuous_sqp{sqp}_alpha0.5",
+        "main_case": main_name,
         "sqp_iterations": main_case["sqp_iterations_mean"],
         "violations": main_case["violations"],
         "fallbacks": main_case["fallbacks"],

@@ -104,6 +104,9 @@ class AlphaBounds(_Section):
     alpha_dot_min: float
     alpha_dot_max: float
     alpha_init: Pos
+    schedule_alpha_near: Pos = Field(description="1/s, the hand schedule's alpha at time to contact 0")
+    schedule_alpha_far: Pos = Field(description="1/s, its alpha once the time to contact >= schedule_time_far")
+    schedule_time_far: Pos = Field(description="s")
 
     @model_validator(mode="after")
     def _order(self) -> AlphaBounds:
@@ -124,9 +127,16 @@ class Filter(_Section):
 
 
 class ZCBF(_Section):
-    """Zeroing CBF h(x) = (d_o - r_v) exp(grad d_o . e_theta - v d1) and its per-controller alpha settings."""
+    """Zeroing CBF h(x) (control.barrier) and its per-controller alpha settings.
 
-    d1: Pos = Field(description="s/m, needs v_max * d1 < 1")
+    form "braking": h = d_o - r_v - max(0, v_c)^2 / (2 a_brake); "paper": h = (d_o - r_v) exp(grad d_o . e_theta
+    - v d1) (eq:h_func_def)."""
+
+    form: Literal["braking", "paper"]
+    d1: Pos = Field(description="s/m, needs v_max * d1 < 1 (paper form)")
+    a_brake: Pos = Field(description="m/s^2, braking deceleration of the braking form, below robot.a_max")
+    reaction_time: Annotated[float, Field(ge=0, le=2, description="s, drive latency of the braking form")]
+    recovery_rate: NonNeg = Field(description="1/s, least slope of the class-K function below h = 0")
     sensing_margin: Annotated[float, Field(ge=0, le=0.2, description="m, added to r_v inside h(x)")]
     mpc: AlphaBounds
     pd: AlphaBounds
@@ -174,19 +184,35 @@ class DWA(_Section):
     goal_tolerance: Pos
 
 
-class Planner(_Section):
-    """Receding-horizon planner Pi on the sensed map."""
+class PlannerProfile(_Section):
+    """The planner values that make a regime (planner.agile, planner.cautious)."""
 
     horizon_s: Pos
     replan_hz: Pos
     inflation: NonNeg
-    search_resolution: Annotated[float, Field(gt=0.01, le=0.5)]
     v_ref: Pos
     a_ref: Pos
     a_lat_max: Pos
     proximity_cost: NonNeg
     proximity_band: Pos
+
+
+class Planner(_Section):
+    """Receding-horizon planner Pi on the sensed map: the profile in force and the values all profiles share."""
+
+    profile: Literal["agile", "cautious"]
+    search_resolution: Annotated[float, Field(gt=0.01, le=0.5)]
     collision_radius: NonNeg
+    stuck_time: Pos
+    stuck_distance: Pos
+    stuck_inflation: NonNeg
+    agile: PlannerProfile
+    cautious: PlannerProfile
+
+    @property
+    def active(self) -> PlannerProfile:
+        """The values of the profile in force."""
+        return self.agile if self.profile == "agile" else self.cautious
 
 
 class SAC(_Section):
@@ -254,10 +280,14 @@ class Config(_Section):
 
     @model_validator(mode="after")
     def _cross(self) -> Config:
-        if self.mpc.barrier_form == "discrete" and self.zcbf.mpc.alpha_max > 1.0:
-            # h_{k+1} >= (1 - alpha) h_k is meaningful only for alpha in (0, 1].
-            raise ValueError("zcbf.mpc.alpha_max must be <= 1 with mpc.barrier_form = 'discrete'")
-        if self.robot.v_max * self.zcbf.d1 >= 1.0:
+        if self.mpc.barrier_form == "discrete" and self.zcbf.mpc.alpha_max * self.mpc.dt > 1.0:
+            # h_{k+1} >= (1 - alpha dt) h_k is meaningful only for alpha dt in (0, 1].
+            raise ValueError(f"zcbf.mpc.alpha_max * mpc.dt must be <= 1 with mpc.barrier_form = 'discrete' "
+                             f"(alpha_max <= {1.0 / self.mpc.dt:g} 1/s)")
+        if self.zcbf.form == "braking" and self.zcbf.a_brake >= self.robot.a_max:
+            raise ValueError(f"zcbf.a_brake ({self.zcbf.a_brake}) must be below robot.a_max ({self.robot.a_max}): "
+                             "braking must keep authority to spare")
+        if self.zcbf.form == "paper" and self.robot.v_max * self.zcbf.d1 >= 1.0:
             raise ValueError(
                 f"zcbf.d1 * robot.v_max = {self.zcbf.d1 * self.robot.v_max:.3g} must be < 1 (paper: v d1 in (0, 1))"
             )

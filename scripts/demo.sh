@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # `make demo`: a short but real pass through cbfsac on a fresh SQLite store in $1 (default demo-out/):
-# a few SAC training episodes per controller, a small Table-I matrix on a few test worlds, and the report.
+# a few SAC training episodes per controller, a small Table-I matrix and an alpha sweep on a few test worlds,
+# and the report.
 set -euo pipefail
 out="${1:-demo-out}"
 rm -rf "$out"
@@ -26,6 +27,8 @@ step "train: one more round for the MPC policy from the replay buffer"
 $cbfsac "${quick[@]}" train --controller mpc --updates 40 --seed 0
 step "eval --matrix: every Table-I row on 3 test worlds"
 $cbfsac "${quick[@]}" eval --matrix --worlds own:2,14,21 --trials 1 --workers 2
+step "sweep: constant alpha from alpha_min to alpha_max (3 values) on the same 3 test worlds"
+$cbfsac "${quick[@]}" sweep --controller mpc --steps 3 --worlds own:2,14,21 --trials 1 --workers 2
 step "report"
 $cbfsac report --out "$out/report"
 $cbfsac policy export latest --out "$out/alpha_policy.pt"

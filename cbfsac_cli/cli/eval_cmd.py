@@ -29,6 +29,7 @@ class ControllerName(StrEnum):
 class CbfMode(StrEnum):
     none = "none"
     const = "const"
+    schedule = "schedule"
     sac = "sac"
 
 
@@ -53,11 +54,12 @@ def resolve_policy(engine, spec: str | None, controller: str) -> tuple[int, byte
 def eval_command(
     ctx: typer.Context,
     controller: ControllerName | None = typer.Option(None, "--controller", help="Low-level controller [default: mpc]."),
-    cbf: CbfMode | None = typer.Option(None, "--cbf", help="ZCBF mode: none, const (alpha from config or --alpha) "
-                                       "or sac (a policy) [default: const; none for dwa]."),
+    cbf: CbfMode | None = typer.Option(None, "--cbf", help="ZCBF mode: none, const (alpha from config or --alpha), "
+                                       "schedule (alpha from the sensed clearance, zcbf.<ctrl>.schedule_*) or sac "
+                                       "(a policy) [default: const; none for dwa]."),
     matrix: bool = typer.Option(False, "--matrix", help="Every row of the paper's Table I on the same worlds and "
-                                "seeds: MPC and PD with no ZCBF, constant alpha and SAC, DWA, and MPC SAC on "
-                                "--robot spot (the Jackal-trained policy)."),
+                                "seeds: MPC and PD with no ZCBF, constant alpha, the hand schedule and SAC, DWA, "
+                                "and MPC SAC on --robot spot (the Jackal-trained policy)."),
     alpha: float | None = typer.Option(None, "--alpha", help="The constant alpha (overrides zcbf.<ctrl>.alpha_const)."),
     policy: str | None = typer.Option(None, "--policy", metavar="latest|VERSION",
                                       help="Policy for --cbf sac (default latest)."),
@@ -122,7 +124,7 @@ def run_matrix(state: AppState, worlds: str, trials: int, seed: int, workers: in
     rows: list = []
     blobs: dict[int, bytes] = {}
     for ctrl in ("mpc", "pd"):
-        rows += [evaluate.EvalRow(ctrl, "none"), evaluate.EvalRow(ctrl, "const")]
+        rows += [evaluate.EvalRow(ctrl, "none"), evaluate.EvalRow(ctrl, "const"), evaluate.EvalRow(ctrl, "schedule")]
         try:
             version, blob = resolve_policy(engine, None, ctrl)
         except UsageError as exc:

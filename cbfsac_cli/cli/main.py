@@ -9,7 +9,7 @@ import typer
 from typer.core import TyperGroup
 
 from cbfsac_cli import __version__
-from cbfsac_cli.cli import config_cmd, eval_cmd, learn, report
+from cbfsac_cli.cli import config_cmd, eval_cmd, learn, report, sweep_cmd
 from cbfsac_cli.cli.state import AppState
 from cbfsac_cli.errors import CbfsacError
 
@@ -27,6 +27,7 @@ Typical session:
   cbfsac worlds list test                         the project's 50 test worlds
   cbfsac collect --controller mpc --worlds train  episodes -> replay buffer (+ SAC updates)
   cbfsac eval --controller mpc --cbf sac --worlds test --trials 5
+  cbfsac sweep --controller mpc --steps 5         constant alpha: collisions vs deadlock
   cbfsac report --out report/                     Table I, figures, HTML
 
 Config: defaults in configs/default.toml; overlay with --config FILE (repeatable) and --set key.path=value.
@@ -49,6 +50,7 @@ app.add_typer(config_cmd.app, name="config")
 app.command("collect")(learn.collect_command)
 app.command("train")(learn.train_command)
 app.command("eval")(eval_cmd.eval_command)
+app.command("sweep")(sweep_cmd.sweep_command)
 app.command("report")(report.report_command)
 app.add_typer(learn.policy_app, name="policy")
 

@@ -24,7 +24,8 @@ def report_command(
     fmt: str = typer.Option("all", "--format", metavar="html|md|all",
                             help="report.html (self-contained), report.md (+ figures/), or both."),
 ) -> None:
-    """Build Table I (success rates with 95% Wilson intervals beside the paper's), Fig. 4(e), alpha(t)/h(t),
+    """Build Table I (success rates with 95% Wilson intervals beside the paper's), the alpha sweep (rates
+    against constant alpha from `cbfsac sweep` runs, beside the SAC / schedule rows), Fig. 4(e), alpha(t)/h(t),
     trajectory and timing figures, as HTML and/or markdown plus CSV files of every table."""
     state: AppState = ctx.obj
     build.check_format(fmt)  # before opening the store: a typo should not wait for it
@@ -32,6 +33,8 @@ def report_command(
     result = build.build_report(engine, eval_run or None, out, fmt)
     console = Console()
     console.print(table_one_rich(result))
+    if not result.sweep.empty:
+        console.print(sweep_rich(result))
     for note in result.notes:
         # Text, not markup: a note may quote brackets (e.g. a list of world sets) that rich would swallow.
         console.print(Text.assemble(("note: ", "yellow"), note))
@@ -51,4 +54,18 @@ def table_one_rich(result: build.ReportResult) -> Table:
         cells = [format_cell(v, 2) for v in (row.success_rate, row.ci_low, row.ci_high, row.collision_rate,
                                              row.timeout_rate, row.mean_barn_score, row.paper_success_rate)]
         table.add_row(row.label, str(row.episodes), cells[0], f"[{cells[1]}, {cells[2]}]", *cells[3:], row.runs)
+    return table
+
+
+def sweep_rich(result: build.ReportResult) -> Table:
+    """The alpha sweep as a rich table: a row per (controller, alpha)."""
+    table = Table(title="Alpha sweep (constant-alpha ZCBF)", box=box.SIMPLE_HEAD, collapse_padding=True,
+                  pad_edge=False)
+    for name in ("Ctrl", "alpha", "N", "Success", "95% CI", "Coll", "Tout", "Runs"):
+        table.add_column(name, justify="left" if name in ("Ctrl", "Runs") else "right", no_wrap=name != "Runs")
+    for row in result.sweep.itertuples(index=False):
+        cells = [format_cell(v, 2) for v in (row.success_rate, row.ci_low, row.ci_high, row.collision_rate,
+                                             row.timeout_rate)]
+        table.add_row(row.label, f"{row.alpha:g}", str(row.episodes), cells[0], f"[{cells[1]}, {cells[2]}]",
+                      *cells[3:], row.runs)
     return table

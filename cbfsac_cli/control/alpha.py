@@ -63,3 +63,37 @@ class ConstantAlpha:
 
     def alpha(self, s: np.ndarray, dt: float) -> float:
         return self.value
+
+
+class ContactTimeSchedule:
+    """The hand schedule (`--cbf schedule`): alpha from the time to contact the robot senses,
+    tau = (d_o - r_v) / max(v, v_floor) [s] (d_o, v: s[4], s[1] of the paper's state),
+
+        alpha(tau) = alpha_near (alpha_far / alpha_near) ^ clip(tau / time_far, 0, 1)
+
+    geometric between alpha_near (tau = 0: fast and close, caution) and alpha_far (tau >= time_far: slow or far,
+    where a small alpha only makes the robot creep and deadlock), because alpha's useful range spans decades.
+    Three parameters (zcbf.<controller>.schedule_*).
+    """
+
+    enabled = True
+    #: [m/s]: speeds below this count as this, so a robot at rest has a finite, large tau.
+    v_floor = 0.05
+
+    def __init__(self, alpha_near: float, alpha_far: float, time_far: float, r_v: float) -> None:
+        if not (alpha_near > 0.0 and alpha_far > 0.0 and time_far > 0.0):
+            raise ValueError("schedule alphas and time_far must be positive")
+        self.alpha_near, self.alpha_far = float(alpha_near), float(alpha_far)
+        self.time_far, self.r_v = float(time_far), float(r_v)
+
+    def value(self, d_o: float, v: float) -> float:
+        """alpha [1/s] at distance d_o [m] to the nearest sensed obstacle and speed v [m/s]."""
+        tau = max(d_o - self.r_v, 0.0) / max(v, self.v_floor)
+        frac = min(tau / self.time_far, 1.0)
+        return self.alpha_near * (self.alpha_far / self.alpha_near) ** frac
+
+    def reset(self) -> float:
+        return self.alpha_far
+
+    def alpha(self, s: np.ndarray, dt: float) -> float:
+        return self.value(float(s[4]), float(s[1]))

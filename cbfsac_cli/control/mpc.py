@@ -11,15 +11,14 @@ theta_e = theta - theta_r: Q and M weigh [x, y, theta, v, y_e, theta_e]. Both er
 reference, so they enter the QP as extra quadratic terms, not extra variables. u_0 is penalised too (the paper's
 input sum starts at k=1, which would leave u_0 free but for the dynamics).
 
-Barrier, per stage k = 0..N-1, with alpha constant over the horizon (updated by the caller each cycle), softened by a
-slack s_k >= 0 with penalty rho (s_k + s_k^2) so the QP is always feasible; s_k > 0 is reported as a violation:
-  * barrier_form "continuous" (the choice for the paper's MPC bounds alpha in [0.025, 0.5]): the OCP's own
-    L_f h(x_k) + L_g h(x_k) u_k + alpha h(x_k) >= 0, alpha in 1/s. Measured head-on at a wall at 1.5 m/s (bench/mpc.py):
-    alpha = 0.025 stops 2.7 m short of the robot-radius boundary ("overly conservative"), alpha = 0.5 stops 0.18 m
-    short and still holds with a 0.15 s actuator lag, matching the paper's description of its bounds.
-  * barrier_form "discrete": h(x_{k+1}) >= (1 - alpha) h(x_k), alpha in (0, 1] per step of dt. With the same bounds
-    alpha = 0.5 lets h halve every 0.1 s: it reaches the boundary exactly on the ideal model and crosses it by
-    0.13 m with the actuator lag; kept as an option (cheaper rows: h and grad h only).
+Barrier, per stage k = 0..N-1, for the ZCBF h of control.barrier (the braking form by default, the paper's
+eq:h_func_def as zcbf.form = "paper"), alpha constant over the horizon (updated by the caller each cycle) and in
+1/s in both forms, softened by a slack s_k >= 0 with penalty rho (s_k + s_k^2) so the QP is always feasible;
+s_k > 0 is reported as a violation:
+  * barrier_form "discrete" (default): the discrete-time ZCBF h(x_{k+1}) >= (1 - alpha dt) h(x_k) on the
+    predicted states. With the braking barrier, braking keeps h from falling, so the rows stay satisfiable and a
+    smaller alpha only removes inputs: the closed loop gets safer as alpha falls (README "Barrier forms").
+  * barrier_form "continuous": the paper's OCP row L_f h(x_k) + L_g h(x_k) u_k + alpha h(x_k) >= 0.
 Nonlinear dynamics and the ESDF barrier are handled by sequential linearisation (SQP): the first QP is linearised
 around the previous plan's inputs rolled out from the measured state, each further one around the last QP's plan,
 up to sqp_iterations (2 by default: on cluttered test worlds 1 left 0-5 of 12 safe, 2 gave 9-10 of 12), stopping
@@ -42,16 +41,21 @@ from typing import Literal
 
 import numpy as np
 
-from cbfsac_cli.control import zcbf
+from cbfsac_cli.control.barrier import Barrier
 from cbfsac_cli.control.mpc_qp import NU, NX, ClarabelQP, QPData, QPSolution
 from cbfsac_cli.control.mpc_reference import Reference
 from cbfsac_cli.control.unicycle import InputBounds, speed_limited_accel
-from cbfsac_cli.geometry.field import DistanceField, FieldSample
+from cbfsac_cli.geometry.field import DistanceField
 
 BarrierForm = Literal["discrete", "continuous"]
 MPCStatus = Literal["ok", "fallback_shift", "fallback_brake"]
+#: The first stage's slack costs this many times the others': the rows share h(x_1), and with equal weights the
+#: QP moved slack into the row the applied input must meet to ease the forecast rows (traced: "infeasible" cycles
+#: at rest, where u = 0 meets it).
+FIRST_ROW_WEIGHT = 1.0e3
+#: [m/s]: below this speed an infeasible first row does not force braking (see solve).
+CREEP_SPEED = 0.2
 SLACK_TOL = 1e-5  # [m or m/s]: slacks below this are interior-point round-off, not a violation
-_FD_STEP = 1e-6  # [s]: step along the state velocity F for the Hessian-vector product of h
 
 
 @dataclass(frozen=True)
@@ -61,8 +65,8 @@ class MPCParams:
     horizon: N prediction steps [-]. dt: sampling time [s].
     q, m: stage / terminal weights on [x, y, theta, v, y_e, theta_e] [1/m^2, 1/m^2, 1/rad^2, s^2/m^2, 1/m^2, 1/rad^2].
     p: input weights on [a - a_r, omega - omega_r] [s^4/m^2, s^2/rad^2].
-    bounds: input box and speed range. r_v: robot radius [m]. d1: ZCBF speed weight [s/m].
-    barrier_form: "discrete" (alpha per step, in (0, 1]) or "continuous" (alpha in 1/s); see the module docstring.
+    bounds: input box and speed range. barrier: the ZCBF h(x) (control.barrier, built once from config).
+    barrier_form: "discrete" or "continuous", alpha in 1/s for both; see the module docstring.
     sqp_iterations: most linearisations per cycle [-]. sqp_step_tol: fewer when a QP's plan lies within this of
     the point it was linearised at, in position [m] and heading [rad] at every stage (relinearising there changes
     the plan by the square of that). time_budget_ms: over this the cycle falls back [ms].
@@ -75,8 +79,7 @@ class MPCParams:
     p: tuple[float, float]
     m: tuple[float, float, float, float, float, float]
     bounds: InputBounds
-    r_v: float
-    d1: float
+    barrier: Barrier
     barrier_form: BarrierForm
     sqp_iterations: int
     sqp_step_tol: float
@@ -94,8 +97,10 @@ class MPCInfo:
     states: (N+1, 4) predicted states; inputs: (N, 2) predicted inputs.
     h: (N+1,) ZCBF values at the predicted states [m] (NaN without a field); computed on first access (a
     diagnostic: the control loop never needs it, and it costs another field query per stage).
-    field, r_v [m], d1 [s/m]: what h is computed from (the cycle's field, None without one).
+    field, barrier: what h is computed from (the cycle's field, None without one).
     slack_max: largest barrier slack (0 without the ZCBF); violated: slack_max > SLACK_TOL.
+    slack_now: the slack of the first stage's row, the one the applied input u_0 must meet; above SLACK_TOL the
+    cycle is infeasible and u_0 brakes (`violated_now`).
     fallback_count: fallbacks since reset().
     """
 
@@ -110,15 +115,19 @@ class MPCInfo:
     violated: bool
     fallback_count: int
     field: DistanceField | None = None
-    r_v: float = 0.0
-    d1: float = 0.0
+    barrier: Barrier | None = None
+    slack_now: float = 0.0
+
+    @property
+    def violated_now(self) -> bool:
+        return self.slack_now > SLACK_TOL
 
     @functools.cached_property
     def h(self) -> np.ndarray:
-        if self.field is None:
+        if self.field is None or self.barrier is None:
             return np.full(self.states.shape[0], np.nan)
         d, grad, _ = field_samples(self.field, self.states[:, :2])
-        return zcbf.h_batch(self.states, d, grad, self.r_v, self.d1)
+        return self.barrier.h_batch(self.states, d, grad)
 
 
 # ----------------------------------------------------------------------------------------------- prediction model
@@ -247,53 +256,6 @@ def bounded_curvature(d: np.ndarray, hess: np.ndarray) -> np.ndarray:
     return np.where(keep[:, None, None], hess, clipped.reshape(-1, 2, 2))
 
 
-def continuous_barrier_rows(
-    x: np.ndarray, u: np.ndarray, d: np.ndarray, grad: np.ndarray, hess: np.ndarray, alpha: float, r_v: float,
-    d1: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(b_x (n, 4), b_u (n, 2), rhs (n,)): linearisation of psi = L_f h + L_g h u + alpha h >= 0 around each
-    (x_k, u_k) (n stages; field values d, grad, hess at their positions), as b_x x + b_u u >= rhs.
-
-    L_f h + L_g h u = grad h . F with F = f(x) + g u (the definition of the Lie derivatives), so
-    d psi/dx = Hess(h) F + J_F^T grad h + alpha grad h and d psi/du = L_g h = [dh/dv, dh/dtheta]. Hess(h) F is a
-    forward difference of grad h along F, the field moved by its own second-order Taylor expansion: no extra ESDF
-    query, and d_o's third derivatives (which h's Hessian would need and an ESDF cannot give) are neglected.
-    """
-    # 1-D columns throughout: a dozen (n, 4) einsums and stacks cost more than the arithmetic (n = 15).
-    th, v, ua, uw = x[:, 2], x[:, 3], u[:, 0], u[:, 1]
-    gx, gy = grad[:, 0], grad[:, 1]
-    hxx, hxy, hyx, hyy = hess[:, 0, 0], hess[:, 0, 1], hess[:, 1, 0], hess[:, 1, 1]
-    cos_t, sin_t = np.cos(th), np.sin(th)
-    g = zcbf.grad_h_columns(cos_t, sin_t, v, d - r_v, gx, gy, hxx, hxy, hyx, hyy, d1)
-    fx, fy = v * cos_t, v * sin_t  # F = f(x) + g u = [v cos, v sin, omega, a]
-    psi = g[0] * fx + g[1] * fy + g[2] * uw + g[3] * ua + alpha * zcbf.h_batch(x, d, grad, r_v, d1)
-    # grad h a step _FD_STEP * F ahead, the field moved by its own second-order Taylor expansion
-    dx, dy = _FD_STEP * fx, _FD_STEP * fy
-    hdx, hdy = hxx * dx + hxy * dy, hyx * dx + hyy * dy
-    d_ahead = d + gx * dx + gy * dy + 0.5 * (dx * hdx + dy * hdy)
-    th_ahead, v_ahead = th + _FD_STEP * uw, v + _FD_STEP * ua
-    ahead = zcbf.grad_h_columns(np.cos(th_ahead), np.sin(th_ahead), v_ahead, d_ahead - r_v, gx + hdx, gy + hdy,
-                                hxx, hxy, hyx, hyy, d1)
-    # Hess(h) F + alpha grad h, + J_F^T grad h (F depends on theta and v only)
-    bx = [(ahead[i] - g[i]) * (1.0 / _FD_STEP) + alpha * g[i] for i in range(4)]
-    bx[2] = bx[2] + v * (cos_t * g[1] - sin_t * g[0])
-    bx[3] = bx[3] + cos_t * g[0] + sin_t * g[1]
-    b_x = np.stack(bx, axis=1)
-    lg = np.stack([g[3], g[2]], axis=1)
-    rhs = -psi + bx[0] * x[:, 0] + bx[1] * x[:, 1] + bx[2] * th + bx[3] * v + g[3] * ua + g[2] * uw
-    return b_x, lg, rhs
-
-
-def continuous_barrier_row(
-    x: np.ndarray, u: np.ndarray, sample: FieldSample, alpha: float, r_v: float, d1: float
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """continuous_barrier_rows for one stage from one field sample: (b_x (4,), b_u (2,), rhs)."""
-    b_x, b_u, rhs = continuous_barrier_rows(
-        np.asarray(x, dtype=float)[None], np.asarray(u, dtype=float)[None], np.array([float(sample.d)]),
-        np.asarray(sample.grad, dtype=float)[None], np.asarray(sample.hess, dtype=float)[None], alpha, r_v, d1)
-    return b_x[0], b_u[0], float(rhs[0])
-
-
 # ----------------------------------------------------------------------------------------------- the controller
 class TrackingMPC:
     """Receding-horizon tracking MPC with an optional ZCBF constraint at every stage (see module docstring)."""
@@ -358,6 +320,14 @@ class TrackingMPC:
             return self._fallback(x0, field, reason, sqp_done, qp_iters, clock, start)
         self._plan, self._plan_age = (best.states, best.inputs), 0
         slack_max = float(np.max(best.slacks)) if use_cbf else 0.0
+        slack_now = float(best.slacks[0]) if use_cbf else 0.0
+        u0 = best.inputs[0].copy()
+        if slack_now > SLACK_TOL and float(x0[3]) > CREEP_SPEED:
+            # The applied input cannot meet the barrier: the slack-minimising QP then trades the shortfall
+            # against everything else and may accelerate (traced: a = +3 m/s^2 at h < 0). Every form's h falls
+            # with v (dh/dv <= 0 outside the obstacles), so brake instead and keep the QP's turn. Not at a crawl,
+            # where braking would pin a robot that must drive out of the margin.
+            u0[0] = feasible_accel(float(x0[3]), self.params.bounds.a_min, self.params.dt, self.params.bounds)
         info = MPCInfo(
             status="ok",
             reason="",
@@ -370,10 +340,10 @@ class TrackingMPC:
             violated=slack_max > SLACK_TOL,
             fallback_count=self._fallback_count,
             field=field,
-            r_v=self.params.r_v,
-            d1=self.params.d1,
+            barrier=self.params.barrier,
+            slack_now=slack_now,
         )
-        return best.inputs[0].copy(), info
+        return u0, info
 
     def first_qp(self, x0: np.ndarray, ref: Reference, field: DistanceField | None, alpha: float | None) -> QPData:
         """The QP that solve() would build first for this cycle (for checks against another solver)."""
@@ -432,6 +402,7 @@ class TrackingMPC:
             bar_u=bar_u,
             bar_rhs=rhs,
             slack_weight=p.slack_weight,
+            first_slack_weight=p.slack_weight * FIRST_ROW_WEIGHT,
             u_min=p.bounds.lower,
             u_max=p.bounds.upper,
             v_min=p.bounds.v_min,
@@ -449,17 +420,12 @@ class TrackingMPC:
         d, grad, hess = field_samples(field, stages[:, :2])
         hess = bounded_curvature(d, hess)
         if p.barrier_form == "continuous":
-            bar_x, bar_u, rhs = continuous_barrier_rows(x_lin[:-1], u_lin, d, grad, hess, alpha, p.r_v, p.d1)
+            bar_x, bar_u, rhs = p.barrier.continuous_rows(x_lin[:-1], u_lin, d, grad, hess, alpha)
             off = d >= cutoff
             bar_x[off], bar_u[off], rhs[off] = 0.0, 0.0, -1.0  # 0 + s_k >= -1: no row
             return bar_x, bar_xn, bar_u, rhs
-        # discrete: h(x_{k+1}) - (1 - alpha) h(x_k) >= 0, each h linearised with its gradient.
-        h_lin = zcbf.h_batch(x_lin, d, grad, p.r_v, p.d1)
-        grad_lin = zcbf.grad_h_batch(x_lin, d, grad, hess, p.r_v, p.d1)
-        affine = h_lin - np.einsum("ki,ki->k", grad_lin, x_lin)  # h(x) ~ grad . x + affine
-        bar_xn[:] = grad_lin[1:]
-        bar_x[:] = -(1.0 - alpha) * grad_lin[:-1]
-        rhs[:] = -affine[1:] + (1.0 - alpha) * affine[:-1]
+        # discrete: h(x_{k+1}) - (1 - alpha dt) h(x_k) >= 0, each h linearised with its gradient.
+        bar_x, bar_xn, rhs = p.barrier.discrete_rows(x_lin, d, grad, hess, alpha, p.dt)
         off = np.maximum(d[1:], d[:-1]) >= cutoff  # either end in the saturation band: no row
         bar_x[off], bar_xn[off], rhs[off] = 0.0, 0.0, -1.0
         return bar_x, bar_xn, bar_u, rhs
@@ -505,8 +471,7 @@ class TrackingMPC:
             violated=False,
             fallback_count=self._fallback_count,
             field=field,
-            r_v=self.params.r_v,
-            d1=self.params.d1,
+            barrier=self.params.barrier,
         )
         return u0, info
 

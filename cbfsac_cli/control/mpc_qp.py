@@ -42,6 +42,8 @@ class QPData:
     input_weight: (2,) diagonal of P; input_ref: (N, 2) u_r,k.
     bar_x, bar_xn: (N, 4), bar_u: (N, 2), bar_rhs: (N,): the barrier rows (all zero for "no ZCBF").
     slack_weight: rho [-]. u_min, u_max: (2,) input box. v_min, v_max: speed bounds [m/s].
+    first_slack_weight: rho of the first stage's slack (None: rho); set higher so the QP does not spend slack on
+    the row the applied input must meet to ease the later rows that share h(x_1).
     """
 
     x0: np.ndarray
@@ -61,6 +63,7 @@ class QPData:
     u_max: np.ndarray
     v_min: float
     v_max: float
+    first_slack_weight: float | None = None
 
     @property
     def horizon(self) -> int:
@@ -149,6 +152,14 @@ _IU, _JU = np.triu_indices(NX)
 _IU_FLAT = _IU * NX + _JU  # upper-triangle positions in a flattened 4 x 4 block
 
 
+def _slack_weights(data: QPData) -> np.ndarray:
+    """rho per stage (N,): the first stage's may be higher (QPData.first_slack_weight)."""
+    weights = np.full(data.horizon, float(data.slack_weight))
+    if data.first_slack_weight is not None:
+        weights[0] = float(data.first_slack_weight)
+    return weights
+
+
 def _p_values(data: QPData) -> np.ndarray:
     n = data.horizon
     # Clarabel minimises 1/2 z^T P z + q^T z, hence the factors 2.
@@ -156,7 +167,7 @@ def _p_values(data: QPData) -> np.ndarray:
         [
             2.0 * data.state_weight.reshape(-1, NX * NX)[:, _IU_FLAT].ravel(),
             np.tile(2.0 * data.input_weight, n),
-            np.full(n, 2.0 * data.slack_weight),
+            2.0 * _slack_weights(data),
         ]
     )
 
@@ -168,7 +179,7 @@ def _q_values(data: QPData) -> np.ndarray:
         [
             -2.0 * wx.ravel(),
             -2.0 * (data.input_ref * data.input_weight).ravel(),
-            np.full(n, data.slack_weight),
+            _slack_weights(data),
         ]
     )
 

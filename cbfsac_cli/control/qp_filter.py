@@ -132,22 +132,6 @@ def recover(u_Lambda: np.ndarray, lf: float, lg: np.ndarray, h: float, alpha: fl
     return np.array([a, w]), _info(a, w, float(lg[0]), n1, c, True, True, clipped)
 
 
-def recovery_input(u_Lambda: np.ndarray, grad_dot_e: float, grad_dot_e_perp: float,
-                   bounds: Bounds) -> np.ndarray:
-    """Outside the safe set, given the field at the robot: keep only what moves it back out [a, omega].
-
-    grad_dot_e = grad d_o . e_theta (> 0: driving forward increases d_o), grad_dot_e_perp = grad d_o . e_theta_perp
-    (> 0: turning left, omega > 0, turns the heading away from the obstacle). u_Lambda's acceleration passes when
-    driving forward opens the distance, else the robot brakes; its turn passes when it turns away, else omega = 0.
-    Unlike `recover` this is not absorbing: a robot that strayed inside r_v (sensing bias, lag) can leave.
-    """
-    a = float(np.clip(u_Lambda[0], bounds.a_min, bounds.a_max)) if grad_dot_e > 0.0 else bounds.a_min
-    w = float(np.clip(u_Lambda[1], -bounds.omega_max, bounds.omega_max))
-    if w * grad_dot_e_perp <= 0.0:
-        w = 0.0
-    return np.array([a, w])
-
-
 def certify_closed_form(
     u_Lambda: np.ndarray, lf: float, lg: np.ndarray, h: float, alpha: float, bounds: Bounds
 ) -> tuple[np.ndarray, FilterInfo]:

@@ -3,6 +3,9 @@
 Each replan: coarsen + inflate the sensed occupancy (unknown = free), 8-connected minimum-cost search with a soft
 cost near obstacles, C2 smoothing, velocity profile under v_max, a_max, a_lat_max and omega_max, cut at T_r.
 Replans at a fixed rate, and at once when the rest of the current trajectory runs into newly seen obstacles.
+When the robot has not moved for stuck_time (a ZCBF holding it in front of a gap its safe set cannot pass), it
+replans at once and from then on searches with stuck_inflation: the recovery move_base does by clearing costmaps,
+here a route the barrier admits.
 Like the paper's planner it is tuned for speed and may pass close to obstacles: safety is the controller's job.
 
 Pure: numpy, scipy, skimage. The grid is any object with `occupied` (nx, ny) bool, `origin` (2,) [m] and
@@ -60,7 +63,8 @@ class PlannerParams:
     which it fades to 0 [m]. v_ref: cruise speed [m/s]; a_ref: tangential acceleration limit [m/s^2];
     a_lat_max: lateral acceleration limit [m/s^2]; omega_max: turn-rate limit [rad/s].
     collision_radius: the remaining trajectory is blocked when it comes closer than this to a sensed obstacle
-    [m] (replan at once).
+    [m] (replan at once). stuck_time: the robot counts as stuck when it has stayed within stuck_distance [m] of
+    one point for this long [s]; stuck_inflation: the inflation searched with from then on [m] (0: no recovery).
     """
 
     horizon_s: float
@@ -74,11 +78,14 @@ class PlannerParams:
     a_lat_max: float
     omega_max: float
     collision_radius: float
+    stuck_time: float = 5.0
+    stuck_distance: float = 0.1
+    stuck_inflation: float = 0.0
 
 
 @dataclass(frozen=True)
 class PlanStatus:
-    """What the last `update` did: replanned (bool), reason ("start", "rate", "blocked", "goal" or ""),
+    """What the last `update` did: replanned (bool), reason ("start", "rate", "blocked", "stuck" or ""),
     fallback (no path in the sensed map: straight line or last trajectory kept), start_moved (the robot was
     inside the inflated obstacles and the search started from the nearest free cell)."""
 
@@ -98,9 +105,12 @@ class Planner:
         self.status = PlanStatus(replanned=False, reason="", fallback=False, start_moved=False)
         self.replans = 0
         self.failures = 0
+        self.recoveries = 0
         self._last_plan_t = -math.inf
         self._clean = False  # the current trajectory was collision-free against the map it was planned on
         self._limits = SpeedLimits(params.v_ref, params.a_ref, params.a_lat_max, params.omega_max)
+        self._wide = False  # searching with stuck_inflation since the robot got stuck
+        self._anchor: tuple[float, np.ndarray] | None = None  # (time, position) the robot has stayed near
         # Last search grid with the fine and coarse occupancy it came from: rebuilt only when they change.
         self._search_cache: tuple[tuple[object, ...], np.ndarray, np.ndarray, SearchGrid] | None = None
 
@@ -111,16 +121,21 @@ class Planner:
         self.trajectory, self._last_plan_t, self._clean = None, -math.inf, False
         self._search_cache = None
         self.replans = self.failures = 0
+        self._wide, self._anchor = False, None
+        self.recoveries = 0
 
     def update(self, state: np.ndarray, grid: GridLike, t: float) -> Trajectory:
         """The trajectory to track at time t [s] from state [x, y, theta, v]; replans when due."""
+        stuck = self._just_stuck(np.asarray(state[:2], dtype=float), t)
         search = self._search_grid(grid)
-        reason = self._replan_reason(search, t)
+        reason = "stuck" if stuck else self._replan_reason(search, t)
         if not reason:
             self.status = PlanStatus(False, "", self.status.fallback, False)
             assert self.trajectory is not None
             return self.trajectory
         self.trajectory, fallback, moved = self._plan(state, search, t)
+        if fallback and self._wide:  # no route of the wider kind: the narrow one rather than none
+            self.trajectory, fallback, moved = self._plan(state, self._search_grid(grid, wide=False), t)
         self._last_plan_t = t
         self._clean = not fallback and not self._blocked(self.trajectory, search, t)
         self.replans += 1
@@ -130,14 +145,30 @@ class Planner:
 
     # ------------------------------------------------------------------------------------------ steps
 
-    def _search_grid(self, grid: GridLike) -> SearchGrid:
-        """The coarse inflated search grid of `grid`; the last one again while the occupancy is unchanged (at rest,
-        or new hits that fall in already occupied coarse cells), which gives the same grid as a rebuild."""
+    def _just_stuck(self, xy: np.ndarray, t: float) -> bool:
+        """Whether the robot has just been found stuck (once per episode: the planner then stays wide)."""
         p = self.params
+        if self._wide or p.stuck_inflation <= p.inflation:
+            return False
+        if self._anchor is None or np.linalg.norm(xy - self._anchor[1]) > p.stuck_distance:
+            self._anchor = (t, xy.copy())
+            return False
+        if t - self._anchor[0] < p.stuck_time:
+            return False
+        self._wide, self.recoveries = True, self.recoveries + 1
+        return True
+
+    def _search_grid(self, grid: GridLike, wide: bool | None = None) -> SearchGrid:
+        """The coarse inflated search grid of `grid`; the last one again while the occupancy is unchanged (at rest,
+        or new hits that fall in already occupied coarse cells), which gives the same grid as a rebuild.
+        wide: search with stuck_inflation (default: since the robot got stuck)."""
+        p = self.params
+        wide = self._wide if wide is None else wide
+        inflation = p.stuck_inflation if wide else p.inflation
         occupied = np.asarray(grid.occupied, dtype=bool)
         origin = np.asarray(grid.origin, dtype=float)
         resolution = float(grid.resolution)
-        key = (occupied.shape, resolution, *origin.tolist())
+        key = (occupied.shape, resolution, inflation, *origin.tolist())
         cache = self._search_cache
         if cache is not None and cache[0] == key and np.array_equal(cache[1], occupied):
             return cache[3]
@@ -146,7 +177,7 @@ class Planner:
         if cache is not None and cache[0] == key and np.array_equal(cache[2], coarse):
             search = cache[3]
         else:
-            search = search_grid_from_coarse(coarse, origin, resolution * factor, p.inflation, p.proximity_cost,
+            search = search_grid_from_coarse(coarse, origin, resolution * factor, inflation, p.proximity_cost,
                                              p.proximity_band)
         self._search_cache = (key, occupied.copy(), coarse, search)
         return search

@@ -6,6 +6,8 @@ says in the report what is missing and which command would fill it.
 
 from __future__ import annotations
 
+import json
+import math
 import tempfile
 from collections.abc import Callable, Sequence
 from contextlib import ExitStack
@@ -44,8 +46,9 @@ WorldLoader = Callable[[str], Sequence[World]]
 class ReportResult:
     """What `build_report` wrote: the files (None when not asked for), Table I, the runs used, the notes.
 
-    figures: the PNGs under out/figures by key (success_diff, alpha_h, trajectory, trajectory_const, timings);
-    empty for --format html, whose figures live only inside report.html.
+    figures: the PNGs under out/figures by key (success_diff, alpha_h, trajectory, trajectory_const, timings,
+    alpha_sweep); empty for --format html, whose figures live only inside report.html.
+    sweep: the alpha-sweep table (tables.SWEEP_COLUMNS), empty when no selected run is part of a sweep.
     """
 
     out_dir: Path
@@ -56,6 +59,7 @@ class ReportResult:
     table1: pd.DataFrame
     run_ids: list[int]
     notes: list[str] = field(default_factory=list)
+    sweep: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=tables.SWEEP_COLUMNS))
 
 
 def resolve_runs(engine: Engine, run_ids: Sequence[int] | None) -> list[RunInfo]:
@@ -171,6 +175,47 @@ def missing_notes(table: pd.DataFrame) -> list[str]:
     return notes
 
 
+def sweep_alphas(runs: Sequence[RunInfo]) -> dict[int, float]:
+    """Eval run id -> its constant alpha, for the runs `cbfsac sweep` marked as part of a sweep (a `sweep` entry
+    in the run's notes beside the signature); other runs, and notes that cannot be read, are left out."""
+    found: dict[int, float] = {}
+    for run in runs:
+        try:
+            notes = json.loads(run.notes or "{}")
+        except json.JSONDecodeError:
+            continue
+        sweep = notes.get("sweep") if isinstance(notes, dict) else None
+        if not isinstance(sweep, dict):
+            continue
+        alpha = sweep.get("alpha")
+        signature = notes.get("signature")
+        rows = signature.get("rows") if isinstance(signature, dict) else None
+        if alpha is None and isinstance(rows, list) and len(rows) == 1 and isinstance(rows[0], dict):
+            alpha = rows[0].get("alpha")  # the alpha of the run's single row
+        try:
+            value = float(alpha)
+        except (TypeError, ValueError):
+            continue
+        if math.isfinite(value) and value > 0:
+            found[run.id] = value
+    return found
+
+
+#: The command a missing alpha sweep is filled with (the protocol of the other hints: the test worlds, 5 trials).
+SWEEP_HINT: str = "cbfsac sweep --controller {controller} --steps 5 --worlds test --trials 5"
+
+
+def sweep_notes(sweep: pd.DataFrame, frame: pd.DataFrame) -> list[str]:
+    """A sentence per ZCBF controller (of those in the report, MPC when none is) without an alpha sweep, with
+    the command that makes one."""
+    swept = set(sweep["controller"])
+    present = [c for c in ("mpc", "pd") if (frame["controller"] == c).any()] or ["mpc"]
+    if not swept:
+        commands = " or ".join(SWEEP_HINT.format(controller=c) for c in present)
+        return [f"alpha sweep figure missing: no sweep runs in the selected eval runs; run {commands}"]
+    return [f"no {c.upper()} alpha sweep: run {SWEEP_HINT.format(controller=c)}" for c in present if c not in swept]
+
+
 def _episode_title(row: pd.Series, what: str) -> str:
     """A short figure title naming the episode."""
     return (f"{what}: {row['label']}, world {row['world_set']}:{row['world_id']}, trial {row['trial']}, "
@@ -275,6 +320,44 @@ def _timing_figure(engine: Engine, frame: pd.DataFrame, limit: int, rng: np.rand
     return tables.solve_times(samples)
 
 
+def _sweep_figure(sweep: pd.DataFrame, references: pd.DataFrame, figs: _Figures) -> None:
+    """The alpha-sweep figure, when a sweep is in the report."""
+    if sweep.empty:
+        return
+    path = figures.alpha_sweep_png(sweep, references, figs.directory / "alpha_sweep.png")
+    shown = references[references["controller"].isin(set(sweep["controller"]))]
+    marks = ", ".join(f"{label} (success {rate:.2f})" for label, rate in zip(shown["label"], shown["success_rate"],
+                                                                            strict=True))
+    caption = ("Constant-alpha ZCBF on the same worlds and seeds at each alpha; error bars: 95% Wilson intervals. "
+               + (f"Horizontal lines (band: 95% Wilson): {marks}." if marks
+                  else "No SAC or schedule row of the same controller to compare with."))
+    figs.add("sweep", "alpha_sweep", path, "Alpha sweep: collisions versus deadlock over constant alpha", caption)
+
+
+#: What the alpha column of the sweep table says for the rows whose alpha varies.
+_VARYING: dict[str, str] = {"sac": "SAC (adaptive)", "schedule": "schedule"}
+
+
+def _sweep_display(sweep: pd.DataFrame, references: pd.DataFrame) -> pd.DataFrame:
+    """The sweep table for people, each controller's SAC / schedule rows after its alphas."""
+    pct = render.format_cell
+    rows = []
+    refs = references[references["controller"].isin(set(sweep["controller"]))]
+    for (controller, robot), part in sweep.groupby(["controller", "robot"], sort=False):
+        mine = refs[(refs["controller"] == controller) & (refs["robot"] == robot)]
+        for r in [*part.to_dict("records"), *mine.to_dict("records")]:
+            alpha = f"{r['alpha']:g}" if "alpha" in r else _VARYING.get(r["cbf_mode"], r["cbf_mode"])
+            rows.append({
+                "Controller": part["label"].iloc[0], "alpha": alpha, "Episodes": r["episodes"],
+                "Worlds": r["worlds"], "Success": pct(r["success_rate"]),
+                "95% CI (Wilson)": f"[{pct(r['ci_low'])}, {pct(r['ci_high'])}]",
+                "Collision": pct(r["collision_rate"]), "Timeout": pct(r["timeout_rate"]),
+                "T succ [s]": pct(r["mean_sim_time_success"], 1),
+                "Infeasible / episode": pct(r["infeasible_per_episode"], 1), "Runs": r["runs"],
+            })
+    return pd.DataFrame(rows)
+
+
 def _runs_paragraph(runs: Sequence[RunInfo], frame: pd.DataFrame) -> str:
     """Which eval runs the report used, with their commands and episode counts."""
     counts = frame.groupby("run_id").size()
@@ -303,24 +386,34 @@ def build_report(engine: Engine, run_ids: Sequence[int] | None = None, out: Path
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     notes: list[str] = []
+    # Sweep runs have their own section: pooled into Table I, their alphas would turn the const row into an
+    # average over the sweep.
+    run_alphas = sweep_alphas(runs)
+    everything, frame = frame, frame[~frame["run_id"].astype(int).isin(list(run_alphas))]
+    sweep = tables.sweep_table(everything, run_alphas)
+    references = tables.reference_rows(frame)
     table1 = tables.table_one(frame)
     notes += missing_notes(table1)
     worlds = tables.per_world(frame)
     common = tables.success_differences(worlds, nonzero_only=False)
     diffs = tables.success_differences(worlds)
     walls = tables.wall_times(frame)
+    missing_sweeps = sweep_notes(sweep, everything)
+    notes += missing_sweeps
     with ExitStack() as stack:
         # The markdown links its figures from out/figures; HTML alone embeds them, so they need no home.
         fig_dir = out / "figures" if fmt in ("md", "all") else Path(stack.enter_context(tempfile.TemporaryDirectory()))
         figs = _Figures(fig_dir)
+        _sweep_figure(sweep, references, figs)
         _diff_figure(diffs, common, figs, notes)
         geometries = _Geometries(world_loader or _default_world_loader(engine), notes)
         _episode_figures(engine, frame, runs, geometries, figs, notes)
         solve = _timing_figure(engine, frame, trace_sample, np.random.default_rng(seed), figs)
         csv_frames = {"table1": table1, "per_world": worlds, "success_diff": diffs, "wall_times": walls,
-                      "solve_times": solve}
+                      "solve_times": solve, "alpha_sweep": sweep}
         csvs = dict(zip(csv_frames, render.write_csvs(csv_frames, out), strict=True))
-        doc = _document(runs, frame, table1, worlds, diffs, walls, solve, figs, notes)
+        doc = _document(runs, everything, table1, worlds, diffs, walls, solve, figs, notes,
+                        _sweep_section(sweep, references, run_alphas, figs, missing_sweeps))
         html_path = md_path = None
         if fmt in ("html", "all"):
             html_path = out / "report.html"
@@ -330,12 +423,32 @@ def build_report(engine: Engine, run_ids: Sequence[int] | None = None, out: Path
             md_path.write_text(render.render_markdown(doc, out), encoding="utf-8")
         kept = figs.paths if fmt in ("md", "all") else {}
     return ReportResult(out_dir=out, html=html_path, markdown=md_path, csvs=csvs, figures=kept, table1=table1,
-                        run_ids=[r.id for r in runs], notes=notes)
+                        run_ids=[r.id for r in runs], notes=notes, sweep=sweep)
+
+
+def _sweep_section(sweep: pd.DataFrame, references: pd.DataFrame, run_alphas: dict[int, float],
+                   figs: _Figures, missing: list[str]) -> Section:
+    """The alpha sweep (the paper's Fig. 1 in numbers), or (`missing`, from sweep_notes) what would fill it."""
+    title = "Alpha sweep: collisions versus deadlock"
+    if sweep.empty:
+        return Section(title, missing)
+    ids = ", ".join(str(i) for i in sorted(run_alphas))
+    paragraphs = [
+        "The paper's Fig. 1 in numbers: a constant alpha either brakes early, far from obstacles, and stops short "
+        "of narrow gaps (timeouts, a deadlock) or lets the robot come close before the filter acts (collisions). "
+        "Each point is a constant-alpha ZCBF eval run of cbfsac sweep on the same worlds and seeds; the SAC and "
+        "schedule rows of the same controller, whose alpha varies during an episode, are drawn as horizontal lines.",
+        f"The sweep runs ({ids}) appear only here: Table I and the other figures leave them out.",
+    ]
+    return Section(title, paragraphs, [*figs.blocks.get("sweep", []),
+                                       TableBlock("Alpha sweep", _sweep_display(sweep, references),
+                                                  "Runs: the sweep eval runs (or, for SAC / schedule rows, the "
+                                                  "eval runs) whose episodes the row pools.")])
 
 
 def _document(runs: Sequence[RunInfo], frame: pd.DataFrame, table1: pd.DataFrame, worlds: pd.DataFrame,
               diffs: pd.DataFrame, walls: pd.DataFrame, solve: pd.DataFrame, figs: _Figures,
-              notes: list[str]) -> Document:
+              notes: list[str], sweep: Section) -> Document:
     """The report's sections, in the paper's order."""
     now = datetime.now(UTC)
     intro = [f"Generated {now:%Y-%m-%d %H:%M} UTC by cbfsac {__version__} from {len(frame)} episodes.",
@@ -352,6 +465,7 @@ def _document(runs: Sequence[RunInfo], frame: pd.DataFrame, table1: pd.DataFrame
     ]
     if notes:
         sections.append(Section("Missing or incomplete", notes))
+    sections.append(sweep)
     sections.append(Section("Fig. 4(e): where SAC and constant alpha differ", [],
                             [*figs.blocks.get("diff", []), TableBlock("Success difference per world", diffs)]))
     sections.append(Section("Fig. 3(e)/4(f): one episode", [], figs.blocks.get("episode", [])))

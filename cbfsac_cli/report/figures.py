@@ -195,3 +195,51 @@ def _boxes(ax: Axes, data: Mapping[str, np.ndarray], log: bool) -> None:
         ax.yaxis.set_major_formatter(plain)
         ax.yaxis.set_minor_formatter(plain if narrow else NullFormatter())
     ax.grid(axis="y", alpha=0.3)
+
+
+#: Line styles of the varying-alpha rows drawn over an alpha sweep, by cbf_mode.
+_REFERENCE_STYLES: dict[str, tuple[str, str]] = {"sac": ("tab:red", "--"), "schedule": ("tab:purple", "-.")}
+#: The outcome panels of the alpha-sweep figure: (rate column, Wilson bound prefix, title, colour).
+_SWEEP_PANELS: tuple[tuple[str, str, str, str], ...] = (
+    ("success", "ci", "success rate", "tab:green"),
+    ("collision", "collision_ci", "collision rate", "tab:orange"),
+    ("timeout", "timeout_ci", "timeout rate (deadlock)", "tab:blue"),
+)
+
+
+def alpha_sweep_png(sweep: pd.DataFrame, references: pd.DataFrame, out: Path) -> Path:
+    """The alpha sweep: success, collision and timeout rate against the constant alpha (log x axis) with 95%
+    Wilson error bars, a row of panels per (controller, robot); the SAC and schedule rows of the same controller
+    and robot (`references`, table rows with cbf_mode) as horizontal lines with their Wilson band."""
+    groups = list(sweep.groupby(["controller", "robot"], sort=False))
+    fig = _figure(11.0, 3.1 * len(groups) + 0.4)
+    axes = np.atleast_2d(fig.subplots(len(groups), len(_SWEEP_PANELS), squeeze=False))
+    for row, ((controller, robot), part) in enumerate(groups):
+        part = part.sort_values("alpha")
+        alpha = part["alpha"].to_numpy(dtype=float)
+        refs = references[(references["controller"] == controller) & (references["robot"] == robot)]
+        name = part["label"].iloc[0]
+        for col, (outcome, ci, title, colour) in enumerate(_SWEEP_PANELS):
+            ax = axes[row, col]
+            rate = part[f"{outcome}_rate"].to_numpy(dtype=float)
+            low, high = part[f"{ci}_low"].to_numpy(dtype=float), part[f"{ci}_high"].to_numpy(dtype=float)
+            ax.errorbar(alpha, rate, yerr=np.vstack([rate - low, high - rate]), color=colour, marker="o", ms=4,
+                        capsize=3, lw=1.3, label="constant alpha (95% Wilson)")
+            for ref in refs.itertuples(index=False):
+                ref_colour, style = _REFERENCE_STYLES.get(ref.cbf_mode, ("0.4", ":"))
+                value = getattr(ref, f"{outcome}_rate")
+                ax.axhline(value, color=ref_colour, ls=style, lw=1.2, label=f"{ref.label}: {value:.2f}")
+                ax.axhspan(getattr(ref, f"{ci}_low"), getattr(ref, f"{ci}_high"), color=ref_colour, alpha=0.08,
+                           lw=0)
+            ax.set_xscale("log")
+            # The swept alphas as the ticks, in plain numbers: a log axis would label only powers of ten.
+            ax.set_xticks(alpha, [f"{a:g}" for a in alpha], fontsize=7)
+            ax.xaxis.set_minor_formatter(NullFormatter())
+            if alpha.size == 1:
+                ax.set_xlim(alpha[0] / 2.0, alpha[0] * 2.0)
+            ax.set_ylim(-0.03, 1.03)
+            ax.grid(alpha=0.3)
+            ax.set_title(f"{name}: {title}", fontsize=9)
+            ax.set_xlabel("constant alpha [1/s] (log scale)", fontsize=8)
+            ax.legend(fontsize=6, loc="best")
+    return _save(fig, out)

@@ -24,9 +24,11 @@ TABLE_ONE_ROWS: dict[tuple[str, str, str], tuple[str, float | None]] = {
     ("dwa", "none", "jackal"): ("DWA", 0.59),
     ("mpc", "none", "jackal"): ("MPC no ZCBF", 0.71),
     ("mpc", "const", "jackal"): ("MPC const alpha", 0.78),
+    ("mpc", "schedule", "jackal"): ("MPC schedule", None),
     ("mpc", "sac", "jackal"): ("MPC SAC", 0.98),
     ("pd", "none", "jackal"): ("PD no ZCBF", 0.65),
     ("pd", "const", "jackal"): ("PD const alpha", 0.68),
+    ("pd", "schedule", "jackal"): ("PD schedule", None),
     ("pd", "sac", "jackal"): ("PD SAC", 0.72),
     ("mpc", "sac", "spot"): ("MPC SAC (spot)", None),
 }
@@ -36,7 +38,10 @@ ROW_KEY: list[str] = ["controller", "cbf_mode", "robot"]
 #: Columns that identify a world.
 WORLD_KEY: list[str] = ["world_set", "world_id"]
 
-_MODE_NAMES = {"none": "no ZCBF", "const": "const alpha", "sac": "SAC"}
+# "schedule": the hand schedule (`cbfsac eval --cbf schedule`), our row beside the paper's Table I.
+_MODE_NAMES = {"none": "no ZCBF", "const": "const alpha", "sac": "SAC", "schedule": "schedule"}
+#: Episode outcomes, in the order the report shows their rates.
+OUTCOMES: tuple[str, ...] = ("success", "collision", "timeout")
 
 
 def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
@@ -315,3 +320,62 @@ def trace_events(t: np.ndarray, d_o: np.ndarray, r_v: float, margin: float = 0.1
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
     gaps = [(float(t[s]), float(t[e])) for s, e in zip(starts, ends, strict=True)]
     return TraceEvents(closest, float(t[closest]), float(d[closest]), gaps)
+
+
+def outcome_rates(episodes: pd.DataFrame) -> dict[str, object]:
+    """Episodes, successes, and the success, collision and timeout rates of a set of episodes, each with its 95%
+    Wilson interval (success: ci_low / ci_high as in Table I; the others: <outcome>_ci_low / _ci_high); also
+    the mean time to goal of the successes [s] and the infeasible control cycles per episode. NaN where n = 0."""
+    n = len(episodes)
+    outcome = episodes["outcome"]
+    out: dict[str, object] = {"episodes": n, "successes": int((outcome == "success").sum())}
+    for name in OUTCOMES:
+        count = int((outcome == name).sum())
+        low, high = wilson_interval(count, n)
+        prefix = "ci" if name == "success" else f"{name}_ci"
+        out |= {f"{name}_rate": count / n if n else math.nan, f"{prefix}_low": low, f"{prefix}_high": high}
+    times = pd.to_numeric(episodes.loc[outcome == "success", "sim_time"], errors="coerce").dropna()
+    out["mean_sim_time_success"] = float(times.mean()) if len(times) else math.nan
+    # Cycles where the ZCBF constraints could not all be met, per episode (episodes that recorded the count).
+    infeasible = pd.to_numeric(episodes["infeasible"], errors="coerce").dropna()
+    out["infeasible_per_episode"] = float(infeasible.mean()) if len(infeasible) else math.nan
+    return out
+
+
+_RATE_COLUMNS: list[str] = [
+    "episodes", "worlds", "successes", "success_rate", "ci_low", "ci_high", "collision_rate", "collision_ci_low",
+    "collision_ci_high", "timeout_rate", "timeout_ci_low", "timeout_ci_high", "mean_sim_time_success",
+    "infeasible_per_episode", "runs",
+]
+SWEEP_COLUMNS: list[str] = ["label", "controller", "robot", "alpha", *_RATE_COLUMNS]
+REFERENCE_COLUMNS: list[str] = ["label", *ROW_KEY, *_RATE_COLUMNS]
+
+
+def _group_stats(group: pd.DataFrame) -> dict[str, object]:
+    return {**outcome_rates(group), "worlds": int(group[WORLD_KEY].drop_duplicates().shape[0]),
+            "runs": ", ".join(str(r) for r in sorted(group["run_id"].astype(int).unique()))}
+
+
+def sweep_table(episodes: pd.DataFrame, run_alphas: Mapping[int, float]) -> pd.DataFrame:
+    """The alpha sweep: one row per (controller, robot, alpha) of the constant-alpha episodes of the runs in
+    `run_alphas` (eval run id -> the alpha it ran), with outcome_rates; ordered by controller, robot, alpha.
+    Runs of the same alpha are pooled (`runs` lists them)."""
+    frame = normalise(episodes)
+    frame = frame[frame["run_id"].astype(int).isin(list(run_alphas)) & (frame["cbf_mode"] == "const")].copy()
+    frame["alpha"] = [float(run_alphas[int(r)]) for r in frame["run_id"]]
+    rows = []
+    for (controller, robot, alpha), group in frame.groupby(["controller", "robot", "alpha"], sort=True):
+        label = controller.upper() if robot == DEFAULT_ROBOT else f"{controller.upper()} ({robot})"
+        rows.append({"label": label, "controller": controller, "robot": robot, "alpha": alpha,
+                     **_group_stats(group)})
+    return pd.DataFrame(rows, columns=SWEEP_COLUMNS)
+
+
+def reference_rows(episodes: pd.DataFrame, modes: tuple[str, ...] = ("sac", "schedule")) -> pd.DataFrame:
+    """Rows with a varying alpha to set beside a sweep: one per (controller, cbf_mode in `modes`, robot)."""
+    frame = normalise(episodes)
+    frame = frame[frame["cbf_mode"].isin(modes)]
+    groups = {key: group for key, group in frame.groupby(ROW_KEY)}
+    rows = [{"label": row_label(*key), **dict(zip(ROW_KEY, key, strict=True)), **_group_stats(groups[key])}
+            for key in _order(list(groups))]
+    return pd.DataFrame(rows, columns=REFERENCE_COLUMNS)

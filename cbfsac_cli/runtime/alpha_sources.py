@@ -1,4 +1,4 @@
-"""Where alpha(t) comes from each control cycle: none (no ZCBF), a constant, or the SAC policy.
+"""Where alpha(t) comes from each control cycle: none (no ZCBF), a constant, the hand schedule, or the SAC policy.
 
 The episode runner only sees `AlphaSchedule.decide(s_t)`; adding a new source (a schedule, a hand-tuned rule,
 another learner) means writing one more class with the same two methods.
@@ -11,7 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
-from cbfsac_cli.control.alpha import ConstantAlpha, NoCBF
+from cbfsac_cli.control.alpha import AlphaSource, ConstantAlpha, ContactTimeSchedule, NoCBF
 from cbfsac_cli.rl.alpha_update import AlphaBounds, alpha_dot_from_action, initial_alpha, step_alpha
 from cbfsac_cli.rl.sac import SACAgent
 
@@ -41,12 +41,13 @@ class AlphaSchedule(Protocol):
 
 
 class FixedAlpha:
-    """No ZCBF (value None) or the constant-alpha baseline."""
+    """No ZCBF (value None), the constant-alpha baseline, or a fixed rule of the state (`schedule`)."""
 
     learns = False
 
-    def __init__(self, value: float | None) -> None:
-        self._source = NoCBF() if value is None else ConstantAlpha(value)
+    def __init__(self, value: float | None, schedule: ContactTimeSchedule | None = None) -> None:
+        self._source: AlphaSource = (schedule if schedule is not None else NoCBF() if value is None
+                                     else ConstantAlpha(value))
 
     def reset(self) -> float | None:
         alpha = self._source.reset()

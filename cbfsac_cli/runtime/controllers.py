@@ -17,7 +17,7 @@ from cbfsac_cli.config import Config
 from cbfsac_cli.control import pd as pd_mod
 from cbfsac_cli.control.mpc import TrackingMPC
 from cbfsac_cli.control.mpc_reference import sample_reference
-from cbfsac_cli.control.qp_filter import QPFilter, recovery_input, tightened_bounds
+from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds
 from cbfsac_cli.geometry.field import DistanceField
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime import params
@@ -45,7 +45,7 @@ class Perception:
 class ControlStep:
     """u: input to apply [a, omega]; intervened: the ZCBF changed u_Lambda; infeasible: the barrier could not
     be met (fallback or slack used); fallback: the solver fell back; solve_ms: controller/filter time [ms];
-    cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (MPC: minus its largest slack)."""
+    cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (MPC: minus the first stage's slack)."""
 
     u: np.ndarray
     intervened: bool = False
@@ -74,6 +74,7 @@ class PDController:
         self.gains = params.pd_gains(cfg)
         self.bounds = params.input_bounds(cfg)
         self.filter = QPFilter(params.filter_params(cfg))
+        self.barrier = params.barrier(cfg)
         self.dt = cfg.rates.control_dt
 
     def reset(self) -> None:
@@ -88,16 +89,14 @@ class PDController:
             return ControlStep(u=u_nominal)
         box = tightened_bounds(self.bounds, float(p.x[3]), self.dt)
         start = time.perf_counter()
-        if p.h < 0.0:
-            # Outside C the ZCBF-QP has no meaning (h's derivatives flip sign); move only so as to get back out.
-            theta = float(p.x[2])
-            along = float(p.grad[0] * np.cos(theta) + p.grad[1] * np.sin(theta))
-            across = float(-p.grad[0] * np.sin(theta) + p.grad[1] * np.cos(theta))
-            u = recovery_input(u_nominal, along, across, box)
-            constraint = p.lf + float(p.lg @ u) + alpha * p.h
+        if self.barrier.outside(p.d_o):
+            # Outside C the ZCBF-QP has no meaning; move only so as to get back out.
+            u = self.barrier.recovery_input(u_nominal, p.x, p.grad, box.a_min, box.a_max, box.omega_max)
+            constraint = p.lf + float(p.lg @ u) + float(self.barrier.rate(p.h, alpha)) * p.h
             return ControlStep(u=u, intervened=True, infeasible=True, solve_ms=(time.perf_counter() - start) * 1e3,
                                cbf_constraint=constraint)
-        u, info = self.filter.certify(u_nominal, p.lf, p.lg, p.h, alpha, box)
+        rate = float(self.barrier.rate(p.h, alpha))  # the extended class-K slope at this h
+        u, info = self.filter.certify(u_nominal, p.lf, p.lg, p.h, rate, box)
         solve_ms = (time.perf_counter() - start) * 1e3
         return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible, solve_ms=solve_ms,
                            cbf_constraint=info.constraint)
@@ -136,8 +135,10 @@ class MPCController:
         field = p.field if alpha is not None else None
         u, info = self.mpc.solve(p.x, ref, field, alpha, clock=time.perf_counter)
         self._next_input = info.inputs[1].copy() if info.inputs.shape[0] > 1 else None
-        constraint = -info.slack_max if alpha is not None else float("nan")
-        return ControlStep(u=u, intervened=False, infeasible=info.violated, fallback=info.status != "ok",
+        constraint = -info.slack_now if alpha is not None else float("nan")
+        # infeasible: the applied input's barrier row needed slack (a later stage's slack is a forecast the next
+        # cycles replan against, not a violation of what is sent to the robot)
+        return ControlStep(u=u, intervened=False, infeasible=info.violated_now, fallback=info.status != "ok",
                            solve_ms=float(info.solve_time_ms or float("nan")), cbf_constraint=constraint)
 
 

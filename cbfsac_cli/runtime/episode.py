@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cbfsac_cli.config import Config
-from cbfsac_cli.control import zcbf
 from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.esdf import IncrementalEsdf
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
@@ -79,6 +78,7 @@ class EpisodeRunner:
         self.gui = gui
         self.dt = cfg.rates.control_dt
         self._sim: tuple[tuple[str, int, int], JackalSim] | None = None
+        self.barrier = params.barrier(cfg)
 
     def close(self) -> None:
         """Close the kept simulator, if any (idempotent)."""
@@ -120,7 +120,6 @@ class EpisodeRunner:
 
     def _perceive(self, obs: StepResult, grid: OccupancyGrid, planner: Planner, t: float,
                   outside: np.ndarray, esdf: IncrementalEsdf) -> Perception:
-        cfg = self.cfg
         st = obs.state
         x = np.array([st.x, st.y, st.theta, st.v])
         scan = obs.scan
@@ -129,8 +128,8 @@ class EpisodeRunner:
         field = esdf.update(occupied)
         traj = planner.update(x, GridView(occupied | outside, grid.origin, grid.resolution), t)
         sample = field.sample(st.x, st.y)
-        h = zcbf.h(x, sample, cfg.barrier_radius, cfg.zcbf.d1)
-        lf, lg = zcbf.lie_derivatives(x, sample, cfg.barrier_radius, cfg.zcbf.d1)
+        h = self.barrier.h(x, sample)
+        lf, lg = self.barrier.lie_derivatives(x, sample)
         return Perception(x=x, field=field, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=traj, t=t,
                           goal=np.asarray(obs.goal, dtype=float))
 
@@ -149,7 +148,7 @@ class EpisodeRunner:
         weights = params.reward_weights(cfg)
         grid = OccupancyGrid(geometry.bounds, cfg.map.resolution, cfg.map.margin)
         outside = self._outside(grid, geometry.bounds)
-        planner = Planner(params.planner_params(cfg), np.asarray(geometry.goal, dtype=float))
+        planner = Planner(params.planner_params(cfg, spec.controller), np.asarray(geometry.goal, dtype=float))
         esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, cfg.map.esdf_max_distance)
         controller.reset()
         alpha = alpha_source.reset()
@@ -258,5 +257,6 @@ class EpisodeRunner:
             "solve_ms_max": float(solve.max()) if solve.size else None,
             "wall_time": wall, "steps": len(steps),
             "extra": {"alpha": spec.alpha, "fallbacks": int(sum(s.fallback for s in steps)),
-                      "replans": planner.replans, "planner_failures": planner.failures, "optimal_time": ot},
+                      "replans": planner.replans, "planner_failures": planner.failures, "optimal_time": ot,
+                      "planner_recoveries": planner.recoveries},
         }

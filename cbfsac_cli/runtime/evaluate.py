@@ -31,7 +31,7 @@ class EvalRow:
         if self.controller == "dwa":
             name = "DWA"
         else:
-            mode = {"none": "no ZCBF", "const": "const alpha", "sac": "SAC"}[self.cbf]
+            mode = {"none": "no ZCBF", "const": "const alpha", "schedule": "schedule", "sac": "SAC"}[self.cbf]
             name = f"{self.controller.upper()} {mode}"
         return name if self.robot == "jackal" else f"{name} ({self.robot})"
 

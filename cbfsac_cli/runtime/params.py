@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from cbfsac_cli.config import Config
+from cbfsac_cli.control.alpha import ContactTimeSchedule
+from cbfsac_cli.control.barrier import Barrier, make_barrier
 from cbfsac_cli.control.dwa import DWAParams
 from cbfsac_cli.control.mpc import MPCParams
 from cbfsac_cli.control.pd import PDGains
@@ -51,14 +53,25 @@ def input_bounds(cfg: Config) -> InputBounds:
     return InputBounds(a_min=-r.a_max, a_max=r.a_max, omega_max=r.omega_max, v_min=r.v_min, v_max=r.v_max)
 
 
-def planner_params(cfg: Config) -> PlannerParams:
-    p = cfg.planner
+def planner_params(cfg: Config, controller: str = "mpc") -> PlannerParams:
+    """The planner of the profile in force (planner.profile), capped by the robot's limits. The DWA baseline
+    keeps the cautious profile whatever planner.profile says: it is a local planner of its own that follows the
+    global path at a clearance margin, and the agile path (0.22 m off obstacles) leaves it no admissible motion."""
+    p = cfg.planner.cautious if controller == "dwa" else cfg.planner.active
     return PlannerParams(
-        horizon_s=p.horizon_s, replan_hz=p.replan_hz, inflation=p.inflation, search_resolution=p.search_resolution,
-        proximity_cost=p.proximity_cost, proximity_band=p.proximity_band,
-        v_ref=min(p.v_ref, cfg.robot.v_max), a_ref=min(p.a_ref, cfg.robot.a_max), a_lat_max=p.a_lat_max,
-        omega_max=cfg.robot.omega_max, collision_radius=p.collision_radius,
+        horizon_s=p.horizon_s, replan_hz=p.replan_hz, inflation=p.inflation,
+        search_resolution=cfg.planner.search_resolution, proximity_cost=p.proximity_cost,
+        proximity_band=p.proximity_band, v_ref=min(p.v_ref, cfg.robot.v_max), a_ref=min(p.a_ref, cfg.robot.a_max),
+        a_lat_max=p.a_lat_max, omega_max=cfg.robot.omega_max, collision_radius=cfg.planner.collision_radius,
+        stuck_time=cfg.planner.stuck_time, stuck_distance=cfg.planner.stuck_distance,
+        stuck_inflation=cfg.planner.stuck_inflation,
     )
+
+
+def barrier(cfg: Config) -> Barrier:
+    """The ZCBF of zcbf.form, built once per episode runner / controller."""
+    z = cfg.zcbf
+    return make_barrier(z.form, cfg.barrier_radius, z.d1, z.a_brake, z.reaction_time, z.recovery_rate)
 
 
 def pd_gains(cfg: Config) -> PDGains:
@@ -74,7 +87,7 @@ def mpc_params(cfg: Config) -> MPCParams:
     m = cfg.mpc
     return MPCParams(
         horizon=m.horizon, dt=m.dt, q=tuple(m.q), p=tuple(m.p), m=tuple(m.m),  # type: ignore[arg-type]
-        bounds=input_bounds(cfg), r_v=cfg.barrier_radius, d1=cfg.zcbf.d1, barrier_form=m.barrier_form,
+        bounds=input_bounds(cfg), barrier=barrier(cfg), barrier_form=m.barrier_form,
         sqp_iterations=m.sqp_iterations, sqp_step_tol=m.sqp_step_tol, time_budget_ms=m.time_budget_ms,
         slack_weight=m.slack_weight,
     )
@@ -84,6 +97,12 @@ def alpha_bounds(cfg: Config, controller: str) -> AlphaBounds:
     b = cfg.alpha_bounds("mpc" if controller == "mpc" else "pd")
     return AlphaBounds(alpha_min=b.alpha_min, alpha_max=b.alpha_max, alpha_dot_min=b.alpha_dot_min,
                        alpha_dot_max=b.alpha_dot_max)
+
+
+def contact_time_schedule(cfg: Config, controller: str) -> ContactTimeSchedule:
+    """The hand schedule of `controller` (zcbf.<controller>.schedule_*)."""
+    b = cfg.alpha_bounds("mpc" if controller == "mpc" else "pd")
+    return ContactTimeSchedule(b.schedule_alpha_near, b.schedule_alpha_far, b.schedule_time_far, cfg.barrier_radius)
 
 
 def state_normalisation(cfg: Config, controller: str) -> StateNormalisation:

@@ -98,6 +98,8 @@ class EpisodeWorker:
         if job.cbf == "const":
             value = job.alpha if job.alpha is not None else cfg.alpha_bounds(job.controller).alpha_const
             return FixedAlpha(value)
+        if job.cbf == "schedule":
+            return FixedAlpha(None, schedule=params.contact_time_schedule(cfg, job.controller))
         agent = self._agent(job.policy_version, job.policy_blob) if job.policy_version is not None else None
         rng = np.random.default_rng(job.seed)
         return SacAlpha(agent, params.alpha_bounds(cfg, job.controller), job.explore, rng)  # type: ignore[arg-type]

@@ -27,7 +27,7 @@ _TR = EpisodeTrace.__table__
 _RUNS = Run.__table__
 
 CONTROLLERS: tuple[str, ...] = ("mpc", "pd", "dwa")
-CBF_MODES: tuple[str, ...] = ("none", "const", "sac")
+CBF_MODES: tuple[str, ...] = ("none", "const", "schedule", "sac")
 OUTCOMES: tuple[str, ...] = ("success", "collision", "timeout")
 #: Suggested per-step trace arrays (any 1-D arrays are accepted): time [s], pose [m, m, rad], v [m/s],
 #: omega [rad/s], alpha [1/s], h, d_o [m].

@@ -91,7 +91,7 @@ class Episode(Base):
     world_set: Mapped[str] = mapped_column(String(64))
     world_id: Mapped[int] = mapped_column(Integer)
     controller: Mapped[str] = mapped_column(String(16), doc="mpc | pd | dwa")
-    cbf_mode: Mapped[str] = mapped_column(String(16), doc="none | const | sac")
+    cbf_mode: Mapped[str] = mapped_column(String(16), doc="none | const | schedule | sac")
     robot: Mapped[str | None] = mapped_column(String(64), nullable=True, doc="robot profile name")
     seed: Mapped[int | None] = mapped_column(Integer, nullable=True)
     trial: Mapped[int] = mapped_column(Integer, doc="trial index within (world, config), from 0")

@@ -28,13 +28,13 @@ def test_matrix_runs_every_row_and_resume_adds_nothing(tmp_path: Path) -> None:
     assert first.exit_code == 0, first.output
     summary = json.loads(first.stdout.strip().splitlines()[-1])
     rows = {r["row"] for r in summary["rows"]}
-    assert rows == {"MPC no ZCBF", "MPC const alpha", "MPC SAC", "MPC SAC (spot)", "PD no ZCBF", "PD const alpha",
-                    "PD SAC", "DWA"}
+    assert rows == {"MPC no ZCBF", "MPC const alpha", "MPC schedule", "MPC SAC", "MPC SAC (spot)", "PD no ZCBF",
+                    "PD const alpha", "PD schedule", "PD SAC", "DWA"}
     frame = episodes_frame(engine, [summary["eval_run_id"]])
-    assert len(frame) == 8 and frame["seed"].nunique() == 1  # the same world and trial: the same seed in every row
+    assert len(frame) == 10 and frame["seed"].nunique() == 1  # the same world and trial: the same seed in every row
     again = runner.invoke(app, [*args, "--resume"])
     assert again.exit_code == 0, again.output
-    assert len(episodes_frame(engine)) == 8
+    assert len(episodes_frame(engine)) == 10
 
 
 def test_matrix_refuses_row_options(tmp_path: Path) -> None:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from cbfsac_cli import worldset
+from cbfsac_cli.config import load_config
 from cbfsac_cli.geometry.generator import configuration_space
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup
@@ -80,5 +81,6 @@ def test_sac_collection_logs_whole_transitions(worker: EpisodeWorker) -> None:
     np.testing.assert_array_equal(tr["s"][1:], tr["s_next"][:-1])  # s_{t+1} of one tuple is s_t of the next
     assert tr["done"][-1] == (result.meta["outcome"] in ("success", "collision"))
     assert not tr["done"][:-1].any() and tr["truncated"].sum() == int(result.meta["outcome"] == "timeout")
-    alpha = tr["s"][:, 7]
-    assert alpha.min() >= 1.5 - 1e-9 and alpha.max() <= 8.0 + 1e-9 and alpha[0] == 8.0
+    alpha, bounds = tr["s"][:, 7], load_config().zcbf.pd
+    assert alpha.min() >= bounds.alpha_min - 1e-9 and alpha.max() <= bounds.alpha_max + 1e-9
+    assert alpha[0] == bounds.alpha_max

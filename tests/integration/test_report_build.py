@@ -165,7 +165,7 @@ def test_outputs_html_markdown_csv_and_figures(store: tuple[Engine, dict[str, in
     assert all((out / link).is_file() for link in links)
     assert "| MPC SAC | 5 | 3 | 0.800 | [0.376, 0.964] |" in md
     # CSVs hold the raw tables: the same numbers as the returned frame.
-    assert set(result.csvs) == {"table1", "per_world", "success_diff", "wall_times", "solve_times"}
+    assert set(result.csvs) == {"table1", "per_world", "success_diff", "wall_times", "solve_times", "alpha_sweep"}
     csv = pd.read_csv(result.csvs["table1"])
     pd.testing.assert_series_equal(csv["success_rate"], result.table1["success_rate"], check_names=False)
     assert list(csv["episodes"]) == list(result.table1["episodes"])

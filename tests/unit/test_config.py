@@ -17,10 +17,15 @@ def test_defaults_hold_the_papers_values() -> None:
     assert cfg.robot.omega_max == 1.8
     assert (cfg.sensor.fov_deg, cfg.sensor.beams, cfg.sensor.range_min, cfg.sensor.range_max) == (270, 720, 0.1, 30)
     assert cfg.rates.control_hz == 10.0
-    assert (cfg.zcbf.mpc.alpha_min, cfg.zcbf.mpc.alpha_max, cfg.zcbf.mpc.alpha_const) == (0.025, 0.5, 0.5)
-    assert (cfg.zcbf.pd.alpha_min, cfg.zcbf.pd.alpha_max, cfg.zcbf.pd.alpha_const) == (1.5, 8.0, 4.0)
+    # The braking form's bounds are re-derived from the sweeps (README "Barrier forms"), not the paper's values
+    # for its own h; what the paper fixes is their meaning and alpha(0) = alpha_max.
+    assert cfg.zcbf.form == "braking" and cfg.zcbf.a_brake < cfg.robot.a_max
+    assert cfg.zcbf.mpc.alpha_max * cfg.mpc.dt <= 1.0 and cfg.mpc.barrier_form == "discrete"
+    assert cfg.zcbf.mpc.alpha_min <= cfg.zcbf.mpc.alpha_const <= cfg.zcbf.mpc.alpha_max
+    assert cfg.zcbf.pd.alpha_min <= cfg.zcbf.pd.alpha_const <= cfg.zcbf.pd.alpha_max
     assert cfg.zcbf.mpc.alpha_init == cfg.zcbf.mpc.alpha_max and cfg.zcbf.pd.alpha_init == cfg.zcbf.pd.alpha_max
-    assert (cfg.zcbf.mpc.alpha_dot_min, cfg.zcbf.mpc.alpha_dot_max) == (-0.3, 0.3)
+    assert cfg.planner.profile == "agile" and cfg.planner.agile.proximity_cost == 0.0
+    assert cfg.planner.agile.v_ref == cfg.robot.v_max and cfg.planner.agile.inflation < cfg.robot.r_v
     assert 0 < cfg.zcbf.d1 * cfg.robot.v_max < 1
     assert (cfg.mpc.horizon, cfg.mpc.dt) == (15, 0.1)
     assert cfg.sac.hidden == [256, 256] and cfg.sac.lr == 3e-4 and cfg.sac.gamma == 0.99
@@ -63,7 +68,8 @@ def test_overlay_file_later_wins(tmp_path: Path) -> None:
         ("[sac]\nlr = 'fast'\n", r"bad\.toml: 'sac\.lr': Input should be a valid number \(got 'fast'\)"),
         ("[sac]\ngamma = 1.5\n", r"bad\.toml: 'sac\.gamma': Input should be less than or equal to 1"),
         ("[robot]\nv_min = 5.0\n", r"bad\.toml: 'robot': v_min \(5\.0\) must be below v_max"),
-        ("[zcbf]\nd1 = 0.6\n", r"bad\.toml: zcbf\.d1 \* robot\.v_max = 1\.2 must be < 1"),
+        ("[zcbf]\nform = 'paper'\nd1 = 0.6\n", r"bad\.toml: zcbf\.d1 \* robot\.v_max = 1\.2 must be < 1"),
+        ("[zcbf]\na_brake = 3.0\n", r"bad\.toml: zcbf\.a_brake \(3\.0\) must be below robot\.a_max"),
         ("[sac]\nbatch_size = 2.5\n", r"bad\.toml: 'sac\.batch_size': Input should be a valid integer"),
         ("[robots]\nx = 1\n", r"bad\.toml: unknown key 'robots' \(did you mean 'robot'\?\)"),
         ("[sac\n", r"bad\.toml is not valid TOML"),
@@ -79,10 +85,11 @@ def test_bad_file_names_key_file_and_expectation(tmp_path: Path, body: str, expe
 
 
 def test_bad_set_names_the_override() -> None:
-    with pytest.raises(ConfigError, match=r"--set zcbf\.mpc\.alpha_max=2: zcbf\.mpc\.alpha_max must be <= 1"):
-        load_config(overrides=["mpc.barrier_form=discrete", "zcbf.mpc.alpha_max=2"])
-    with pytest.raises(ConfigError, match=r"--set zcbf\.mpc\.alpha_min=0\.6: 'zcbf\.mpc': alpha_min"):
-        load_config(overrides=["zcbf.mpc.alpha_min=0.6"])
+    expected = r"--set zcbf\.mpc\.alpha_max=20: zcbf\.mpc\.alpha_max \* mpc\.dt must be <= 1"
+    with pytest.raises(ConfigError, match=expected):
+        load_config(overrides=["mpc.barrier_form=discrete", "zcbf.mpc.alpha_max=20"])
+    with pytest.raises(ConfigError, match=r"--set zcbf\.mpc\.alpha_min=9\.0: 'zcbf\.mpc': alpha_min"):
+        load_config(overrides=["zcbf.mpc.alpha_min=9.0"])
     with pytest.raises(ConfigError, match="expected key.path=value"):
         parse_set("nonsense")
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import math
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -11,21 +13,21 @@ from _control_helpers import D1, JACKAL_BOUNDS, R_V, DiscField, WallField
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cbfsac_cli.control import zcbf
+from cbfsac_cli.control.barrier import Barrier, BrakingBarrier, PaperBarrier
 from cbfsac_cli.control.mpc import (
     MPCParams,
     TrackingMPC,
     bounded_curvature,
-    continuous_barrier_row,
     linearise_dynamics,
     predict_step,
     stage_weights,
 )
-from cbfsac_cli.control.mpc_qp import ClarabelQP, CvxpyQP, QPData
+from cbfsac_cli.control.mpc_qp import ClarabelQP, CvxpyQP, QPData, QPSolution
 from cbfsac_cli.control.mpc_reference import Reference, sample_reference
 from cbfsac_cli.geometry.field import FieldSample
 
 N, DT = 15, 0.1
+PAPER = PaperBarrier(R_V, D1)
 WALL = WallField(np.array([-1.0, 0.0]), -5.0)  # d_o = 5 - x: a wall across the path at x = 5 m
 
 
@@ -37,8 +39,7 @@ def _params(**changes: object) -> MPCParams:
         p=(0.5, 0.5),
         m=(20.0, 20.0, 2.0, 2.0, 40.0, 10.0),
         bounds=JACKAL_BOUNDS,
-        r_v=R_V,
-        d1=D1,
+        barrier=PAPER,
         barrier_form="continuous",
         sqp_iterations=1,
         sqp_step_tol=0.0,
@@ -192,9 +193,10 @@ def test_linearised_dynamics_match_finite_differences(theta: float, v: float, a:
     np.testing.assert_allclose(jac_a[0] @ x[0] + jac_b[0] @ u[0] + c[0], predict_step(x, u, DT)[0], atol=1e-12)
 
 
+@pytest.mark.parametrize("barrier", [PAPER, BrakingBarrier(R_V, 2.0)], ids=["paper", "braking"])
 @pytest.mark.parametrize("curved", [False, True])
-def test_continuous_barrier_row_is_the_linearisation_of_the_zcbf_condition(curved: bool) -> None:
-    """b_x, b_u against finite differences of L_f h + L_g h u + alpha h built from zcbf.lie_derivatives.
+def test_continuous_barrier_row_is_the_linearisation_of_the_zcbf_condition(curved: bool, barrier: Barrier) -> None:
+    """b_x, b_u against finite differences of L_f h + L_g h u + alpha h built from the barrier's Lie derivatives.
 
     The row treats d_o as locally quadratic (third derivatives neglected: an ESDF has none worth using), so on
     the curved disc field the finite differences move the field by its own second-order Taylor expansion.
@@ -207,10 +209,12 @@ def test_continuous_barrier_row_is_the_linearisation_of_the_zcbf_condition(curve
         delta = xx[:2] - x[:2]
         hd = centre.hess @ delta
         sample = FieldSample(centre.d + centre.grad @ delta + 0.5 * delta @ hd, centre.grad + hd, centre.hess)
-        lf, lg = zcbf.lie_derivatives(xx, sample, R_V, D1)
-        return lf + float(lg @ uu) + alpha * zcbf.h(xx, sample, R_V, D1)
+        lf, lg = barrier.lie_derivatives(xx, sample)
+        return lf + float(lg @ uu) + alpha * barrier.h(xx, sample)
 
-    b_x, b_u, rhs = continuous_barrier_row(x, u, centre, alpha, R_V, D1)
+    rows = barrier.continuous_rows(x[None], u[None], np.array([float(centre.d)]), np.asarray(centre.grad)[None],
+                                   np.asarray(centre.hess)[None], alpha)
+    b_x, b_u, rhs = rows[0][0], rows[1][0], float(rows[2][0])
     eps = 1e-6
     fd_x = [(psi(x + eps * e, u) - psi(x - eps * e, u)) / (2 * eps) for e in np.eye(4)]
     fd_u = [(psi(x, u + eps * e) - psi(x, u - eps * e)) / (2 * eps) for e in np.eye(2)]
@@ -257,6 +261,24 @@ def test_closed_loop_with_zcbf_stops_before_the_wall_and_smaller_alpha_stops_ear
         assert np.max(states[:, 0]) < 5.0 - R_V  # never inside the robot radius of the wall
         stops.append(np.max(states[:, 0]))
     assert stops[0] < stops[1] - 1.0  # alpha = 0.025 is the conservative end
+
+
+@pytest.mark.parametrize("form", ["discrete", "continuous"])
+def test_braking_barrier_stops_before_the_wall_at_every_alpha_and_earlier_for_smaller_alpha(
+        form: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Head-on at a wall from 2 m/s, on a plant whose drive reaches 86 % of a commanded step per cycle (lag
+    0.05 s), the braking form holds from the conservative to the permissive end of alpha and stops further from the
+    wall the smaller alpha is: the safety-monotone behaviour the paper's form lacks."""
+    monkeypatch.setattr(sys.modules[__name__], "_lagged_unicycle_step",
+                        functools.partial(_lagged_unicycle_step, tau=0.05))
+    stops = []
+    for alpha in (0.1, 0.5, 1.0, 8.0):
+        mpc = TrackingMPC(_params(barrier=BrakingBarrier(R_V, 2.0, 0.1, 0.5), barrier_form=form, sqp_iterations=2))
+        _, infos, states = _closed_loop(mpc, Line(v=2.0), 6.0, [0.0, 0.0, 0.0, 2.0], WALL, alpha)
+        assert all(info.status == "ok" for info in infos)
+        stops.append(float(np.max(states[:, 0])))
+    assert stops[0] < stops[1] < stops[2] <= stops[3] <= 5.0 - R_V + 1e-3
+    assert stops[0] < 3.0  # alpha = 0.1 keeps well back (the conservative end)
 
 
 def test_sqp_stops_early_only_once_the_plan_sits_at_its_linearisation_point() -> None:
@@ -405,3 +427,25 @@ def test_bounded_curvature_clips_the_eigenvalues_and_keeps_the_eigenvectors(a: f
     vals, vecs = np.linalg.eigh(hess[0])
     expected = vecs @ np.diag(np.clip(vals, 0.0, 1.0 / d)) @ vecs.T
     np.testing.assert_allclose(out, expected, atol=1e-9 * max(1.0, abs(a), abs(b), abs(c)))
+
+
+@pytest.mark.parametrize(("v0", "brakes"), [(1.5, True), (0.1, False)])
+def test_an_infeasible_first_row_brakes_instead_of_spending_the_slack(
+        v0: float, brakes: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """When the applied input's row needs slack, the slack-minimising QP may answer with any acceleration (traced:
+    a = +3 m/s^2 at h < 0); the MPC brakes at the box limit instead and keeps the QP's turn, except at a crawl,
+    where braking would pin a robot that must drive out of the margin."""
+    real_solve = ClarabelQP.solve
+
+    def accelerating(self: ClarabelQP, data: QPData) -> QPSolution:
+        sol = real_solve(self, data)
+        inputs = sol.inputs.copy()
+        inputs[0] = [3.0, 0.7]
+        return replace(sol, inputs=inputs, slacks=np.full_like(sol.slacks, 0.05))
+
+    monkeypatch.setattr(ClarabelQP, "solve", accelerating)
+    mpc = TrackingMPC(_params(barrier=BrakingBarrier(R_V, 2.0, 0.1, 0.0), barrier_form="discrete"))
+    u, info = mpc.solve(np.array([3.0, 0.0, 0.0, v0]), sample_reference(Line(v=2.0), 1.5, DT, N), WALL, 1.0)
+    assert info.violated_now and info.slack_now == pytest.approx(0.05)
+    assert u[1] == pytest.approx(0.7)
+    assert (u[0] == JACKAL_BOUNDS.a_min) if brakes else (u[0] == pytest.approx(3.0))

@@ -155,3 +155,31 @@ def test_t_star_on_a_curve_finds_the_closest_point() -> None:
     t = np.linspace(0.0, math.pi, 200)
     traj = Trajectory.from_samples(0.0, t, np.column_stack([np.cos(t), np.sin(t)]))  # half circle, 1 rad/s
     assert t_star(traj, np.array([0.0, 3.0])) == pytest.approx(math.pi / 2, abs=1e-3)
+
+
+def test_a_stuck_robot_gets_a_route_its_barrier_admits() -> None:
+    """A 0.6 m gap: the agile inflation (0.22 m) routes through it, which a ZCBF of radius 0.383 m cannot pass.
+    After stuck_time at one spot the planner replans at once, and searches with stuck_inflation from then on:
+    the detour around the wall, which keeps 0.4 m from every obstacle."""
+    # a wall of discs across y = 4 from x = -2.5 to 2.5 with one 0.6 m gap at x = 0 (disc edges at +-0.3)
+    xs = [x for x in np.arange(-2.4, 2.45, 0.1) if abs(x) > 0.35 + 0.05]
+    centres = np.array([[x, 4.0] for x in xs] + [[-1.9, 6.5]])
+    grid = disc_grid(centres[:-1], radius=0.05, shape=(140, 210), origin=(-3.5, -1.0))
+    params = planner_params(inflation=0.22, proximity_cost=0.0, horizon_s=12.0, stuck_time=3.0,
+                            stuck_inflation=0.4)
+    planner = Planner(params, np.array([0.0, 8.0]))
+    state = np.array([0.0, 3.0, math.pi / 2, 0.0])  # held in front of the gap
+    through = planner.update(state, grid, 0.0)
+    _, points = through.sample(0.05)
+    assert _grid_distance(grid, points).min() < 0.4  # the narrow route
+    for t in np.arange(0.1, 2.95, 0.1):
+        planner.update(state, grid, float(t))
+    assert planner.recoveries == 0
+    detour = planner.update(state, grid, 3.0)
+    assert planner.status.reason == "stuck" and planner.recoveries == 1
+    _, points = detour.sample(0.05)
+    assert _grid_distance(grid, points).min() > 0.35
+    planner.update(state, grid, 10.0)
+    assert planner.recoveries == 1  # once per episode
+    planner.reset()
+    assert planner.recoveries == 0

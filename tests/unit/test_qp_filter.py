@@ -128,19 +128,3 @@ def test_outside_the_safe_set_every_path_brakes_straight(solvers, inst) -> None:
         u, info = certify_path(*args, B)
         assert u[0] == B.a_min and u[1] == 0.0
         assert info.infeasible and info.intervened
-
-
-@settings(max_examples=100, deadline=None)
-@given(a=st.floats(-5, 5), w=st.floats(-3, 3), along=st.floats(-1, 1), across=st.floats(-1, 1))
-def test_recovery_only_keeps_motion_that_opens_the_distance(a: float, w: float, along: float, across: float) -> None:
-    from cbfsac_cli.control.qp_filter import recovery_input
-
-    u = recovery_input(np.array([a, w]), along, across, B)
-    assert B.a_min <= u[0] <= B.a_max and abs(u[1]) <= B.omega_max
-    if along <= 0.0:
-        assert u[0] == B.a_min  # heading into the obstacle: brake
-    else:
-        assert u[0] == np.clip(a, B.a_min, B.a_max)  # heading away: driving on opens the distance
-    assert u[1] * across >= 0.0  # never turns toward the obstacle
-    if w * across > 0.0:
-        assert u[1] == np.clip(w, -B.omega_max, B.omega_max)  # a turn away passes

@@ -1,0 +1,233 @@
+"""The ZCBF h(x) behind one object: its value, gradient, Lie derivatives, batched forms, the MPC's rows and the
+recovery outside the safe set. A new barrier form is one subclass and a value of `zcbf.form`.
+
+State x = [x, y, theta, v] [m, m, rad, m/s], input u = [a, omega] (eq:unicycle_dynamics). Every form is a
+function of the distance field at (x, y): d_o [m], grad d_o [-] and its Hessian [1/m], passed in as samples
+so the caller queries the ESDF once. Two forms:
+
+* `PaperBarrier` (eq:h_func_def): h = (d_o - r_v) exp(grad d_o . e_theta - v d1). Every input gradient carries
+  the factor (d_o - r_v), so on the boundary L_g h = 0 and the ZCBF condition loses its authority exactly where it
+  is needed; a smaller alpha then makes the condition infeasible sooner, not safer (issue 11's traces).
+* `BrakingBarrier`: h = d_o - r_v - sigma(c) (v t_r + v^2 / (2 a_b)), c = -grad d_o . e_theta the closing cosine
+  and sigma a smooth positive part (sigma(c) = (c + sqrt(c^2 + eps^2)) / 2 >= max(c, 0), eps = 0.1).
+  sigma(c) (v t_r + v^2 / (2 a_b)) is the distance the robot covers toward the obstacle while the drive reacts
+  (t_r [s]) and then brakes at a_b along its heading, so h >= 0 says "braking from here stops outside the r_v
+  boundary". Its input gradient dh/dv = -sigma(c) (t_r + v / a_b) does not vanish on the boundary, and full
+  braking at a_max > a_b gives h_dot >= (a_max / a_b - 1) v c >= 0 against a wall while closing in: the
+  ZCBF condition stays feasible for every alpha >= 0, so a smaller alpha only removes admissible inputs (safer),
+  never makes the condition infeasible sooner. h is smooth.
+
+Pure: numpy only.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from cbfsac_cli.geometry.field import FieldSample
+
+#: [s]: step along the state velocity F for the Hessian-vector product of h in the continuous MPC rows.
+_FD_STEP = 1e-6
+
+Columns = list[np.ndarray]
+
+
+class Barrier(ABC):
+    """A ZCBF h(x) of the unicycle state and the distance field. r_v: radius of the safe set C [m].
+
+    Subclasses give h and grad h on 1-D columns; everything else (single states, batches, Lie derivatives, the
+    MPC rows, the recovery) is derived here once.
+    """
+
+    name: str = ""
+
+    def __init__(self, r_v: float, recovery_rate: float = 0.0) -> None:
+        """r_v [m]; recovery_rate [1/s]: the extended class-K function's slope below h = 0 (see `rate`)."""
+        self.r_v = float(r_v)
+        self.recovery_rate = float(recovery_rate)
+
+    def rate(self, h: np.ndarray | float, alpha: float) -> np.ndarray:
+        """Slope of the extended class-K function alpha_e(h) = rate h [1/s]: alpha where h >= 0, recovery_rate
+        (the same for every alpha) below 0. A linear alpha_e asks a state pushed outside C (a newly sensed
+        obstacle, the drive's lag) to return at alpha |h|: the smaller alpha, the weaker the push back, so the
+        cautious end collides more, and the larger alpha, the more often no input can return that fast (traced:
+        a robot at rest just inside the margin, every cycle infeasible for 100 s). With one slope below 0 the
+        admissible inputs of a smaller alpha are a subset of those of a larger one in every state; with slope 0
+        (the default: outside C, h must not fall) standing still always meets the condition."""
+        return np.where(np.asarray(h) < 0.0, self.recovery_rate, alpha)
+
+    # ------------------------------------------------------------------------------------------ the form
+    @abstractmethod
+    def h_columns(self, cos_t: np.ndarray, sin_t: np.ndarray, v: np.ndarray, d: np.ndarray, gx: np.ndarray,
+                  gy: np.ndarray) -> np.ndarray:
+        """h [m] on columns (n,): cos / sin theta, v [m/s], d_o [m], grad d_o (gx, gy)."""
+
+    @abstractmethod
+    def grad_columns(self, cos_t: np.ndarray, sin_t: np.ndarray, v: np.ndarray, d: np.ndarray, gx: np.ndarray,
+                     gy: np.ndarray, hxx: np.ndarray, hxy: np.ndarray, hyx: np.ndarray, hyy: np.ndarray) -> Columns:
+        """[dh/dx, dh/dy, dh/dtheta, dh/dv] on columns, with the Hessian of d_o (hxx, hxy, hyx, hyy) [1/m]."""
+
+    # ------------------------------------------------------------------------------------------ derived
+    def outside(self, d_o: float) -> bool:
+        """The centre is within r_v of an obstacle: the robot has left C geometrically (d_o [m])."""
+        return d_o < self.r_v
+
+    def h(self, x: np.ndarray, sample: FieldSample) -> float:
+        """h(x) [m] at one state from the field sample at its position."""
+        return float(self.h_batch(np.asarray(x, dtype=float)[None], np.array([float(sample.d)]),
+                                  np.asarray(sample.grad, dtype=float)[None])[0])
+
+    def grad_h(self, x: np.ndarray, sample: FieldSample) -> np.ndarray:
+        """dh/dx (4,) = [dh/dx [-], dh/dy [-], dh/dtheta [m/rad], dh/dv [s]] at one state."""
+        return self.grad_h_batch(np.asarray(x, dtype=float)[None], np.array([float(sample.d)]),
+                                 np.asarray(sample.grad, dtype=float)[None],
+                                 np.asarray(sample.hess, dtype=float)[None])[0]
+
+    def lie_derivatives(self, x: np.ndarray, sample: FieldSample) -> tuple[float, np.ndarray]:
+        """(L_f h [m/s], L_g h (2,) ordered [a, omega] [s, m/rad]) along eq:unicycle_dynamics.
+
+        f = [v e_theta, 0, 0] gives L_f h = v (dh/dp . e_theta); g routes a -> v and omega -> theta.
+        """
+        dh = self.grad_h(x, sample)
+        v = float(x[3])
+        lf = v * (dh[0] * math.cos(x[2]) + dh[1] * math.sin(x[2]))
+        return float(lf), np.array([dh[3], dh[2]])
+
+    def h_batch(self, x: np.ndarray, d: np.ndarray, grad: np.ndarray) -> np.ndarray:
+        """h at n states x (n, 4) from d (n,) [m] and grad (n, 2) -> (n,) [m]."""
+        return self.h_columns(np.cos(x[:, 2]), np.sin(x[:, 2]), x[:, 3], d, grad[:, 0], grad[:, 1])
+
+    def grad_h_batch(self, x: np.ndarray, d: np.ndarray, grad: np.ndarray, hess: np.ndarray) -> np.ndarray:
+        """grad h at n states: x (n, 4), d (n,), grad (n, 2), hess (n, 2, 2) -> (n, 4)."""
+        return np.stack(self.grad_columns(np.cos(x[:, 2]), np.sin(x[:, 2]), x[:, 3], d, grad[:, 0], grad[:, 1],
+                                          hess[:, 0, 0], hess[:, 0, 1], hess[:, 1, 0], hess[:, 1, 1]), axis=1)
+
+    # ------------------------------------------------------------------------------------------ MPC rows
+    def continuous_rows(self, x: np.ndarray, u: np.ndarray, d: np.ndarray, grad: np.ndarray, hess: np.ndarray,
+                        alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(b_x (n, 4), b_u (n, 2), rhs (n,)): psi = L_f h + L_g h u + alpha_e(h) >= 0 linearised around each stage
+        (x_k, u_k) as b_x x + b_u u >= rhs (the paper's OCP, eq:ocp_no_cbf; alpha [1/s], alpha_e as in `rate`).
+
+        L_f h + L_g h u = grad h . F with F = f(x) + g u, so d psi/dx = Hess(h) F + J_F^T grad h + alpha grad h and
+        d psi/du = L_g h. Hess(h) F is a forward difference of grad h along F, the field moved by its own
+        second-order Taylor expansion (no extra ESDF query; d_o's third derivatives are neglected).
+        """
+        # 1-D columns throughout: a dozen (n, 4) einsums and stacks cost more than the arithmetic (n = 15).
+        th, v, ua, uw = x[:, 2], x[:, 3], u[:, 0], u[:, 1]
+        gx, gy = grad[:, 0], grad[:, 1]
+        hxx, hxy, hyx, hyy = hess[:, 0, 0], hess[:, 0, 1], hess[:, 1, 0], hess[:, 1, 1]
+        cos_t, sin_t = np.cos(th), np.sin(th)
+        g = self.grad_columns(cos_t, sin_t, v, d, gx, gy, hxx, hxy, hyx, hyy)
+        fx, fy = v * cos_t, v * sin_t  # F = f(x) + g u = [v cos, v sin, omega, a]
+        h = self.h_columns(cos_t, sin_t, v, d, gx, gy)
+        rate = self.rate(h, alpha)
+        psi = g[0] * fx + g[1] * fy + g[2] * uw + g[3] * ua + rate * h
+        dx, dy = _FD_STEP * fx, _FD_STEP * fy
+        hdx, hdy = hxx * dx + hxy * dy, hyx * dx + hyy * dy
+        d_ahead = d + gx * dx + gy * dy + 0.5 * (dx * hdx + dy * hdy)
+        th_ahead, v_ahead = th + _FD_STEP * uw, v + _FD_STEP * ua
+        ahead = self.grad_columns(np.cos(th_ahead), np.sin(th_ahead), v_ahead, d_ahead, gx + hdx, gy + hdy,
+                                  hxx, hxy, hyx, hyy)
+        bx = [(ahead[i] - g[i]) * (1.0 / _FD_STEP) + rate * g[i] for i in range(4)]
+        bx[2] = bx[2] + v * (cos_t * g[1] - sin_t * g[0])  # J_F^T grad h: F depends on theta and v only
+        bx[3] = bx[3] + cos_t * g[0] + sin_t * g[1]
+        b_x = np.stack(bx, axis=1)
+        lg = np.stack([g[3], g[2]], axis=1)
+        rhs = -psi + bx[0] * x[:, 0] + bx[1] * x[:, 1] + bx[2] * th + bx[3] * v + g[3] * ua + g[2] * uw
+        return b_x, lg, rhs
+
+    def discrete_rows(self, x: np.ndarray, d: np.ndarray, grad: np.ndarray, hess: np.ndarray, alpha: float,
+                      dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(b_x (n, 4), b_x' (n, 4), rhs (n,)) of the discrete-time ZCBF h(x_{k+1}) - (1 - rate_k dt) h(x_k) >= 0
+        over stages k = 0..n-1 (rate_k from `rate` at h(x_k); alpha [1/s], dt [s]), each h linearised with its
+        gradient at the n + 1 states x (n+1, 4) (field values at their positions)."""
+        h_lin = self.h_batch(x, d, grad)
+        grad_lin = self.grad_h_batch(x, d, grad, hess)
+        decay = np.maximum(0.0, 1.0 - self.rate(h_lin[:-1], alpha) * dt)
+        affine = h_lin - np.einsum("ki,ki->k", grad_lin, x)  # h(x) ~ grad . x + affine
+        return -decay[:, None] * grad_lin[:-1], grad_lin[1:].copy(), -affine[1:] + decay * affine[:-1]
+
+    # ------------------------------------------------------------------------------------------ recovery
+    def recovery_input(self, u_lambda: np.ndarray, x: np.ndarray, grad: np.ndarray, a_min: float, a_max: float,
+                       omega_max: float) -> np.ndarray:
+        """The input outside C (d_o < r_v, where the ZCBF condition has no meaning): keep only what moves the
+        robot back out [a, omega]. u_Lambda's acceleration passes when driving forward opens the distance
+        (grad d_o . e_theta > 0), else the robot brakes at a_min; its turn passes when it turns the heading away
+        from the obstacle (omega grad d_o . e_perp > 0), else omega = 0. Not absorbing: a robot that strayed
+        inside r_v (sensing bias, lag) can leave."""
+        theta = float(x[2])
+        along = float(grad[0] * math.cos(theta) + grad[1] * math.sin(theta))
+        across = float(-grad[0] * math.sin(theta) + grad[1] * math.cos(theta))
+        a = min(max(float(u_lambda[0]), a_min), a_max) if along > 0.0 else a_min
+        w = min(max(float(u_lambda[1]), -omega_max), omega_max)
+        return np.array([a, w if w * across > 0.0 else 0.0])
+
+
+class PaperBarrier(Barrier):
+    """eq:h_func_def: h = (d_o - r_v) exp(grad d_o . e_theta - v d1); d1 [s/m] with v d1 in (0, 1)."""
+
+    name = "paper"
+
+    def __init__(self, r_v: float, d1: float, recovery_rate: float = 0.0) -> None:
+        super().__init__(r_v, recovery_rate)
+        self.d1 = float(d1)
+
+    def h_columns(self, cos_t, sin_t, v, d, gx, gy):  # noqa: ANN001, ANN201 - see Barrier
+        return (d - self.r_v) * np.exp(gx * cos_t + gy * sin_t - v * self.d1)
+
+    def grad_columns(self, cos_t, sin_t, v, d, gx, gy, hxx, hxy, hyx, hyy):  # noqa: ANN001, ANN201
+        # d/dp of (d - r_v) e^phi = e^phi (grad d + (d - r_v) H e_theta), since d phi/dp = H e_theta
+        expo = np.exp(gx * cos_t + gy * sin_t - v * self.d1)
+        me = (d - self.r_v) * expo
+        return [expo * gx + me * (hxx * cos_t + hxy * sin_t), expo * gy + me * (hyx * cos_t + hyy * sin_t),
+                me * (gy * cos_t - gx * sin_t), -me * self.d1]
+
+
+#: Width of the smooth positive part of the closing cosine in the braking form [-].
+_SIGMA_EPS = 0.1
+
+
+class BrakingBarrier(Barrier):
+    """h = d_o - r_v - sigma(c) (v t_r + v^2 / (2 a_b)): the margin left after reacting for t_r [s] and braking at
+    a_b [m/s^2] (below the robot's |a| bound, so braking keeps authority to spare); c = -grad d_o . e_theta (see
+    the module docstring)."""
+
+    name = "braking"
+
+    def __init__(self, r_v: float, a_brake: float, reaction_time: float = 0.0, recovery_rate: float = 0.0) -> None:
+        super().__init__(r_v, recovery_rate)
+        if a_brake <= 0.0 or reaction_time < 0.0:
+            raise ValueError(f"need a_brake > 0 and reaction_time >= 0, got {a_brake}, {reaction_time}")
+        self.a_brake, self.reaction_time = float(a_brake), float(reaction_time)
+
+    def _stop(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance to stop along the heading [m], its derivative in v [s])."""
+        return v * self.reaction_time + v * v / (2.0 * self.a_brake), self.reaction_time + v / self.a_brake
+
+    def h_columns(self, cos_t, sin_t, v, d, gx, gy):  # noqa: ANN001, ANN201 - see Barrier
+        c = -(gx * cos_t + gy * sin_t)
+        sigma = 0.5 * (c + np.sqrt(c * c + _SIGMA_EPS * _SIGMA_EPS))
+        return d - self.r_v - sigma * self._stop(v)[0]
+
+    def grad_columns(self, cos_t, sin_t, v, d, gx, gy, hxx, hxy, hyx, hyy):  # noqa: ANN001, ANN201
+        c = -(gx * cos_t + gy * sin_t)
+        root = np.sqrt(c * c + _SIGMA_EPS * _SIGMA_EPS)
+        sigma, dsigma = 0.5 * (c + root), 0.5 * (1.0 + c / root)
+        stop, dstop = self._stop(v)
+        q = dsigma * stop  # -dh/dc
+        # dc/dp = -H e_theta, dc/dtheta = -grad d . e_perp
+        return [gx + q * (hxx * cos_t + hxy * sin_t), gy + q * (hyx * cos_t + hyy * sin_t),
+                q * (gy * cos_t - gx * sin_t), -sigma * dstop]
+
+
+def make_barrier(form: str, r_v: float, d1: float, a_brake: float, reaction_time: float = 0.0,
+                 recovery_rate: float = 0.0) -> Barrier:
+    """The barrier of `zcbf.form`: "braking" (default) or "paper" (eq:h_func_def)."""
+    if form == "braking":
+        return BrakingBarrier(r_v, a_brake, reaction_time, recovery_rate)
+    if form == "paper":
+        return PaperBarrier(r_v, d1, recovery_rate)
+    raise ValueError(f"unknown barrier form {form!r} (known: braking, paper)")

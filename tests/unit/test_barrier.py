@@ -1,0 +1,189 @@
+"""The ZCBF forms (control.barrier): h, its gradient and Lie derivatives along the 2nd-order unicycle against finite
+differences, for the paper's eq:h_func_def and the braking form; what makes the braking form safety-monotone."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from _control_helpers import D1, R_V, DiscField, WallField
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cbfsac_cli.control import unicycle
+from cbfsac_cli.control.barrier import Barrier, BrakingBarrier, PaperBarrier, make_barrier
+from cbfsac_cli.geometry.field import FieldSample
+
+A_B = 2.0
+PAPER = PaperBarrier(R_V, D1)
+BRAKING = BrakingBarrier(R_V, A_B)
+FORMS = pytest.mark.parametrize("barrier", [PAPER, BRAKING], ids=["paper", "braking"])
+
+
+def _h_at(field, x: np.ndarray, barrier: Barrier = PAPER) -> float:
+    return barrier.h(x, field.sample(x[0], x[1]))
+
+
+def _random_world(seed: int) -> tuple[DiscField, np.ndarray]:
+    """A few random discs and a state outside all of them, away from distance-field ridges."""
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(1, 5))
+    field = DiscField(rng.uniform(-3.0, 3.0, size=(k, 2)), rng.uniform(0.2, 1.0, size=k))
+    while True:
+        p = rng.uniform(-4.0, 4.0, size=2)
+        if field.distance(p[None])[0] > 0.05 and field.gap(*p) > 0.05:
+            break
+    x = np.array([p[0], p[1], rng.uniform(-math.pi, math.pi), rng.uniform(0.0, 2.0)])
+    return field, x
+
+
+def test_h_matches_the_paper_formula_on_a_wall() -> None:
+    field = WallField(np.array([0.0, 1.0]), 0.0)  # obstacle below y = 0, d_o = y
+    x = np.array([0.3, 1.5, math.pi / 2, 1.0])  # heading straight away from the wall
+    expected = (1.5 - R_V) * math.exp(1.0 - 1.0 * D1)
+    assert math.isclose(_h_at(field, x), expected, rel_tol=1e-12)
+
+
+def test_h_is_smaller_heading_at_the_obstacle_and_faster() -> None:
+    field = WallField(np.array([0.0, 1.0]), 0.0)
+    away, toward = np.array([0.0, 1.0, math.pi / 2, 1.0]), np.array([0.0, 1.0, -math.pi / 2, 1.0])
+    assert _h_at(field, toward) < _h_at(field, away)
+    assert _h_at(field, np.array([0.0, 1.0, 0.0, 2.0])) < _h_at(field, np.array([0.0, 1.0, 0.0, 0.5]))
+
+
+def test_h_changes_sign_at_the_safe_set_boundary() -> None:
+    field = WallField(np.array([1.0, 0.0]), 0.0)
+    assert _h_at(field, np.array([R_V + 1e-3, 0.0, 0.0, 1.0])) > 0.0
+    assert _h_at(field, np.array([R_V - 1e-3, 0.0, 0.0, 1.0])) < 0.0
+
+
+@FORMS
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_grad_h_matches_central_differences(barrier: Barrier, seed: int) -> None:
+    field, x = _random_world(seed)
+    eps = 1e-6
+    diffs = [_h_at(field, x + eps * e, barrier) - _h_at(field, x - eps * e, barrier) for e in np.eye(4)]
+    numeric = np.array(diffs) / (2 * eps)
+    analytic = barrier.grad_h(x, field.sample(x[0], x[1]))
+    np.testing.assert_allclose(analytic, numeric, rtol=1e-5, atol=1e-6)
+
+
+@FORMS
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), a=st.floats(-3.0, 3.0), omega=st.floats(-1.8, 1.8))
+def test_lie_derivatives_match_h_dot_along_the_dynamics(barrier: Barrier, seed: int, a: float, omega: float) -> None:
+    field, x = _random_world(seed)
+    u = np.array([a, omega])
+    lf, lg = barrier.lie_derivatives(x, field.sample(x[0], x[1]))
+    eps = 1e-6
+    x_dot = unicycle.dynamics(x, u)
+    h_dot = (_h_at(field, x + eps * x_dot, barrier) - _h_at(field, x - eps * x_dot, barrier)) / (2 * eps)
+    assert math.isclose(lf + float(lg @ u), h_dot, rel_tol=1e-5, abs_tol=1e-6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_lg_h_is_ordered_a_then_omega(seed: int) -> None:
+    field, x = _random_world(seed)
+    sample = field.sample(x[0], x[1])
+    _, lg = PAPER.lie_derivatives(x, sample)
+    dh = PAPER.grad_h(x, sample)
+    assert lg[0] == dh[3] and lg[1] == dh[2]
+    # Braking raises h whenever the robot is outside the obstacle set (d_o > r_v).
+    if sample.d > R_V:
+        assert lg[0] < 0.0
+
+
+@FORMS
+def test_the_hessian_term_matters(barrier: Barrier) -> None:
+    """Dropping the Hessian gives a wrong L_f h near a curved obstacle: guard against that shortcut."""
+    field = DiscField(np.array([[0.0, 0.0]]), np.array([0.5]))
+    x = np.array([1.0, 0.2, 2.5, 1.5])
+    sample = field.sample(x[0], x[1])
+    lf, _ = barrier.lie_derivatives(x, sample)
+    flat = type(sample)(d=sample.d, grad=sample.grad, hess=np.zeros((2, 2)))
+    lf_flat, _ = barrier.lie_derivatives(x, flat)
+    assert abs(lf - lf_flat) > 1e-2
+
+
+# ------------------------------------------------------------------------------------------------ braking form
+def test_braking_h_is_the_margin_left_after_braking() -> None:
+    field = WallField(np.array([-1.0, 0.0]), -5.0)  # d_o = 5 - x
+    x = np.array([2.0, 0.0, 0.0, 1.5])  # head-on at 1.5 m/s, 3 m from the wall
+    sigma = 0.5 * (1.0 + math.sqrt(1.0 + 0.1**2))  # the smooth positive part of c = 1
+    assert math.isclose(_h_at(field, x, BRAKING), 3.0 - R_V - sigma * 1.5**2 / (2 * A_B), rel_tol=1e-12)
+    receding = np.array([2.0, 0.0, math.pi, 1.5])  # driving away: (almost) no braking distance to budget
+    assert 3.0 - R_V - 2e-3 < _h_at(field, receding, BRAKING) < 3.0 - R_V
+
+
+def test_braking_form_keeps_authority_on_the_boundary_where_the_paper_form_loses_it() -> None:
+    """The paper form's L_g h carries (d_o - r_v): on the boundary it is 0 and no input can raise h. The braking
+    form's dh/dv stays at -sigma(c) v / a_b while the robot closes in."""
+    normal = np.array([-0.8, 0.6])
+    field = WallField(normal, -5.0)  # d_o = n . p + 5
+    x = np.array([*(normal * (R_V - 5.0)), 0.3, 1.2])  # d_o = r_v, heading into the wall at 1.2 m/s
+    sample = field.sample(x[0], x[1])
+    assert math.isclose(float(sample.d), R_V, abs_tol=1e-9)
+    _, lg_paper = PAPER.lie_derivatives(x, sample)
+    _, lg_brake = BRAKING.lie_derivatives(x, sample)
+    assert np.allclose(lg_paper, 0.0, atol=1e-12)
+    assert lg_brake[0] < -0.1
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), omega=st.floats(-1.8, 1.8))
+def test_full_braking_never_lowers_the_braking_h_against_a_wall(seed: int, omega: float) -> None:
+    """The ZCBF condition of the braking form is feasible for every alpha >= 0 (near a straight wall): braking at
+    a_max > a_b gives h_dot >= 0 whatever the heading and turn, so a smaller alpha never makes it infeasible."""
+    rng = np.random.default_rng(seed)
+    normal = rng.normal(size=2)
+    normal /= np.linalg.norm(normal)
+    field = WallField(normal, 0.0)
+    x = np.array([*(normal * rng.uniform(R_V, 3.0)), rng.uniform(-math.pi, math.pi), rng.uniform(0.0, 2.0)])
+    lf, lg = BRAKING.lie_derivatives(x, field.sample(x[0], x[1]))
+    best = max(lf + float(lg @ [-3.0, w]) for w in (omega, 0.0))
+    assert best >= -1e-9
+
+
+def test_make_barrier_picks_the_form() -> None:
+    assert isinstance(make_barrier("braking", R_V, D1, A_B), BrakingBarrier)
+    assert isinstance(make_barrier("paper", R_V, D1, A_B), PaperBarrier)
+    with pytest.raises(ValueError, match="unknown barrier form"):
+        make_barrier("cone", R_V, D1, A_B)
+
+
+@settings(max_examples=100, deadline=None)
+@given(a=st.floats(-5, 5), w=st.floats(-3, 3), theta=st.floats(-math.pi, math.pi), gamma=st.floats(-math.pi, math.pi))
+def test_recovery_only_keeps_motion_that_opens_the_distance(a: float, w: float, theta: float, gamma: float) -> None:
+    grad = np.array([math.cos(gamma), math.sin(gamma)])
+    along = float(grad @ [math.cos(theta), math.sin(theta)])
+    across = float(grad @ [-math.sin(theta), math.cos(theta)])
+    u = BRAKING.recovery_input(np.array([a, w]), np.array([0.0, 0.0, theta, 0.5]), grad, -3.0, 3.0, 1.8)
+    assert -3.0 <= u[0] <= 3.0 and abs(u[1]) <= 1.8
+    if along <= 0.0:
+        assert u[0] == -3.0  # heading into the obstacle: brake
+    else:
+        assert u[0] == np.clip(a, -3.0, 3.0)  # heading away: driving on opens the distance
+    assert u[1] * across >= -1e-12  # never turns toward the obstacle
+    if w * across > 1e-9:
+        assert u[1] == np.clip(w, -1.8, 1.8)
+
+
+@FORMS
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_batch_h_and_grad_h_equal_the_per_state_functions(barrier: Barrier, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n = 7
+    x = np.column_stack([rng.uniform(-2, 2, n), rng.uniform(-2, 2, n), rng.uniform(-4, 4, n), rng.uniform(0, 2, n)])
+    d = rng.uniform(0.0, 2.0, n)
+    grad = rng.normal(size=(n, 2))
+    hess = rng.normal(size=(n, 2, 2))
+    hs = barrier.h_batch(x, d, grad)
+    gs = barrier.grad_h_batch(x, d, grad, hess)
+    for k in range(n):
+        sample = FieldSample(d=float(d[k]), grad=grad[k], hess=hess[k])
+        assert math.isclose(hs[k], barrier.h(x[k], sample), rel_tol=1e-12, abs_tol=1e-12)
+        np.testing.assert_allclose(gs[k], barrier.grad_h(x[k], sample), rtol=1e-12, atol=1e-12)

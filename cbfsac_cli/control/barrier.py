@@ -29,6 +29,8 @@ import numpy as np
 
 from cbfsac_cli.geometry.field import FieldSample
 
+#: [m/s]: below this speed a state outside C need only not lose h (see Barrier.rate).
+CRAWL_SPEED = 0.2
 #: [s]: step along the state velocity F for the Hessian-vector product of h in the continuous MPC rows.
 _FD_STEP = 1e-6
 
@@ -49,15 +51,17 @@ class Barrier(ABC):
         self.r_v = float(r_v)
         self.recovery_rate = float(recovery_rate)
 
-    def rate(self, h: np.ndarray | float, alpha: float) -> np.ndarray:
+    def rate(self, h: np.ndarray | float, alpha: float, v: np.ndarray | float = 1.0) -> np.ndarray:
         """Slope of the extended class-K function alpha_e(h) = rate h [1/s]: alpha where h >= 0, recovery_rate
         (the same for every alpha) below 0. A linear alpha_e asks a state pushed outside C (a newly sensed
         obstacle, the drive's lag) to return at alpha |h|: the smaller alpha, the weaker the push back, so the
         cautious end collides more, and the larger alpha, the more often no input can return that fast (traced:
         a robot at rest just inside the margin, every cycle infeasible for 100 s). With one slope below 0 the
-        admissible inputs of a smaller alpha are a subset of those of a larger one in every state; with slope 0
-        (the default: outside C, h must not fall) standing still always meets the condition."""
-        return np.where(np.asarray(h) < 0.0, self.recovery_rate, alpha)
+        admissible inputs of a smaller alpha are a subset of those of a larger one in every state. At a crawl
+        (v [m/s] below CRAWL_SPEED) the slope is 0, h must only not fall: standing still then meets the condition,
+        where a robot at rest just inside the margin was otherwise infeasible every cycle (traced)."""
+        below = np.where(np.asarray(v) > CRAWL_SPEED, self.recovery_rate, 0.0)
+        return np.where(np.asarray(h) < 0.0, below, alpha)
 
     # ------------------------------------------------------------------------------------------ the form
     @abstractmethod
@@ -123,7 +127,7 @@ class Barrier(ABC):
         g = self.grad_columns(cos_t, sin_t, v, d, gx, gy, hxx, hxy, hyx, hyy)
         fx, fy = v * cos_t, v * sin_t  # F = f(x) + g u = [v cos, v sin, omega, a]
         h = self.h_columns(cos_t, sin_t, v, d, gx, gy)
-        rate = self.rate(h, alpha)
+        rate = self.rate(h, alpha, v)
         psi = g[0] * fx + g[1] * fy + g[2] * uw + g[3] * ua + rate * h
         dx, dy = _FD_STEP * fx, _FD_STEP * fy
         hdx, hdy = hxx * dx + hxy * dy, hyx * dx + hyy * dy
@@ -146,7 +150,7 @@ class Barrier(ABC):
         gradient at the n + 1 states x (n+1, 4) (field values at their positions)."""
         h_lin = self.h_batch(x, d, grad)
         grad_lin = self.grad_h_batch(x, d, grad, hess)
-        decay = np.maximum(0.0, 1.0 - self.rate(h_lin[:-1], alpha) * dt)
+        decay = np.maximum(0.0, 1.0 - self.rate(h_lin[:-1], alpha, x[:-1, 3]) * dt)
         affine = h_lin - np.einsum("ki,ki->k", grad_lin, x)  # h(x) ~ grad . x + affine
         return -decay[:, None] * grad_lin[:-1], grad_lin[1:].copy(), -affine[1:] + decay * affine[:-1]
 

@@ -41,7 +41,7 @@ from typing import Literal
 
 import numpy as np
 
-from cbfsac_cli.control.barrier import Barrier
+from cbfsac_cli.control.barrier import CRAWL_SPEED, Barrier
 from cbfsac_cli.control.mpc_qp import NU, NX, ClarabelQP, QPData, QPSolution
 from cbfsac_cli.control.mpc_reference import Reference
 from cbfsac_cli.control.unicycle import InputBounds, speed_limited_accel
@@ -54,7 +54,7 @@ MPCStatus = Literal["ok", "fallback_shift", "fallback_brake"]
 #: at rest, where u = 0 meets it).
 FIRST_ROW_WEIGHT = 1.0e3
 #: [m/s]: below this speed an infeasible first row does not force braking (see solve).
-CREEP_SPEED = 0.2
+CREEP_SPEED = CRAWL_SPEED
 SLACK_TOL = 1e-5  # [m or m/s]: slacks below this are interior-point round-off, not a violation
 
 

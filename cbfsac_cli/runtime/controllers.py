@@ -92,10 +92,10 @@ class PDController:
         if self.barrier.outside(p.d_o):
             # Outside C the ZCBF-QP has no meaning; move only so as to get back out.
             u = self.barrier.recovery_input(u_nominal, p.x, p.grad, box.a_min, box.a_max, box.omega_max)
-            constraint = p.lf + float(p.lg @ u) + float(self.barrier.rate(p.h, alpha)) * p.h
+            constraint = p.lf + float(p.lg @ u) + float(self.barrier.rate(p.h, alpha, float(p.x[3]))) * p.h
             return ControlStep(u=u, intervened=True, infeasible=True, solve_ms=(time.perf_counter() - start) * 1e3,
                                cbf_constraint=constraint)
-        rate = float(self.barrier.rate(p.h, alpha))  # the extended class-K slope at this h
+        rate = float(self.barrier.rate(p.h, alpha, float(p.x[3])))  # the extended class-K slope at this h
         u, info = self.filter.certify(u_nominal, p.lf, p.lg, p.h, rate, box)
         solve_ms = (time.perf_counter() - start) * 1e3
         return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible, solve_ms=solve_ms,
@@ -134,6 +134,12 @@ class MPCController:
         ref = sample_reference(p.traj, p.t, self.params.dt, self.params.horizon)
         field = p.field if alpha is not None else None
         u, info = self.mpc.solve(p.x, ref, field, alpha, clock=time.perf_counter)
+        barrier = self.params.barrier
+        if alpha is not None and barrier.outside(p.d_o):
+            # The centre within r_v of an obstacle: a turn sweeps the footprint's corners into it whatever h says
+            # (traced: the low-alpha collisions), so keep only the motion that opens the distance, as the PD does.
+            b = self.params.bounds
+            u = barrier.recovery_input(u, p.x, p.grad, b.a_min, b.a_max, b.omega_max)
         self._next_input = info.inputs[1].copy() if info.inputs.shape[0] > 1 else None
         constraint = -info.slack_now if alpha is not None else float("nan")
         # infeasible: the applied input's barrier row needed slack (a later stage's slack is a forecast the next

@@ -267,13 +267,16 @@ def test_closed_loop_with_zcbf_stops_before_the_wall_and_smaller_alpha_stops_ear
 def test_braking_barrier_stops_before_the_wall_at_every_alpha_and_earlier_for_smaller_alpha(
         form: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """Head-on at a wall from 2 m/s, on a plant whose drive reaches 86 % of a commanded step per cycle (lag
-    0.05 s), the braking form holds from the conservative to the permissive end of alpha and stops further from the
-    wall the smaller alpha is: the safety-monotone behaviour the paper's form lacks."""
+    0.05 s), the braking form (with the shipped 5 cm sensing margin in its radius) keeps the robot outside r_v from
+    the conservative to the permissive end of alpha, and stops further from the wall the smaller alpha is: the
+    safety-monotone behaviour the paper's form lacks. (Outside C at a crawl h need only not fall, so the last
+    centimetres may be crept into the margin: at most the braking distance of CRAWL_SPEED.)"""
     monkeypatch.setattr(sys.modules[__name__], "_lagged_unicycle_step",
                         functools.partial(_lagged_unicycle_step, tau=0.05))
     stops = []
     for alpha in (0.1, 0.5, 1.0, 8.0):
-        mpc = TrackingMPC(_params(barrier=BrakingBarrier(R_V, 2.0, 0.1, 0.5), barrier_form=form, sqp_iterations=2))
+        barrier = BrakingBarrier(R_V + 0.05, 2.0, 0.1, 2.0)
+        mpc = TrackingMPC(_params(barrier=barrier, barrier_form=form, sqp_iterations=2))
         _, infos, states = _closed_loop(mpc, Line(v=2.0), 6.0, [0.0, 0.0, 0.0, 2.0], WALL, alpha)
         assert all(info.status == "ok" for info in infos)
         stops.append(float(np.max(states[:, 0])))

@@ -2,7 +2,7 @@
 
 One SQP step of the tracking MPC is the QP (absolute variables x_0..x_N, u_0..u_{N-1}, barrier slacks s_0..s_{N-1})
 
-    min  sum_k (x_k - x_r,k)^T W_k (x_k - x_r,k) + sum_k ||u_k - u_r,k||^2_P + rho sum_k (s_k + s_k^2)
+    min  sum_k (x_k - x_r,k)^T W_k (x_k - x_r,k) + sum_k ||u_k - u_r,k||^2_P + sum_k rho_k (s_k + s_k^2)
     s.t. x_0 = x0,   x_{k+1} = A_k x_k + B_k u_k + c_k,
          b_x,k . x_k + b_x',k . x_{k+1} + b_u,k . u_k + s_k >= b_rhs,k,   s_k >= 0,
          u_min <= u_k <= u_max,   v_min <= v_k <= v_max (k >= 1).
@@ -174,7 +174,6 @@ def _p_values(data: QPData) -> np.ndarray:
 
 def _q_values(data: QPData) -> np.ndarray:
     wx = np.einsum("kij,kj->ki", data.state_weight, data.state_ref)
-    n = data.horizon
     return np.concatenate(
         [
             -2.0 * wx.ravel(),
@@ -319,7 +318,7 @@ class CvxpyQP:
             "bar_xn": cp.Parameter((n, NX)),
             "bar_u": cp.Parameter((n, NU)),
             "bar_rhs": cp.Parameter(n),
-            "rho": cp.Parameter(nonneg=True),
+            "rho": cp.Parameter(n, nonneg=True),
             "u_min": cp.Parameter(NU),
             "u_max": cp.Parameter(NU),
             "v_min": cp.Parameter(),
@@ -332,7 +331,7 @@ class CvxpyQP:
         # sum_squares(S x - S x_r) with S x_r its own parameter: S @ (x - x_r) would be a product of parameters.
         state = sum(cp.sum_squares(par["sqrt_w"][k] @ self.x[k] - par["sqrt_w_ref"][k]) for k in range(n + 1))
         inputs = cp.sum_squares(self.u @ cp.diag(par["sqrt_p"]) - par["sqrt_p_ref"])
-        slack = par["rho"] * cp.sum(self.s) + par["rho"] * cp.sum_squares(self.s)
+        slack = par["rho"] @ self.s + cp.sum(cp.multiply(par["rho"], cp.square(self.s)))
         return state + inputs + slack
 
     def _constraints(self, n: int) -> list[Any]:
@@ -366,7 +365,7 @@ class CvxpyQP:
             "bar_xn": data.bar_xn,
             "bar_u": data.bar_u,
             "bar_rhs": data.bar_rhs,
-            "rho": data.slack_weight,
+            "rho": _slack_weights(data),
             "u_min": data.u_min,
             "u_max": data.u_max,
             "v_min": data.v_min,

@@ -340,6 +340,7 @@ def _random_qp(rng: np.random.Generator) -> QPData:
         u_max=JACKAL_BOUNDS.upper,
         v_min=JACKAL_BOUNDS.v_min,
         v_max=JACKAL_BOUNDS.v_max,
+        first_slack_weight=float(rng.choice([100.0, 1.0e4])),  # the MPC weighs the first stage's slack higher
     )
 
 
@@ -347,7 +348,9 @@ def _objective(data: QPData, sol) -> float:
     err = sol.states - data.state_ref
     state = float(np.einsum("ki,kij,kj->", err, data.state_weight, err))
     inputs = float(np.sum((sol.inputs - data.input_ref) ** 2 * data.input_weight))
-    return state + inputs + data.slack_weight * float(np.sum(sol.slacks + sol.slacks**2))
+    rho = np.full(N, data.slack_weight)
+    rho[0] = data.slack_weight if data.first_slack_weight is None else data.first_slack_weight
+    return state + inputs + float(np.sum(rho * (sol.slacks + sol.slacks**2)))
 
 
 def _assert_same_solution(data: QPData, hot: ClarabelQP) -> None:

@@ -12,6 +12,7 @@ Prints a table, then ONE line of JSON.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import statistics
@@ -24,6 +25,7 @@ import pybullet as p
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from cbfsac_cli.config import load_config  # noqa: E402
 from cbfsac_cli.geometry.esdf import IncrementalEsdf  # noqa: E402
 from cbfsac_cli.geometry.occupancy import MapParams, OccupancyGrid  # noqa: E402
 from cbfsac_cli.geometry.world import WorldGeometry  # noqa: E402
@@ -68,10 +70,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=150)
     parser.add_argument("--world", type=int, default=1)
+    parser.add_argument("--noise", type=float, default=None,
+                        help="LiDAR range noise [m] (default: sensor.noise_std of the shipped config)")
     args = parser.parse_args()
     world, name = load_world(args.world)
-
-    sim = JackalSim(world, JACKAL, LIDAR, SIM)
+    noise = load_config().sensor.noise_std if args.noise is None else args.noise
+    sim = JackalSim(world, JACKAL, dataclasses.replace(LIDAR, noise_std=noise), SIM)
     obs = sim.reset(0)
     grid = OccupancyGrid(world.bounds, MAP.resolution, MAP.margin)
     esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, MAP.esdf_max_distance)
@@ -114,6 +118,7 @@ def main() -> None:
 
     figures = {
         "world": name,
+        "lidar_noise_m": noise,
         "cycles": args.cycles,
         "resets": resets,
         "physics_hz": SIM.physics_hz,

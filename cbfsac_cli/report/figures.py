@@ -213,6 +213,7 @@ def alpha_sweep_png(sweep: pd.DataFrame, references: pd.DataFrame, out: Path) ->
     and robot (`references`, table rows with cbf_mode) as horizontal lines with their Wilson band."""
     groups = list(sweep.groupby(["controller", "robot"], sort=False))
     fig = _figure(11.0, 3.1 * len(groups) + 0.4)
+    fig.set_layout_engine("constrained")  # keeps a row's axis labels clear of the next row's titles
     axes = np.atleast_2d(fig.subplots(len(groups), len(_SWEEP_PANELS), squeeze=False))
     for row, ((controller, robot), part) in enumerate(groups):
         part = part.sort_values("alpha")

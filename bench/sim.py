@@ -76,6 +76,7 @@ def main() -> None:
     world, name = load_world(args.world)
     noise = load_config().sensor.noise_std if args.noise is None else args.noise
     sim = JackalSim(world, JACKAL, dataclasses.replace(LIDAR, noise_std=noise), SIM)
+    noise_rng = np.random.default_rng(0)  # for the separately timed scans
     obs = sim.reset(0)
     grid = OccupancyGrid(world.bounds, MAP.resolution, MAP.margin)
     esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, MAP.esdf_max_distance)
@@ -97,7 +98,7 @@ def main() -> None:
         t_esdf.append(t3 - t2)
         t_cycle.append(t3 - t0)
         ts = time.perf_counter()
-        sim.lidar.scan(res.state.pose)
+        sim.lidar.scan(res.state.pose, noise_rng)
         t_scan.append(time.perf_counter() - ts)
         if res.status.value != "running" or res.state.y > world.start[1] + 1.8:
             obs = sim.reset(0)  # not timed

@@ -10,7 +10,7 @@ export CBFSAC_DB="sqlite:///$out/demo.db"
 cbfsac=".venv/bin/cbfsac"
 # Shorter episodes and a small training budget keep the demo to a few minutes on 2 cores
 # (the paper's protocol is `cbfsac collect --worlds train --episodes-per-world 5`, 500 updates each).
-quick=(--set episode.timeout_s=40 --set sac.batch_size=128)
+quick=(--set episode.timeout_s=40 --set sac.batch_size=64)
 step() { printf '\n\033[1m== %s\033[0m\n' "$*"; }
 
 step "store: create $CBFSAC_DB"

@@ -76,7 +76,8 @@ class Barrier(ABC):
 
     # ------------------------------------------------------------------------------------------ derived
     def outside(self, d_o: float) -> bool:
-        """The centre is within r_v of an obstacle: the robot has left C geometrically (d_o [m])."""
+        """The centre is within r_v of an obstacle (r_v here: the barrier's radius, the robot's plus the sensing
+        margin): the robot has left C geometrically (d_o [m])."""
         return d_o < self.r_v
 
     def h(self, x: np.ndarray, sample: FieldSample) -> float:

@@ -136,7 +136,8 @@ class MPCController:
         u, info = self.mpc.solve(p.x, ref, field, alpha, clock=time.perf_counter)
         barrier = self.params.barrier
         if alpha is not None and barrier.outside(p.d_o):
-            # The centre within r_v of an obstacle: a turn sweeps the footprint's corners into it whatever h says
+            # The centre within the barrier's radius (r_v + sensing margin) of an obstacle: a turn sweeps the
+            # footprint's corners into it whatever h says
             # (traced: the low-alpha collisions), so keep only the motion that opens the distance, as the PD does.
             b = self.params.bounds
             u = barrier.recovery_input(u, p.x, p.grad, b.a_min, b.a_max, b.omega_max)

@@ -11,14 +11,13 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from cbfsac_cli import __version__
 from cbfsac_cli.cli.progress import EpisodeProgress
 from cbfsac_cli.cli.state import AppState, command_line
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.report import tables
 from cbfsac_cli.runtime import worlds as world_runtime
 from cbfsac_cli.store import episodes as episode_store
-from cbfsac_cli.store import runs, schema
+from cbfsac_cli.store import schema
 
 # The episode machinery (PyBullet, torch) is imported inside the command: `cbfsac --help` stays fast.
 
@@ -106,18 +105,6 @@ def _plan_alpha(engine, evaluate, controller: str, alpha: float, label: str, wor
     return _AlphaPlan(alpha, label, jobs, sig, run_id, done, before)
 
 
-def _open(engine, evaluate, plan: _AlphaPlan, note: dict[str, object], config_json: str):  # noqa: ANN001, ANN202
-    """The EvalPlan of one alpha: its resumed run, or a new eval run whose notes carry the sweep mark.
-
-    evaluate.open_eval_run, plus the `sweep` entry in the notes (open_eval_run writes the signature only)."""
-    run_id = plan.run_id
-    if run_id is None:
-        run_id = runs.start_run(engine, "eval", command_line(), config_json, __version__,
-                                notes=json.dumps({"signature": plan.signature, "sweep": note}))
-    todo = [job for job in plan.jobs if job.key not in plan.done]
-    return evaluate.EvalPlan(run_id=run_id, todo=todo, done_before=len(plan.jobs) - len(todo), total=len(plan.jobs))
-
-
 def sweep_command(
     ctx: typer.Context,
     controller: str = typer.Option("mpc", "--controller", metavar="mpc|pd",
@@ -200,7 +187,8 @@ def run_sweep(state: AppState, engine, controller: str, alphas: list[float], wor
             bars.progress.reset(bars.tasks[plan.label], start=False, completed=plan.before[1])
         for plan in plans:
             bars.progress.start_task(bars.tasks[plan.label])
-            eval_plan = _open(engine, evaluate, plan, note[plan.alpha], config_json)
+            eval_plan = evaluate.open_eval_run(engine, plan.jobs, plan.signature, command_line(), config_json,
+                                               resume=plan.run_id is not None, notes={"sweep": note[plan.alpha]})
             run_ids[plan.alpha] = eval_plan.run_id
             try:
                 evaluate.execute(engine, eval_plan, setup, workers,

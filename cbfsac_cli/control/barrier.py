@@ -55,11 +55,11 @@ class Barrier(ABC):
         """Slope of the extended class-K function alpha_e(h) = rate h [1/s]: alpha where h >= 0, recovery_rate
         (the same for every alpha) below 0. A linear alpha_e asks a state pushed outside C (a newly sensed
         obstacle, the drive's lag) to return at alpha |h|: the smaller alpha, the weaker the push back, so the
-        cautious end collides more, and the larger alpha, the more often no input can return that fast (traced:
-        a robot at rest just inside the margin, every cycle infeasible for 100 s). With one slope below 0 the
-        admissible inputs of a smaller alpha are a subset of those of a larger one in every state. At a crawl
-        (v [m/s] below CRAWL_SPEED) the slope is 0, h must only not fall: standing still then meets the condition,
-        where a robot at rest just inside the margin was otherwise infeasible every cycle (traced)."""
+        cautious end collides more, and the larger alpha, the more often no input can return that fast. With one
+        slope below 0 the admissible inputs of a smaller alpha are a subset of those of a larger one in every
+        state. At a crawl (v [m/s] below CRAWL_SPEED) the slope is 0, h must only not fall: standing still then
+        meets the condition, where a robot at rest just inside the margin was otherwise infeasible every cycle
+        for 100 s (traced)."""
         below = np.where(np.asarray(v) > CRAWL_SPEED, self.recovery_rate, 0.0)
         return np.where(np.asarray(h) < 0.0, below, alpha)
 

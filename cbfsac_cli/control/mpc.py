@@ -53,8 +53,6 @@ MPCStatus = Literal["ok", "fallback_shift", "fallback_brake"]
 #: QP moved slack into the row the applied input must meet to ease the forecast rows (traced: "infeasible" cycles
 #: at rest, where u = 0 meets it).
 FIRST_ROW_WEIGHT = 1.0e3
-#: [m/s]: below this speed an infeasible first row does not force braking (see solve).
-CREEP_SPEED = CRAWL_SPEED
 SLACK_TOL = 1e-5  # [m or m/s]: slacks below this are interior-point round-off, not a violation
 
 
@@ -322,7 +320,7 @@ class TrackingMPC:
         slack_max = float(np.max(best.slacks)) if use_cbf else 0.0
         slack_now = float(best.slacks[0]) if use_cbf else 0.0
         u0 = best.inputs[0].copy()
-        if slack_now > SLACK_TOL and float(x0[3]) > CREEP_SPEED:
+        if slack_now > SLACK_TOL and float(x0[3]) > CRAWL_SPEED:
             # The applied input cannot meet the barrier: the slack-minimising QP then trades the shortfall
             # against everything else and may accelerate (traced: a = +3 m/s^2 at h < 0). Every form's h falls
             # with v (dh/dv <= 0 outside the obstacles), so brake instead and keep the QP's turn. Not at a crawl,

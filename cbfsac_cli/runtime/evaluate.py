@@ -71,12 +71,13 @@ class EvalPlan:
 
 
 def open_eval_run(engine: Engine, jobs: Sequence[Job], sig: dict[str, object], command: str, config_json: str,
-                  resume: bool) -> EvalPlan:
-    """Start a new eval run, or with `resume` continue the newest one with the same signature."""
+                  resume: bool, notes: dict[str, object] | None = None) -> EvalPlan:
+    """Start a new eval run, or with `resume` continue the newest one with the same signature. notes: more
+    entries for a new run's notes beside the signature (e.g. a sweep's mark)."""
     run_id = find_resumable(engine, sig) if resume else None
     if run_id is None:
         run_id = runs.start_run(engine, "eval", command, config_json, __version__,
-                                notes=json.dumps({"signature": sig}))
+                                notes=json.dumps({"signature": sig, **(notes or {})}))
         done: set[episode_store.EpisodeKey] = set()
     else:
         done = episode_store.finished_keys(engine, run_id)

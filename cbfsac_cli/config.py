@@ -129,13 +129,14 @@ class Filter(_Section):
 class ZCBF(_Section):
     """Zeroing CBF h(x) (control.barrier) and its per-controller alpha settings.
 
-    form "braking": h = d_o - r_v - max(0, v_c)^2 / (2 a_brake); "paper": h = (d_o - r_v) exp(grad d_o . e_theta
+    form "stopping": h = least d_o along the stopping path (length v t_r + v^2 / (2 a_brake)) - r_v; "braking":
+    h = d_o - r_v - max(0, v_c) (v t_r + v^2 / (2 a_brake)); "paper": h = (d_o - r_v) exp(grad d_o . e_theta
     - v d1) (eq:h_func_def)."""
 
-    form: Literal["braking", "paper"]
+    form: Literal["stopping", "braking", "paper"]
     d1: Pos = Field(description="s/m, needs v_max * d1 < 1 (paper form)")
-    a_brake: Pos = Field(description="m/s^2, braking deceleration of the braking form, below robot.a_max")
-    reaction_time: Annotated[float, Field(ge=0, le=2, description="s, drive latency of the braking form")]
+    a_brake: Pos = Field(description="m/s^2, braking deceleration of the stopping and braking forms, below robot.a_max")
+    reaction_time: Annotated[float, Field(ge=0, le=2, description="s, drive latency of the stopping and braking forms")]
     recovery_rate: NonNeg = Field(description="1/s, least slope of the class-K function below h = 0")
     sensing_margin: Annotated[float, Field(ge=0, le=0.2, description="m, added to r_v inside h(x)")]
     mpc: AlphaBounds
@@ -284,7 +285,10 @@ class Config(_Section):
             # h_{k+1} >= (1 - alpha dt) h_k is meaningful only for alpha dt in (0, 1].
             raise ValueError(f"zcbf.mpc.alpha_max * mpc.dt must be <= 1 with mpc.barrier_form = 'discrete' "
                              f"(alpha_max <= {1.0 / self.mpc.dt:g} 1/s)")
-        if self.zcbf.form == "braking" and self.zcbf.a_brake >= self.robot.a_max:
+        if self.zcbf.form == "stopping" and self.mpc.barrier_form == "continuous":
+            raise ValueError("zcbf.form = 'stopping' reads the field along the stopping path, which the continuous "
+                             "MPC rows cannot: use mpc.barrier_form = 'discrete' or zcbf.form = 'braking'")
+        if self.zcbf.form in ("stopping", "braking") and self.zcbf.a_brake >= self.robot.a_max:
             raise ValueError(f"zcbf.a_brake ({self.zcbf.a_brake}) must be below robot.a_max ({self.robot.a_max}): "
                              "braking must keep authority to spare")
         if self.zcbf.form == "paper" and self.robot.v_max * self.zcbf.d1 >= 1.0:

@@ -2,8 +2,10 @@
 recovery outside the safe set. A new barrier form is one subclass and a value of `zcbf.form`.
 
 State x = [x, y, theta, v] [m, m, rad, m/s], input u = [a, omega] (eq:unicycle_dynamics). Every form is a
-function of the distance field at (x, y): d_o [m], grad d_o [-] and its Hessian [1/m], passed in as samples
-so the caller queries the ESDF once. Two forms:
+function of the distance field d_o [m]; `Barrier.linearise` gives h and its gradient at many states from the
+field, which is all the MPC's discrete rows and the episode loop need. The point forms (`PointBarrier`) read
+the field at the robot's centre only (d_o, grad d_o [-], its Hessian [1/m]), passed in as samples so the caller
+queries the ESDF once; they also give the continuous-time rows. Three forms:
 
 * `PaperBarrier` (eq:h_func_def): h = (d_o - r_v) exp(grad d_o . e_theta - v d1). Every input gradient carries
   the factor (d_o - r_v), so on the boundary L_g h = 0 and the ZCBF condition loses its authority exactly where it
@@ -15,7 +17,16 @@ so the caller queries the ESDF once. Two forms:
   boundary". Its input gradient dh/dv = -sigma(c) (t_r + v / a_b) does not vanish on the boundary, and full
   braking at a_max > a_b gives h_dot >= (a_max / a_b - 1) v c >= 0 against a wall while closing in: the
   ZCBF condition stays feasible for every alpha >= 0, so a smaller alpha only removes admissible inputs (safer),
-  never makes the condition infeasible sooner. h is smooth.
+  never makes the condition infeasible sooner. h is smooth in x for a smooth d_o, but c is read from the nearest
+  obstacle's direction, which turns at once where the nearest obstacle changes (passing a wall end, entering a
+  gap): h then falls by up to v t_r + v^2 / (2 a_b) in one step, more than any input can answer (traced: 60 % of
+  the infeasible MPC cycles at alpha = 1).
+* `StoppingBarrier` (default): h = softmin_i d_o(p + s_i L(v) e_theta) - r_v over K points s_i = 0 .. 1 of the
+  stopping path, L(v) = v t_r + v^2 / (2 a_b): the least clearance of the straight path the robot covers while
+  it reacts and brakes. d_o is continuous, so h is too, whatever obstacle is nearest; full braking shrinks the
+  stopping path into a part of itself (L(v) falls faster than v dt moves its start when a_max > a_b), so it
+  never lowers the least clearance along it: the condition stays satisfiable at every alpha >= 0. At rest
+  h = d_o - r_v. Its gradient needs only grad d_o at the K points (no Hessian).
 
 Pure: numpy only.
 """
@@ -27,7 +38,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from cbfsac_cli.geometry.field import FieldSample
+from cbfsac_cli.geometry.field import DistanceField, FieldSample, bounded_curvature, field_samples
 
 #: [m/s]: below this speed a state outside C need only not lose h (see Barrier.rate).
 CRAWL_SPEED = 0.2
@@ -37,11 +48,17 @@ _FD_STEP = 1e-6
 Columns = list[np.ndarray]
 
 
+def _lie(x: np.ndarray, dh: np.ndarray) -> tuple[float, np.ndarray]:
+    """(L_f h, L_g h [a, omega]) from grad h (4,) at state x: f = [v e_theta, 0, 0], g routes a -> v, omega -> theta."""
+    v = float(x[3])
+    return float(v * (dh[0] * math.cos(x[2]) + dh[1] * math.sin(x[2]))), np.array([dh[3], dh[2]])
+
+
 class Barrier(ABC):
     """A ZCBF h(x) of the unicycle state and the distance field. r_v: radius of the safe set C [m].
 
-    Subclasses give h and grad h on 1-D columns; everything else (single states, batches, Lie derivatives, the
-    MPC rows, the recovery) is derived here once.
+    A form gives `linearise` (h and grad h at many states from the field); one state's h and Lie derivatives,
+    the MPC's discrete rows and the recovery are derived here once.
     """
 
     name: str = ""
@@ -50,6 +67,21 @@ class Barrier(ABC):
         """r_v [m]; recovery_rate [1/s]: the extended class-K function's slope below h = 0 (see `rate`)."""
         self.r_v = float(r_v)
         self.recovery_rate = float(recovery_rate)
+
+    @abstractmethod
+    def linearise(self, x: np.ndarray, field: DistanceField) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(h (n,) [m], grad h (n, 4) [-, -, m/rad, s], reach (n,) [m]) at states x (n, 4) in `field`; reach is the
+        least d_o the value was read from (rows where it is in the ESDF's saturation band are dropped)."""
+
+    def evaluate(self, x: np.ndarray, field: DistanceField,
+                 sample: FieldSample | None = None) -> tuple[float, float, np.ndarray]:
+        """(h [m], L_f h [m/s], L_g h (2,) ordered [a, omega] [s, m/rad]) at one state along
+        eq:unicycle_dynamics. `sample`: the field at the centre, when the caller has it already.
+
+        f = [v e_theta, 0, 0] gives L_f h = v (dh/dp . e_theta); g routes a -> v and omega -> theta.
+        """
+        h, grad, _ = self.linearise(np.asarray(x, dtype=float)[None], field)
+        return float(h[0]), *_lie(x, grad[0])
 
     def rate(self, h: np.ndarray | float, alpha: float, v: np.ndarray | float = 1.0) -> np.ndarray:
         """Slope of the extended class-K function alpha_e(h) = rate h [1/s]: alpha where h >= 0, recovery_rate
@@ -63,7 +95,52 @@ class Barrier(ABC):
         below = np.where(np.asarray(v) > CRAWL_SPEED, self.recovery_rate, 0.0)
         return np.where(np.asarray(h) < 0.0, below, alpha)
 
-    # ------------------------------------------------------------------------------------------ the form
+    # ------------------------------------------------------------------------------------------ derived
+    def outside(self, d_o: float) -> bool:
+        """The centre is within r_v of an obstacle (r_v here: the barrier's radius, the robot's plus the sensing
+        margin): the robot has left C geometrically (d_o [m])."""
+        return d_o < self.r_v
+
+    # ------------------------------------------------------------------------------------------ MPC rows
+    def discrete_rows(self, x: np.ndarray, h_lin: np.ndarray, grad_lin: np.ndarray, alpha: float,
+                      dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(b_x (n, 4), b_x' (n, 4), rhs (n,)) of the discrete-time ZCBF h(x_{k+1}) - (1 - rate_k dt) h(x_k) >= 0
+        over stages k = 0..n-1 (rate_k from `rate` at h(x_k); alpha [1/s], dt [s]), each h linearised with its
+        gradient at the n + 1 states x (n+1, 4): h_lin (n+1,) and grad_lin (n+1, 4) from `linearise`."""
+        decay = np.maximum(0.0, 1.0 - self.rate(h_lin[:-1], alpha, x[:-1, 3]) * dt)
+        affine = h_lin - np.einsum("ki,ki->k", grad_lin, x)  # h(x) ~ grad . x + affine
+        return -decay[:, None] * grad_lin[:-1], grad_lin[1:].copy(), -affine[1:] + decay * affine[:-1]
+
+    # ------------------------------------------------------------------------------------------ recovery
+    def recovery_input(self, u_lambda: np.ndarray, x: np.ndarray, grad: np.ndarray, a_min: float, a_max: float,
+                       omega_max: float) -> np.ndarray:
+        """The input outside C (d_o < r_v, where the ZCBF condition has no meaning): keep only what moves the
+        robot back out [a, omega]. u_Lambda's acceleration passes when driving forward opens the distance
+        (grad d_o . e_theta > 0), else the robot brakes at a_min; its turn passes when it turns the heading away
+        from the obstacle (omega grad d_o . e_perp > 0), else omega = 0. Not absorbing: a robot that strayed
+        inside r_v (sensing bias, lag) can leave."""
+        theta = float(x[2])
+        along = float(grad[0] * math.cos(theta) + grad[1] * math.sin(theta))
+        across = float(-grad[0] * math.sin(theta) + grad[1] * math.cos(theta))
+        a = min(max(float(u_lambda[0]), a_min), a_max) if along > 0.0 else a_min
+        w = min(max(float(u_lambda[1]), -omega_max), omega_max)
+        return np.array([a, w if w * across > 0.0 else 0.0])
+
+
+class PointBarrier(Barrier):
+    """A barrier of the field at the robot's centre only: h(theta, v, d_o, grad d_o). Subclasses give h and grad h
+    on 1-D columns; the sample-based forms, the batches and the continuous-time MPC rows are derived here."""
+
+    def linearise(self, x: np.ndarray, field: DistanceField) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        d, grad, hess = field_samples(field, x[:, :2])
+        return self.h_batch(x, d, grad), self.grad_h_batch(x, d, grad, bounded_curvature(d, hess)), d
+
+    def evaluate(self, x: np.ndarray, field: DistanceField,
+                 sample: FieldSample | None = None) -> tuple[float, float, np.ndarray]:
+        # the raw Hessian at the centre (the MPC's rows clip it, see bounded_curvature)
+        sample = field.sample(float(x[0]), float(x[1])) if sample is None else sample
+        return self.h(x, sample), *self.lie_derivatives(x, sample)
+
     @abstractmethod
     def h_columns(self, cos_t: np.ndarray, sin_t: np.ndarray, v: np.ndarray, d: np.ndarray, gx: np.ndarray,
                   gy: np.ndarray) -> np.ndarray:
@@ -73,12 +150,6 @@ class Barrier(ABC):
     def grad_columns(self, cos_t: np.ndarray, sin_t: np.ndarray, v: np.ndarray, d: np.ndarray, gx: np.ndarray,
                      gy: np.ndarray, hxx: np.ndarray, hxy: np.ndarray, hyx: np.ndarray, hyy: np.ndarray) -> Columns:
         """[dh/dx, dh/dy, dh/dtheta, dh/dv] on columns, with the Hessian of d_o (hxx, hxy, hyx, hyy) [1/m]."""
-
-    # ------------------------------------------------------------------------------------------ derived
-    def outside(self, d_o: float) -> bool:
-        """The centre is within r_v of an obstacle (r_v here: the barrier's radius, the robot's plus the sensing
-        margin): the robot has left C geometrically (d_o [m])."""
-        return d_o < self.r_v
 
     def h(self, x: np.ndarray, sample: FieldSample) -> float:
         """h(x) [m] at one state from the field sample at its position."""
@@ -96,10 +167,7 @@ class Barrier(ABC):
 
         f = [v e_theta, 0, 0] gives L_f h = v (dh/dp . e_theta); g routes a -> v and omega -> theta.
         """
-        dh = self.grad_h(x, sample)
-        v = float(x[3])
-        lf = v * (dh[0] * math.cos(x[2]) + dh[1] * math.sin(x[2]))
-        return float(lf), np.array([dh[3], dh[2]])
+        return _lie(x, self.grad_h(x, sample))
 
     def h_batch(self, x: np.ndarray, d: np.ndarray, grad: np.ndarray) -> np.ndarray:
         """h at n states x (n, 4) from d (n,) [m] and grad (n, 2) -> (n,) [m]."""
@@ -144,34 +212,8 @@ class Barrier(ABC):
         rhs = -psi + bx[0] * x[:, 0] + bx[1] * x[:, 1] + bx[2] * th + bx[3] * v + g[3] * ua + g[2] * uw
         return b_x, lg, rhs
 
-    def discrete_rows(self, x: np.ndarray, d: np.ndarray, grad: np.ndarray, hess: np.ndarray, alpha: float,
-                      dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(b_x (n, 4), b_x' (n, 4), rhs (n,)) of the discrete-time ZCBF h(x_{k+1}) - (1 - rate_k dt) h(x_k) >= 0
-        over stages k = 0..n-1 (rate_k from `rate` at h(x_k); alpha [1/s], dt [s]), each h linearised with its
-        gradient at the n + 1 states x (n+1, 4) (field values at their positions)."""
-        h_lin = self.h_batch(x, d, grad)
-        grad_lin = self.grad_h_batch(x, d, grad, hess)
-        decay = np.maximum(0.0, 1.0 - self.rate(h_lin[:-1], alpha, x[:-1, 3]) * dt)
-        affine = h_lin - np.einsum("ki,ki->k", grad_lin, x)  # h(x) ~ grad . x + affine
-        return -decay[:, None] * grad_lin[:-1], grad_lin[1:].copy(), -affine[1:] + decay * affine[:-1]
 
-    # ------------------------------------------------------------------------------------------ recovery
-    def recovery_input(self, u_lambda: np.ndarray, x: np.ndarray, grad: np.ndarray, a_min: float, a_max: float,
-                       omega_max: float) -> np.ndarray:
-        """The input outside C (d_o < r_v, where the ZCBF condition has no meaning): keep only what moves the
-        robot back out [a, omega]. u_Lambda's acceleration passes when driving forward opens the distance
-        (grad d_o . e_theta > 0), else the robot brakes at a_min; its turn passes when it turns the heading away
-        from the obstacle (omega grad d_o . e_perp > 0), else omega = 0. Not absorbing: a robot that strayed
-        inside r_v (sensing bias, lag) can leave."""
-        theta = float(x[2])
-        along = float(grad[0] * math.cos(theta) + grad[1] * math.sin(theta))
-        across = float(-grad[0] * math.sin(theta) + grad[1] * math.cos(theta))
-        a = min(max(float(u_lambda[0]), a_min), a_max) if along > 0.0 else a_min
-        w = min(max(float(u_lambda[1]), -omega_max), omega_max)
-        return np.array([a, w if w * across > 0.0 else 0.0])
-
-
-class PaperBarrier(Barrier):
+class PaperBarrier(PointBarrier):
     """eq:h_func_def: h = (d_o - r_v) exp(grad d_o . e_theta - v d1); d1 [s/m] with v d1 in (0, 1)."""
 
     name = "paper"
@@ -195,7 +237,7 @@ class PaperBarrier(Barrier):
 _SIGMA_EPS = 0.1
 
 
-class BrakingBarrier(Barrier):
+class BrakingBarrier(PointBarrier):
     """h = d_o - r_v - sigma(c) (v t_r + v^2 / (2 a_b)): the margin left after reacting for t_r [s] and braking at
     a_b [m/s^2] (below the robot's |a| bound, so braking keeps authority to spare); c = -grad d_o . e_theta (see
     the module docstring)."""
@@ -228,11 +270,66 @@ class BrakingBarrier(Barrier):
                 q * (gy * cos_t - gx * sin_t), -sigma * dstop]
 
 
+#: Points on the stopping path the stopping form reads d_o at (s = 0, 1/(K-1), .., 1) [-].
+STOPPING_POINTS = 5
+#: Temperature of the stopping form's soft minimum [m]: h lies within tau log K (0.03 m) above the least of the
+#: K clearances, equal to it where they agree (at rest, or parallel to a wall), and is smooth where the least one
+#: changes. The 0.03 m it may exceed the least by (the centre's clearance too, where the path ahead is clearer)
+#: lies inside zcbf.sensing_margin (0.05 m). A weighting that never exceeds the centre's clearance (centre 1,
+#: path 0.25) measured worse: MPC alpha 0.1 collisions 0.107 against 0.047, alpha 0.3 success 0.58 against 0.63.
+SOFTMIN_SCALE = 0.02
+
+
+class StoppingBarrier(Barrier):
+    """h = softmin_i d_o(p + s_i L(v) e_theta) - r_v, L(v) = v t_r + v^2 / (2 a_b) for v > 0 (0 at rest): the least
+    clearance of the stopping path (see the module docstring); t_r [s], a_b [m/s^2]."""
+
+    name = "stopping"
+
+    def __init__(self, r_v: float, a_brake: float, reaction_time: float = 0.0, recovery_rate: float = 0.0,
+                 points: int = STOPPING_POINTS, softmin_scale: float = SOFTMIN_SCALE) -> None:
+        super().__init__(r_v, recovery_rate)
+        if a_brake <= 0.0 or reaction_time < 0.0 or points < 2 or softmin_scale <= 0.0:
+            raise ValueError(f"need a_brake > 0, reaction_time >= 0, points >= 2 and softmin_scale > 0, got "
+                             f"{a_brake}, {reaction_time}, {points}, {softmin_scale}")
+        self.a_brake, self.reaction_time = float(a_brake), float(reaction_time)
+        self.s = np.linspace(0.0, 1.0, int(points))
+        self.tau = float(softmin_scale)
+
+    def stopping_distance(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(L(v) [m], dL/dv [s]) for speeds v (n,) [m/s]; a robot at rest or backing has none ahead."""
+        ahead = np.maximum(v, 0.0)
+        moving = v > 0.0
+        return ahead * self.reaction_time + ahead * ahead / (2.0 * self.a_brake), np.where(
+            moving, self.reaction_time + ahead / self.a_brake, 0.0)
+
+    def linearise(self, x: np.ndarray, field: DistanceField) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n, k = x.shape[0], self.s.size
+        cos_t, sin_t = np.cos(x[:, 2]), np.sin(x[:, 2])
+        length, dlength = self.stopping_distance(x[:, 3])
+        reach = self.s[None, :] * length[:, None]  # (n, K) distance of each point ahead of the centre [m]
+        points = np.stack([x[:, :1] + reach * cos_t[:, None], x[:, 1:2] + reach * sin_t[:, None]], axis=2)
+        d, grad, _ = field_samples(field, points.reshape(n * k, 2))
+        d, gx, gy = d.reshape(n, k), grad[:, 0].reshape(n, k), grad[:, 1].reshape(n, k)
+        least = d.min(axis=1)
+        z = np.exp(-(d - least[:, None]) / self.tau)
+        w = z / z.sum(axis=1, keepdims=True)  # d softmin / d d_i
+        h = least - self.tau * np.log(z.mean(axis=1)) - self.r_v
+        along = gx * cos_t[:, None] + gy * sin_t[:, None]  # grad d_o . e_theta at each point
+        across = gy * cos_t[:, None] - gx * sin_t[:, None]  # grad d_o . e_perp
+        s = self.s[None, :]
+        grad_h = np.stack([(w * gx).sum(1), (w * gy).sum(1), length * (w * s * across).sum(1),
+                           dlength * (w * s * along).sum(1)], axis=1)
+        return h, grad_h, least
+
+
 def make_barrier(form: str, r_v: float, d1: float, a_brake: float, reaction_time: float = 0.0,
                  recovery_rate: float = 0.0) -> Barrier:
-    """The barrier of `zcbf.form`: "braking" (default) or "paper" (eq:h_func_def)."""
+    """The barrier of `zcbf.form`: "stopping" (default), "braking" or "paper" (eq:h_func_def)."""
+    if form == "stopping":
+        return StoppingBarrier(r_v, a_brake, reaction_time, recovery_rate)
     if form == "braking":
         return BrakingBarrier(r_v, a_brake, reaction_time, recovery_rate)
     if form == "paper":
         return PaperBarrier(r_v, d1, recovery_rate)
-    raise ValueError(f"unknown barrier form {form!r} (known: braking, paper)")
+    raise ValueError(f"unknown barrier form {form!r} (known: stopping, braking, paper)")

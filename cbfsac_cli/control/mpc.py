@@ -11,14 +11,16 @@ theta_e = theta - theta_r: Q and M weigh [x, y, theta, v, y_e, theta_e]. Both er
 reference, so they enter the QP as extra quadratic terms, not extra variables. u_0 is penalised too (the paper's
 input sum starts at k=1, which would leave u_0 free but for the dynamics).
 
-Barrier, per stage k = 0..N-1, for the ZCBF h of control.barrier (the braking form by default, the paper's
-eq:h_func_def as zcbf.form = "paper"), alpha constant over the horizon (updated by the caller each cycle) and in
-1/s in both forms, softened by a slack s_k >= 0 with penalty rho (s_k + s_k^2) so the QP is always feasible;
+Barrier, per stage k = 0..N-1, for the ZCBF h of control.barrier (zcbf.form: the stopping form by default, the
+braking form, the paper's eq:h_func_def), alpha constant over the horizon (updated by the caller each cycle) and in
+1/s in both row forms, softened by a slack s_k >= 0 with penalty rho (s_k + s_k^2) so the QP is always feasible;
 s_k > 0 is reported as a violation:
   * barrier_form "discrete" (default): the discrete-time ZCBF h(x_{k+1}) >= (1 - alpha dt) h(x_k) on the
-    predicted states. With the braking barrier, braking keeps h from falling, so the rows stay satisfiable and a
-    smaller alpha only removes inputs: the closed loop gets safer as alpha falls (README "Barrier forms").
-  * barrier_form "continuous": the paper's OCP row L_f h(x_k) + L_g h(x_k) u_k + alpha h(x_k) >= 0.
+    predicted states. With the stopping (or braking) barrier, braking keeps h from falling, so the rows stay
+    satisfiable and a smaller alpha only removes inputs: the closed loop gets safer as alpha falls (README
+    "Barrier forms").
+  * barrier_form "continuous": the paper's OCP row L_f h(x_k) + L_g h(x_k) u_k + alpha h(x_k) >= 0 (point forms
+    only: the stopping form reads the field along a path, which these rows' Hessian terms cannot).
 Nonlinear dynamics and the ESDF barrier are handled by sequential linearisation (SQP): the first QP is linearised
 around the previous plan's inputs rolled out from the measured state, each further one around the last QP's plan,
 up to sqp_iterations (2 by default: on cluttered test worlds 1 left 0-5 of 12 safe, 2 gave 9-10 of 12), stopping
@@ -41,11 +43,11 @@ from typing import Literal
 
 import numpy as np
 
-from cbfsac_cli.control.barrier import CRAWL_SPEED, Barrier
+from cbfsac_cli.control.barrier import CRAWL_SPEED, Barrier, PointBarrier
 from cbfsac_cli.control.mpc_qp import NU, NX, ClarabelQP, QPData, QPSolution
 from cbfsac_cli.control.mpc_reference import Reference
 from cbfsac_cli.control.unicycle import InputBounds, speed_limited_accel
-from cbfsac_cli.geometry.field import DistanceField
+from cbfsac_cli.geometry.field import DistanceField, bounded_curvature, field_samples
 
 BarrierForm = Literal["discrete", "continuous"]
 MPCStatus = Literal["ok", "fallback_shift", "fallback_brake"]
@@ -124,8 +126,7 @@ class MPCInfo:
     def h(self) -> np.ndarray:
         if self.field is None or self.barrier is None:
             return np.full(self.states.shape[0], np.nan)
-        d, grad, _ = field_samples(self.field, self.states[:, :2])
-        return self.barrier.h_batch(self.states, d, grad)
+        return self.barrier.linearise(self.states, self.field)[0]
 
 
 # ----------------------------------------------------------------------------------------------- prediction model
@@ -211,49 +212,6 @@ def aligned_reference_states(ref: Reference, theta0: float) -> np.ndarray:
     return states
 
 
-# ----------------------------------------------------------------------------------------------- barrier rows
-def field_samples(field: DistanceField, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(d (n,) [m], grad (n, 2), Hessian (n, 2, 2) [1/m]) of the field at points xy (n, 2) [m]: one batched query
-    where the field offers `samples` (the ESDF does), else point by point."""
-    batch = getattr(field, "samples", None)
-    if batch is not None:
-        return batch(xy)
-    points = [field.sample(float(px), float(py)) for px, py in xy]
-    return (np.array([pt.d for pt in points], dtype=float), np.array([pt.grad for pt in points], dtype=float),
-            np.array([pt.hess for pt in points], dtype=float))
-
-
-def bounded_curvature(d: np.ndarray, hess: np.ndarray) -> np.ndarray:
-    """Hessians (n, 2, 2) of d_o with their eigenvalues clipped to [0, 1/d_o] [1/m] (d (n,) [m]).
-
-    Away from obstacles' medial axis a distance field to convex obstacles has a PSD Hessian of norm <= 1/d_o
-    (the curvature of the level set through the point). Where the nearest obstacle switches (the ridges between
-    obstacles) the ESDF's bicubic interpolant smooths the kink over a cell and its Hessian reaches -60..+20 1/m:
-    the barrier rows, which contain it, then demand metres of motion for a tiny gain (e.g. "be past the ridge":
-    accelerate to v_max), and the plan chatters from cycle to cycle. d and grad stay as they are, so h is
-    unchanged; only the rows' curvature terms (and h's gradient through grad d_o . e_theta) are tamed.
-    """
-    a, b, c = hess[:, 0, 0], 0.5 * (hess[:, 0, 1] + hess[:, 1, 0]), hess[:, 1, 1]
-    cap = 1.0 / np.maximum(d, 1e-3)
-    mean, rad = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)  # eigenvalues mean -/+ rad (closed form, 2x2)
-    hi_raw = mean + rad
-    keep = (mean - rad >= 0.0) & (hi_raw <= cap)
-    if keep.all():
-        return hess
-    lo, hi = np.minimum(np.maximum(mean - rad, 0.0), cap), np.minimum(np.maximum(hi_raw, 0.0), cap)
-    # eigenvector of the larger eigenvalue: (b, hi - a) or (hi - c, b), whichever is better conditioned;
-    # a multiple of the identity (rad ~ 0) takes any direction
-    first = np.abs(hi_raw - a) >= np.abs(hi_raw - c)
-    round_ = rad < 1e-12
-    vx = np.where(round_, 1.0, np.where(first, b, hi_raw - c))
-    vy = np.where(round_, 0.0, np.where(first, hi_raw - a, b))
-    norm = np.hypot(vx, vy)
-    vx, vy = vx / norm, vy / norm
-    off = (hi - lo) * vx * vy
-    clipped = np.stack([hi * vx * vx + lo * (1.0 - vx * vx), off, off, hi * vy * vy + lo * (1.0 - vy * vy)], axis=1)
-    return np.where(keep[:, None, None], hess, clipped.reshape(-1, 2, 2))
-
-
 # ----------------------------------------------------------------------------------------------- the controller
 class TrackingMPC:
     """Receding-horizon tracking MPC with an optional ZCBF constraint at every stage (see module docstring)."""
@@ -261,6 +219,10 @@ class TrackingMPC:
     def __init__(self, params: MPCParams, barrier_cutoff: float | None = None) -> None:
         """barrier_cutoff: stages whose sampled d_o [m] is at or above this carry no barrier row (None: all do);
         set it below the ESDF's saturation (see _barrier_rows)."""
+        if params.barrier_form == "continuous" and not isinstance(params.barrier, PointBarrier):
+            raise ValueError(f"the continuous barrier rows need a barrier of the field at the robot's centre "
+                             f"(zcbf.form braking or paper), not {params.barrier.name!r}: use mpc.barrier_form "
+                             "= 'discrete'")
         self.params = params
         self.barrier_cutoff = barrier_cutoff
         self._qp = ClarabelQP(params.horizon, time_limit_s=params.time_budget_ms * 1e-3)
@@ -414,17 +376,19 @@ class TrackingMPC:
         p, n = self.params, self.params.horizon
         bar_x, bar_xn, bar_u, rhs = np.zeros((n, NX)), np.zeros((n, NX)), np.zeros((n, NU)), np.zeros(n)
         cutoff = math.inf if self.barrier_cutoff is None else self.barrier_cutoff
-        stages = x_lin if p.barrier_form == "discrete" else x_lin[:-1]  # the discrete rows also need h(x_N)
-        d, grad, hess = field_samples(field, stages[:, :2])
-        hess = bounded_curvature(d, hess)
         if p.barrier_form == "continuous":
-            bar_x, bar_u, rhs = p.barrier.continuous_rows(x_lin[:-1], u_lin, d, grad, hess, alpha)
+            assert isinstance(p.barrier, PointBarrier)  # TrackingMPC.__init__ refuses the others
+            d, grad, hess = field_samples(field, x_lin[:-1, :2])
+            bar_x, bar_u, rhs = p.barrier.continuous_rows(x_lin[:-1], u_lin, d, grad, bounded_curvature(d, hess),
+                                                          alpha)
             off = d >= cutoff
             bar_x[off], bar_u[off], rhs[off] = 0.0, 0.0, -1.0  # 0 + s_k >= -1: no row
             return bar_x, bar_xn, bar_u, rhs
-        # discrete: h(x_{k+1}) - (1 - alpha dt) h(x_k) >= 0, each h linearised with its gradient.
-        bar_x, bar_xn, rhs = p.barrier.discrete_rows(x_lin, d, grad, hess, alpha, p.dt)
-        off = np.maximum(d[1:], d[:-1]) >= cutoff  # either end in the saturation band: no row
+        # discrete: h(x_{k+1}) - (1 - alpha dt) h(x_k) >= 0, each h linearised with its gradient (the rows also
+        # need h(x_N)).
+        h_lin, grad_lin, reach = p.barrier.linearise(x_lin, field)
+        bar_x, bar_xn, rhs = p.barrier.discrete_rows(x_lin, h_lin, grad_lin, alpha, p.dt)
+        off = np.maximum(reach[1:], reach[:-1]) >= cutoff  # either end in the saturation band: no row
         bar_x[off], bar_xn[off], rhs[off] = 0.0, 0.0, -1.0
         return bar_x, bar_xn, bar_u, rhs
 

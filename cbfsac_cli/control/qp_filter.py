@@ -14,11 +14,10 @@ closest to u_Lambda, and reports the shortfall as `slack` [m/s]. That is the lex
 returns for a large enough M (on an infeasible instance: M > 2 x box diameter / min non-zero |n_i|); the
 Clarabel and cvxpy paths solve that QP, the closed form computes the solution directly.
 
-Outside the safe set (h < 0) the half-plane is meaningless for this h: h = (d_o - r_v) exp(...) flips the sign of
-its derivatives with d_o - r_v, so "maximise L_g h . u" would accelerate into the obstacle. There every path
-returns the recovery input instead: hardest braking with omega = 0, reported as infeasible. No turn: with the
-centre closer than r_v to an obstacle, a turn in place sweeps the footprint's corners into it (measured in the
-wall test); the robot stops and the planner's next trajectory decides where it may go.
+Every h is treated alike: below h = 0 the caller passes the extended class-K function's slope as alpha
+(control.barrier.Barrier.rate) and the half-plane keeps its meaning for the stopping and braking forms. Where it
+would not (the paper's form, whose derivatives flip sign with d_o - r_v, negative only with the centre inside
+r_v), the controller applies the barrier's recovery input before the filter is asked (runtime.controllers).
 
 Interface as safe-control-gym's filters: `certify(u_Lambda, lf, lg, h, alpha, bounds) -> (u, FilterInfo)`.
 Pure: numpy, scipy.sparse, clarabel, cvxpy; never raises on an infeasible instance.
@@ -122,16 +121,6 @@ def _on_line(
     return _clip(p0 + s * t0, lo[0], hi[0]), _clip(p1 + s * t1, lo[1], hi[1])
 
 
-def recover(u_Lambda: np.ndarray, lf: float, lg: np.ndarray, h: float, alpha: float,
-            bounds: Bounds) -> tuple[np.ndarray, FilterInfo]:
-    """The input for h < 0 (see the module docstring): a = a_min, omega = 0."""
-    n1 = float(lg[1])
-    a, w = bounds.a_min, 0.0
-    c = -(float(lf) + alpha * float(h))
-    clipped = not (bounds.a_min <= u_Lambda[0] <= bounds.a_max and abs(u_Lambda[1]) <= bounds.omega_max)
-    return np.array([a, w]), _info(a, w, float(lg[0]), n1, c, True, True, clipped)
-
-
 def certify_closed_form(
     u_Lambda: np.ndarray, lf: float, lg: np.ndarray, h: float, alpha: float, bounds: Bounds
 ) -> tuple[np.ndarray, FilterInfo]:
@@ -140,8 +129,6 @@ def certify_closed_form(
     If the box-clipped u_Lambda satisfies the half-plane it is optimal; otherwise the constraint is active and
     the optimum is the closest point of the line segment inside the box. ~ a few us in pure Python floats.
     """
-    if h < 0.0:
-        return recover(u_Lambda, lf, lg, h, alpha, bounds)
     lo, hi = (bounds.a_min, -bounds.omega_max), (bounds.a_max, bounds.omega_max)
     u0, u1 = float(u_Lambda[0]), float(u_Lambda[1])
     n0, n1 = float(lg[0]), float(lg[1])
@@ -223,8 +210,6 @@ class ClarabelFilter:
     def certify(
         self, u_Lambda: np.ndarray, lf: float, lg: np.ndarray, h: float, alpha: float, bounds: Bounds
     ) -> tuple[np.ndarray, FilterInfo]:
-        if h < 0.0:
-            return recover(u_Lambda, lf, lg, h, alpha, bounds)
         c, n, c_n = _solver_row(lf, lg, h, alpha)
         A = np.array(
             [
@@ -266,8 +251,6 @@ class CvxpyFilter:
     def certify(
         self, u_Lambda: np.ndarray, lf: float, lg: np.ndarray, h: float, alpha: float, bounds: Bounds
     ) -> tuple[np.ndarray, FilterInfo]:
-        if h < 0.0:
-            return recover(u_Lambda, lf, lg, h, alpha, bounds)
         c, n, c_n = _solver_row(lf, lg, h, alpha)
         self._u_Lambda.value = np.asarray(u_Lambda, dtype=float)
         self._n.value, self._c.value = n, c_n

@@ -22,6 +22,9 @@ from cbfsac_cli.geometry.field import DistanceField
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime import params
 
+#: [m/s]: a recovery input whose ZCBF condition value is above minus this meets it (round-off of the Lie terms).
+_CONSTRAINT_TOL = 1e-9
+
 
 @dataclass(frozen=True)
 class Perception:
@@ -90,11 +93,12 @@ class PDController:
         box = tightened_bounds(self.bounds, float(p.x[3]), self.dt)
         start = time.perf_counter()
         if self.barrier.outside(p.d_o):
-            # Outside C the ZCBF-QP has no meaning; move only so as to get back out.
+            # The centre inside the barrier's radius: move only so as to get back out. Infeasible only where that
+            # input misses the condition (a robot at rest there meets "h must not fall" by standing still).
             u = self.barrier.recovery_input(u_nominal, p.x, p.grad, box.a_min, box.a_max, box.omega_max)
             constraint = p.lf + float(p.lg @ u) + float(self.barrier.rate(p.h, alpha, float(p.x[3]))) * p.h
-            return ControlStep(u=u, intervened=True, infeasible=True, solve_ms=(time.perf_counter() - start) * 1e3,
-                               cbf_constraint=constraint)
+            return ControlStep(u=u, intervened=True, infeasible=constraint < -_CONSTRAINT_TOL,
+                               solve_ms=(time.perf_counter() - start) * 1e3, cbf_constraint=constraint)
         rate = float(self.barrier.rate(p.h, alpha, float(p.x[3])))  # the extended class-K slope at this h
         u, info = self.filter.certify(u_nominal, p.lf, p.lg, p.h, rate, box)
         solve_ms = (time.perf_counter() - start) * 1e3

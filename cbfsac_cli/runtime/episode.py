@@ -128,8 +128,7 @@ class EpisodeRunner:
         field = esdf.update(occupied)
         traj = planner.update(x, GridView(occupied | outside, grid.origin, grid.resolution), t)
         sample = field.sample(st.x, st.y)
-        h = self.barrier.h(x, sample)
-        lf, lg = self.barrier.lie_derivatives(x, sample)
+        h, lf, lg = self.barrier.evaluate(x, field, sample)
         return Perception(x=x, field=field, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=traj, t=t,
                           goal=np.asarray(obs.goal, dtype=float))
 

@@ -1,5 +1,6 @@
 """The ZCBF forms (control.barrier): h, its gradient and Lie derivatives along the 2nd-order unicycle against finite
-differences, for the paper's eq:h_func_def and the braking form; what makes the braking form safety-monotone."""
+differences, for the paper's eq:h_func_def, the braking and the stopping forms; what makes the last two
+safety-monotone, and the jump the stopping form removes."""
 
 from __future__ import annotations
 
@@ -11,8 +12,19 @@ from _control_helpers import D1, R_V, DiscField, WallField
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
-from cbfsac_cli.control.barrier import Barrier, BrakingBarrier, PaperBarrier, make_barrier
+from cbfsac_cli.control.barrier import (
+    SOFTMIN_SCALE,
+    STOPPING_POINTS,
+    Barrier,
+    BrakingBarrier,
+    PaperBarrier,
+    StoppingBarrier,
+    make_barrier,
+)
+from cbfsac_cli.control.mpc import predict_step
+from cbfsac_cli.errors import ConfigError
 from cbfsac_cli.geometry.field import FieldSample
 
 A_B = 2.0
@@ -150,6 +162,7 @@ def test_full_braking_never_lowers_the_braking_h_against_a_wall(seed: int, omega
 def test_make_barrier_picks_the_form() -> None:
     assert isinstance(make_barrier("braking", R_V, D1, A_B), BrakingBarrier)
     assert isinstance(make_barrier("paper", R_V, D1, A_B), PaperBarrier)
+    assert isinstance(make_barrier("stopping", R_V, D1, A_B), StoppingBarrier)
     with pytest.raises(ValueError, match="unknown barrier form"):
         make_barrier("cone", R_V, D1, A_B)
 
@@ -187,3 +200,70 @@ def test_batch_h_and_grad_h_equal_the_per_state_functions(barrier: Barrier, seed
         sample = FieldSample(d=float(d[k]), grad=grad[k], hess=hess[k])
         assert math.isclose(hs[k], barrier.h(x[k], sample), rel_tol=1e-12, abs_tol=1e-12)
         np.testing.assert_allclose(gs[k], barrier.grad_h(x[k], sample), rtol=1e-12, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------- stopping form
+STOPPING = StoppingBarrier(R_V, A_B, reaction_time=0.1)
+
+
+def _stopping_h(field, x: np.ndarray) -> float:
+    return float(STOPPING.linearise(np.asarray(x, dtype=float)[None], field)[0][0])
+
+
+def test_stopping_h_at_rest_is_the_clearance_and_moving_it_reads_the_path_ahead() -> None:
+    field = WallField(np.array([0.0, 1.0]), 0.0)  # d_o = y
+    assert math.isclose(_stopping_h(field, np.array([0.0, 1.0, -math.pi / 2, 0.0])), 1.0 - R_V, abs_tol=1e-12)
+    # heading at the wall at 1 m/s: the path ends L = 0.1 + 1 / 4 = 0.35 m closer, h within tau log K of that
+    h = _stopping_h(field, np.array([0.0, 1.0, -math.pi / 2, 1.0]))
+    assert 1.0 - 0.35 - R_V <= h <= 1.0 - 0.35 - R_V + SOFTMIN_SCALE * math.log(STOPPING_POINTS) + 1e-12
+    # parallel to it, every point has the same clearance: exactly d_o - r_v
+    assert math.isclose(_stopping_h(field, np.array([0.0, 1.0, 0.0, 2.0])), 1.0 - R_V, abs_tol=1e-12)
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_stopping_h_exceeds_the_centres_clearance_by_less_than_the_sensing_margin(seed: int) -> None:
+    field, x = _random_world(seed)
+    optimism = SOFTMIN_SCALE * math.log(STOPPING_POINTS)
+    assert _stopping_h(field, x) <= float(field.distance(x[None, :2])[0]) - R_V + optimism + 1e-12
+    assert optimism < load_config().zcbf.sensing_margin
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_stopping_grad_h_matches_central_differences(seed: int) -> None:
+    field, x = _random_world(seed)
+    x[3] = max(x[3], 0.05)  # L(v) has a kink at rest
+    eps = 1e-6
+    numeric = np.array([_stopping_h(field, x + eps * e) - _stopping_h(field, x - eps * e) for e in np.eye(4)])
+    _, grad, _ = STOPPING.linearise(x[None], field)
+    # the disc field's own kinks (ridges between discs) can fall between two points of the path: rare, and then
+    # the numeric difference straddles it
+    np.testing.assert_allclose(grad[0], numeric / (2 * eps), rtol=1e-4, atol=1e-5)
+
+
+def test_stopping_h_is_continuous_where_the_nearest_obstacle_changes() -> None:
+    """Passing the end of a wall segment at speed, the braking form's closing cosine turns from 0 to 1 within a
+    few cm and h falls by most of the stopping distance; the stopping form changes by no more than the motion."""
+    field = DiscField(np.array([[0.0, 0.0], [1.2, 1.0]]), np.array([0.5, 0.1]))  # a post ahead beside a disc
+    xs = [np.array([x0, 0.9, 0.0, 2.0]) for x0 in np.linspace(-0.6, 0.6, 121)]  # 1 cm steps along y = 0.9
+    stopping = np.array([_stopping_h(field, x) for x in xs])
+    braking = np.array([_h_at(field, x, BRAKING) for x in xs])
+    assert np.abs(np.diff(stopping)).max() < 0.04  # 1 cm of travel moves the far end 1 cm
+    assert np.abs(np.diff(braking)).max() > 0.1  # the jump this form removes
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_full_braking_keeps_the_stopping_h_among_discs(seed: int) -> None:
+    """One control step of hardest braking (a = -a_max, omega = 0) on the prediction model never lowers h by
+    more than the soft minimum's slack: the new stopping path lies inside the old one, whatever the obstacles."""
+    field, x = _random_world(seed)
+    x1 = predict_step(x, np.array([-3.0, 0.0]), 0.1)
+    x1[3] = max(x1[3], 0.0)  # the speed floor v_min = 0
+    assert _stopping_h(field, x1) >= _stopping_h(field, x) - SOFTMIN_SCALE * math.log(STOPPING_POINTS) - 1e-9
+
+
+def test_the_stopping_form_needs_the_discrete_rows() -> None:
+    with pytest.raises(ConfigError, match="zcbf.form = 'stopping' reads the field along the stopping path"):
+        load_config(overrides=["zcbf.form=stopping", "mpc.barrier_form=continuous"])

@@ -13,18 +13,17 @@ from _control_helpers import D1, JACKAL_BOUNDS, R_V, DiscField, WallField
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cbfsac_cli.control.barrier import Barrier, BrakingBarrier, PaperBarrier
+from cbfsac_cli.control.barrier import Barrier, BrakingBarrier, PaperBarrier, make_barrier
 from cbfsac_cli.control.mpc import (
     MPCParams,
     TrackingMPC,
-    bounded_curvature,
     linearise_dynamics,
     predict_step,
     stage_weights,
 )
 from cbfsac_cli.control.mpc_qp import ClarabelQP, CvxpyQP, QPData, QPSolution
 from cbfsac_cli.control.mpc_reference import Reference, sample_reference
-from cbfsac_cli.geometry.field import FieldSample
+from cbfsac_cli.geometry.field import FieldSample, bounded_curvature
 
 N, DT = 15, 0.1
 PAPER = PaperBarrier(R_V, D1)
@@ -263,9 +262,10 @@ def test_closed_loop_with_zcbf_stops_before_the_wall_and_smaller_alpha_stops_ear
     assert stops[0] < stops[1] - 1.0  # alpha = 0.025 is the conservative end
 
 
-@pytest.mark.parametrize("form", ["discrete", "continuous"])
-def test_braking_barrier_stops_before_the_wall_at_every_alpha_and_earlier_for_smaller_alpha(
-        form: str, monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize(("name", "form"), [("braking", "discrete"), ("braking", "continuous"),
+                                            ("stopping", "discrete")])
+def test_braking_barriers_stop_before_the_wall_at_every_alpha_and_earlier_for_smaller_alpha(
+        name: str, form: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """Head-on at a wall from 2 m/s, on a plant whose drive reaches 86 % of a commanded step per cycle (lag
     0.05 s), the braking form (with the shipped 5 cm sensing margin in its radius) keeps the robot outside r_v from
     the conservative to the permissive end of alpha, and stops further from the wall the smaller alpha is: the
@@ -275,13 +275,35 @@ def test_braking_barrier_stops_before_the_wall_at_every_alpha_and_earlier_for_sm
                         functools.partial(_lagged_unicycle_step, tau=0.05))
     stops = []
     for alpha in (0.1, 0.5, 1.0, 8.0):
-        barrier = BrakingBarrier(R_V + 0.05, 2.0, 0.1, 2.0)
+        barrier = make_barrier(name, R_V + 0.05, D1, 2.0, 0.1, 2.0)
         mpc = TrackingMPC(_params(barrier=barrier, barrier_form=form, sqp_iterations=2))
         _, infos, states = _closed_loop(mpc, Line(v=2.0), 6.0, [0.0, 0.0, 0.0, 2.0], WALL, alpha)
         assert all(info.status == "ok" for info in infos)
         stops.append(float(np.max(states[:, 0])))
     assert stops[0] < stops[1] < stops[2] <= stops[3] <= 5.0 - R_V + 1e-3
     assert stops[0] < 3.0  # alpha = 0.1 keeps well back (the conservative end)
+
+
+def test_the_stopping_form_keeps_every_first_row_feasible_passing_posts_where_the_braking_form_cannot(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """At 1.8 m/s between posts beside the path the nearest obstacle turns from the side to ahead within a few
+    cycles: the braking form's h then drops by most of its stopping distance in one cycle and the applied input's
+    row needs slack; the stopping form's h is continuous and no cycle needs any (random scenes, seeded)."""
+    monkeypatch.setattr(sys.modules[__name__], "_lagged_unicycle_step",
+                        functools.partial(_lagged_unicycle_step, tau=0.05))
+    rng = np.random.default_rng(1)
+    violated = {"braking": 0, "stopping": 0}
+    for _ in range(6):
+        side = rng.choice([-1.0, 1.0], size=2)
+        centres = np.array([[rng.uniform(1.5, 3.5), rng.uniform(0.55, 0.8) * side[0]],
+                            [rng.uniform(2.5, 4.5), rng.uniform(0.55, 1.0) * side[1]]])
+        posts = DiscField(centres, np.array([0.15, 0.15]))
+        for name in violated:
+            mpc = TrackingMPC(_params(barrier=make_barrier(name, R_V + 0.05, D1, 2.0, 0.1, 2.0),
+                                      barrier_form="discrete"))
+            _, infos, _ = _closed_loop(mpc, Line(v=1.8), 3.0, [0.0, 0.0, 0.0, 1.8], posts, 1.0)
+            violated[name] += sum(info.violated_now for info in infos)
+    assert violated["stopping"] == 0 and violated["braking"] >= 1
 
 
 def test_sqp_stops_early_only_once_the_plan_sits_at_its_linearisation_point() -> None:

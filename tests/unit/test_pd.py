@@ -6,11 +6,14 @@ import math
 
 import numpy as np
 import pytest
-from _control_helpers import JACKAL_BOUNDS, PD_GAINS
+from _control_helpers import JACKAL_BOUNDS, PD_GAINS, WallField
 
+from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
 from cbfsac_cli.control.pd import ReferencePoint, pd_control, reference_point, tracking_errors
 from cbfsac_cli.planning.trajectory import Trajectory
+from cbfsac_cli.runtime.controllers import PDController, Perception
+from cbfsac_cli.runtime.params import barrier
 
 DT = 0.1  # control period [s]
 SUBSTEPS = 10
@@ -87,3 +90,26 @@ def test_feed_forward_alone_on_a_perfectly_tracked_circle() -> None:
     x = np.array([*ref.position, ref.theta, ref.v])
     u = pd_control(x, ref, PD_GAINS, JACKAL_BOUNDS)
     assert u[1] == pytest.approx(0.5, abs=1e-3) and abs(u[0]) < 1e-2
+
+
+def _perception_at_wall(d_o: float, v: float, heading: float) -> Perception:
+    """The loop's view at distance d_o [m] above the wall y = 0, speed v, heading [rad]."""
+    field = WallField(np.array([0.0, 1.0]), 0.0)
+    x = np.array([0.0, d_o, heading, v])
+    sample = field.sample(0.0, d_o)
+    h, lf, lg = barrier(load_config()).evaluate(x, field, sample)
+    return Perception(x=x, field=field, d_o=d_o, grad=sample.grad, h=h, lf=lf, lg=lg, traj=_line(1.0, 4.0),
+                      t=0.0, goal=np.array([10.0, 0.0]))
+
+
+def test_pd_inside_the_barrier_radius_counts_infeasible_only_where_the_recovery_misses_the_condition() -> None:
+    """At rest inside r_v + margin, standing still meets "h must not fall": not an infeasible cycle (it was
+    counted as one every cycle, hundreds per episode). Closing in fast there, braking cannot meet it."""
+    pd = PDController(load_config())
+    radius = pd.barrier.r_v
+    at_rest = _perception_at_wall(radius - 0.01, 0.0, 0.0)
+    step = pd.act(at_rest, np.array([1.0, 0.0]), 1.0)
+    assert step.intervened and not step.infeasible
+    closing = _perception_at_wall(radius - 0.01, 1.5, -math.pi / 2)
+    step = pd.act(closing, np.array([1.0, 0.0]), 1.0)
+    assert step.infeasible and step.u[0] < 0.0

@@ -5,7 +5,10 @@ measures transitions per second, times SAC updates at the configured batch (512)
 the paper's protocol: 40 train worlds x 5 episodes with 500 updates after each terminal state, sequential (one
 process, one torch thread), = 200 x (episode wall) + 100,000 x (update time).
 
-Run: .venv/bin/python bench/collect.py [--episodes 3]. Ends with one JSON line.
+Also times the command itself, `cbfsac collect` of --pool-episodes episodes (no updates) with --workers 1 and 2,
+start-up included: one worker pool serves the whole command.
+
+Run: .venv/bin/python bench/collect.py [--episodes 3] [--pool-episodes 8]. Ends with one JSON line.
 """
 
 from __future__ import annotations
@@ -13,7 +16,11 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -30,7 +37,7 @@ def collect_rate(controller: str, episodes: int) -> tuple[float, float]:
     cfg = load_config()
     agent = learner.new_agent(cfg, controller, seed=0)
     version = 1
-    worker = EpisodeWorker(WorkerSetup(config_files=(), overrides=(), policies={version: agent.state_dict_bytes()}))
+    worker = EpisodeWorker(WorkerSetup.of(load_config(), {version: agent.state_dict_bytes()}))
     worlds = {w.world_id: w for w in load_project_worlds()}
     train = [worlds[i] for i in project_split()["train"][:episodes]]
     steps, walls = 0, []
@@ -41,6 +48,17 @@ def collect_rate(controller: str, episodes: int) -> tuple[float, float]:
         walls.append(time.perf_counter() - start)
         steps += 0 if result.transitions is None else len(result.transitions["r"])
     return steps / sum(walls), statistics.mean(walls)
+
+
+def command_seconds(workers: int, episodes: int) -> float:
+    """Wall seconds of `cbfsac collect` of `episodes` PD episodes (random actions, no updates) into a new store."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "cbfsac_cli.cli.main", "--db", f"sqlite:///{Path(tmp) / 'bench.db'}",
+               "collect", "--controller", "pd", "--worlds", f"own:0-{episodes - 1}", "--episodes-per-world", "1",
+               "--updates-per-episode", "0", "--policy", "random", "--workers", str(workers)]
+        start = time.perf_counter()
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return time.perf_counter() - start
 
 
 def update_ms(repeats: int = 20) -> float:
@@ -62,6 +80,7 @@ def update_ms(repeats: int = 20) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--pool-episodes", type=int, default=8)
     args = ap.parse_args()
     torch.set_num_threads(1)
     figures: dict[str, float] = {}
@@ -70,6 +89,10 @@ def main() -> None:
         figures[f"{controller}_transitions_per_s"] = round(rate, 1)
         figures[f"{controller}_episode_wall_s"] = round(wall, 2)
         print(f"{controller}: {rate:.0f} transitions/s collected, {wall:.2f} s per episode")
+    for workers in (1, 2):
+        seconds = command_seconds(workers, args.pool_episodes)
+        figures[f"collect_command_s_workers{workers}"] = round(seconds, 1)
+        print(f"cbfsac collect, {args.pool_episodes} episodes, --workers {workers}: {seconds:.1f} s")
     ms = update_ms()
     figures["update_ms_batch512"] = round(ms, 2)
     for controller in ("pd", "mpc"):

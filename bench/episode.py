@@ -24,6 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cbfsac_cli import worldset  # noqa: E402
+from cbfsac_cli.config import load_config  # noqa: E402
 from cbfsac_cli.geometry import clearance, esdf  # noqa: E402
 from cbfsac_cli.runtime import controllers, episode  # noqa: E402
 from cbfsac_cli.runtime.dwa_adapter import DWAController  # noqa: E402
@@ -110,7 +111,7 @@ def main() -> None:
     install_timers()
     by_id = {w.world_id: w for w in worldset.load_project_worlds()}
     worlds = [by_id[i] for i in worldset.project_split()["test"][: args.worlds]]
-    worker = EpisodeWorker(WorkerSetup(config_files=(), overrides=(), policies={}))
+    worker = EpisodeWorker(WorkerSetup.of(load_config()))
     summary: dict[str, dict[str, object]] = {}
     print(f"{'ctrl':5} {'world':>5} {'outcome':9} {'steps':>5} {'wall s':>7} {'ms/cyc':>7} {'cpu ms':>7}  "
           "phases (wall ms/cycle)")

@@ -108,7 +108,7 @@ def main() -> None:
     args = parser.parse_args()
     cfg = load_config(overrides=args.overrides)
     episode_mod.Planner = RecordingPlanner  # type: ignore[misc]
-    worker = EpisodeWorker(WorkerSetup(config_files=(), overrides=tuple(args.overrides), policies={}))
+    worker = EpisodeWorker(WorkerSetup.of(cfg))
     _, selector = worldset.parse_world_spec(args.worlds)
     worlds = worldset.select_worlds(worldset.load_project_worlds(), worldset.project_split(), selector)
     tally: Counter[str] = Counter()

@@ -143,7 +143,6 @@ def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, 
              resume: bool, as_json: bool, gui: bool, blobs: dict[int, bytes], config_json: str) -> None:
     """Plan, run (with progress) and summarise an eval over `rows` (one row, or the whole matrix)."""
     from cbfsac_cli.runtime import evaluate
-    from cbfsac_cli.runtime.pool import WorkerSetup
 
     jobs = evaluate.plan_jobs(rows, world_list, trials, seed)
     sig = evaluate.signature(rows, world_list, trials, seed)
@@ -152,8 +151,7 @@ def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, 
     labels = {(r.controller, r.cbf, r.robot): r.label for r in rows}
     totals = {r.label: len(world_list) * trials for r in rows}
     before = _done_before(engine, plan.run_id, labels)
-    setup = WorkerSetup(config_files=tuple(state.config_files), overrides=tuple(state.overrides), policies=blobs,
-                        gui=gui)
+    setup = state.worker_setup({r.robot for r in rows}, blobs, gui)
     if plan.done_before:
         console.print(f"resuming eval run {plan.run_id}: {plan.done_before} of {plan.total} episodes already done")
     with EpisodeProgress(console, totals, before) as progress:

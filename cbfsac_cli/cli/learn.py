@@ -80,8 +80,7 @@ def collect_command(
                        policy=_policy_option(policy),
                        updates=cfg.sac.updates_per_episode if updates is None else updates, workers=workers,
                        seed=seed, robot=robot)
-    setup = WorkerSetup(config_files=tuple(state.config_files), overrides=tuple(state.overrides), policies={},
-                        gui=gui)
+    setup = WorkerSetup.of(cfg, gui=gui)
     run_id = runs.start_run(engine, "collect", command_line(), cfg.to_json(), __version__)
     console = Console()
     label = f"collect {name.upper()} SAC"

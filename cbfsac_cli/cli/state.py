@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import shlex
 import sys
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cbfsac_cli.config import Config, load_config
+
+if TYPE_CHECKING:
+    from cbfsac_cli.runtime.pool import WorkerSetup
 
 
 @dataclass
@@ -29,6 +34,14 @@ class AppState:
         if robot is None or robot == self.robot:
             return self.config
         return load_config(self.config_files, self.overrides, robot=robot)
+
+    def worker_setup(self, robots: Iterable[str], policies: Mapping[int, bytes] | None = None,
+                     gui: bool = False) -> WorkerSetup:
+        """What a run's workers get: each robot's config resolved now, once (workers never read config files)."""
+        from cbfsac_cli.runtime.pool import WorkerSetup
+
+        return WorkerSetup(configs={r: self.with_robot(r) for r in sorted(set(robots))},
+                           policies=dict(policies or {}), gui=gui)
 
 
 def command_line() -> str:

@@ -168,7 +168,6 @@ def run_sweep(state: AppState, engine, controller: str, alphas: list[float], wor
               seed: int, workers: int, resume: bool, as_json: bool, config_json: str) -> None:
     """Run every alpha's eval run in turn under one progress display (a bar per alpha), then summarise."""
     from cbfsac_cli.runtime import evaluate
-    from cbfsac_cli.runtime.pool import WorkerSetup
 
     console = Console(stderr=as_json)
     labels = alpha_labels(controller, alphas)
@@ -179,7 +178,7 @@ def run_sweep(state: AppState, engine, controller: str, alphas: list[float], wor
     if resumed:
         console.print("resuming eval runs " + ", ".join(f"{p.run_id} ({p.label}: {p.before[1]} of {len(p.jobs)})"
                                                         for p in resumed))
-    setup = WorkerSetup(config_files=tuple(state.config_files), overrides=tuple(state.overrides), policies={})
+    setup = state.worker_setup([ROBOT])
     run_ids: dict[float, int] = {}
     with EpisodeProgress(console, {p.label: len(p.jobs) for p in plans}, {p.label: p.before for p in plans}) as bars:
         # The alphas run one after another: each bar's clock (elapsed, eta) starts with its own alpha.

@@ -19,7 +19,7 @@ from cbfsac_cli.errors import UsageError
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.rl.sac import SACAgent
 from cbfsac_cli.runtime import learner
-from cbfsac_cli.runtime.pool import Job, WorkerSetup, episode_seed, run_jobs
+from cbfsac_cli.runtime.pool import Job, WorkerPool, WorkerSetup, episode_seed
 from cbfsac_cli.store import episodes as episode_store
 from cbfsac_cli.store import policies
 from cbfsac_cli.store.replay import count_transitions
@@ -85,19 +85,22 @@ def collect(engine: Engine, cfg: Config, setup: WorkerSetup, plan: CollectPlan, 
     rng = np.random.default_rng(plan.seed)
     order = [(w, e) for w in plan.worlds for e in range(plan.episodes_per_world)]  # the paper: 5 per world
     wave_size = max(1, plan.workers)
-    for start in range(0, len(order), wave_size):
-        finished = 0
-        for job, result in run_jobs(_jobs(plan, state, order[start:start + wave_size]), setup, plan.workers):
-            meta = dict(result.meta)
-            episode_store.record_episode(engine, run_id, meta, result.transitions, result.trace)
-            state.episodes += 1
-            state.transitions += 0 if result.transitions is None else len(result.transitions["r"])
-            state.outcomes[str(meta["outcome"])] = state.outcomes.get(str(meta["outcome"]), 0) + 1
-            finished += 1
-            if on_episode is not None:
-                on_episode(job, meta)
-        if plan.updates > 0 and state.agent is not None:
-            _train_after_wave(engine, cfg, plan, state, rng, finished, run_id, on_round)
+    with WorkerPool(setup, plan.workers) as pool:  # one pool for the command, not one per wave
+        for start in range(0, len(order), wave_size):
+            finished = 0
+            # In job order, whichever worker finishes first: the store's order (and so the replay window the
+            # updates sample) is the same with any number of workers.
+            for job, result in pool.run(_jobs(plan, state, order[start:start + wave_size]), ordered=True):
+                meta = dict(result.meta)
+                episode_store.record_episode(engine, run_id, meta, result.transitions, result.trace)
+                state.episodes += 1
+                state.transitions += 0 if result.transitions is None else len(result.transitions["r"])
+                state.outcomes[str(meta["outcome"])] = state.outcomes.get(str(meta["outcome"]), 0) + 1
+                finished += 1
+                if on_episode is not None:
+                    on_episode(job, meta)
+            if plan.updates > 0 and state.agent is not None:
+                _train_after_wave(engine, cfg, plan, state, rng, finished, run_id, on_round)
     return state
 
 

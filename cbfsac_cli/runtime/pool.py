@@ -6,16 +6,22 @@ each in one transaction as it arrives, so an interruption keeps every finished e
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
+import time
 import zlib
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from cbfsac_cli.config import Config, load_config
+from cbfsac_cli.config import Config
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.runtime import params
 from cbfsac_cli.runtime.alpha_sources import AlphaSchedule, FixedAlpha, SacAlpha
@@ -54,12 +60,18 @@ def episode_seed(base_seed: int, world: World, trial: int) -> int:
 
 @dataclass(frozen=True)
 class WorkerSetup:
-    """What every worker needs: how to resolve the config per robot, and the policy weights by version."""
+    """What every worker needs: the run's config per robot profile, resolved once by the parent and handed over
+    whole (a worker never reads a config file: rewriting an overlay during a run changed its episodes while the
+    run's stored config still showed the old values), and the policy weights by version."""
 
-    config_files: tuple[Path, ...]
-    overrides: tuple[str, ...]
-    policies: dict[int, bytes]
+    configs: Mapping[str, Config]
+    policies: dict[int, bytes] = field(default_factory=dict)
     gui: bool = False
+
+    @classmethod
+    def of(cls, cfg: Config, policies: Mapping[int, bytes] | None = None, gui: bool = False) -> WorkerSetup:
+        """The setup of a run on one robot profile (cfg.robot.name)."""
+        return cls(configs={cfg.robot.name: cfg}, policies=dict(policies or {}), gui=gui)
 
 
 class EpisodeWorker:
@@ -67,7 +79,6 @@ class EpisodeWorker:
 
     def __init__(self, setup: WorkerSetup) -> None:
         self.setup = setup
-        self._configs: dict[str, Config] = {}
         self._agents: dict[int, object] = {}
         self._runners: dict[str, EpisodeRunner] = {}  # per robot: each keeps its last world's simulator
 
@@ -78,10 +89,11 @@ class EpisodeWorker:
         self._runners.clear()
 
     def config(self, robot: str) -> Config:
-        if robot not in self._configs:
-            self._configs[robot] = load_config(list(self.setup.config_files), list(self.setup.overrides),
-                                               robot=robot)
-        return self._configs[robot]
+        try:
+            return self.setup.configs[robot]
+        except KeyError:
+            raise ValueError(f"no config was resolved for robot {robot!r} (this run has "
+                             f"{', '.join(sorted(self.setup.configs)) or 'none'})") from None
 
     def _agent(self, version: int, blob: bytes | None):  # noqa: ANN202 - SACAgent, imported lazily (torch)
         if version not in self._agents:
@@ -115,10 +127,34 @@ class EpisodeWorker:
 
 
 _WORKER: EpisodeWorker | None = None
+#: [s]: how often a worker checks that the process that started it is still alive.
+PARENT_POLL_S = 0.5
+_PR_SET_PDEATHSIG = 1
 
 
-def _init_worker(setup: WorkerSetup) -> None:
+def die_with_parent(parent: int) -> None:
+    """End this process when its parent (pid `parent`, passed in: the worker may start after its death) dies,
+    even by kill -9, which runs no cleanup in the parent: on Linux the kernel sends SIGKILL at the parent's death
+    (prctl PR_SET_PDEATHSIG); everywhere a daemon thread also exits once the process has been re-parented.
+    Without it a killed `--workers 2` parent left both workers alive, 300 MB each, some still simulating at full
+    CPU."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):  # the watchdog below still ends it
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+    if os.getppid() != parent:  # died before the prctl
+        os._exit(1)
+
+
+def _init_worker(setup: WorkerSetup, parent: int) -> None:
     global _WORKER
+    die_with_parent(parent)
     import torch
 
     torch.set_num_threads(1)  # one core per worker: the pool is the parallelism
@@ -130,33 +166,75 @@ def _run_in_worker(job: Job) -> EpisodeResult:
     return _WORKER.run(job)
 
 
-def run_jobs(jobs: Sequence[Job], setup: WorkerSetup, workers: int) -> Iterator[tuple[Job, EpisodeResult]]:
-    """Yield (job, result) as episodes finish. workers == 1 runs in this process (and allows --gui).
+class WorkerPool:
+    """Worker processes kept for a whole command (a pool per wave cost more than it saved: 8 collect episodes
+    took 23.3 s with two workers, 7.8 s with one), each with its own PyBullet client. workers == 1 runs in this
+    process (and allows --gui). Use as a context manager; `run` may be called many times."""
 
-    Closing the generator (or an exception such as KeyboardInterrupt) cancels the episodes not yet started.
-    """
-    if workers <= 1:
-        worker = EpisodeWorker(setup)
-        try:
+    def __init__(self, setup: WorkerSetup, workers: int) -> None:
+        self.setup, self.workers = setup, max(1, int(workers))
+        self._local: EpisodeWorker | None = None
+        self._pool: ProcessPoolExecutor | None = None
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the workers (idempotent): episodes not yet started are cancelled."""
+        if self._local is not None:
+            self._local.close()
+            self._local = None
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+
+    def run(self, jobs: Sequence[Job], ordered: bool = False) -> Iterator[tuple[Job, EpisodeResult]]:
+        """Yield (job, result) as episodes finish, or in the jobs' order when `ordered` (what a learner fed from
+        the results needs to be reproducible). Closing the generator (or an exception such as
+        KeyboardInterrupt) cancels the episodes of this call not yet started."""
+        if self.workers == 1:
+            if self._local is None:
+                self._local = EpisodeWorker(self.setup)
             for job in jobs:
-                yield job, worker.run(job)
-        finally:
-            worker.close()
-        return
-    ctx = mp.get_context("spawn")  # a clean interpreter: no inherited PyBullet client, DB handle or torch threads
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(setup,))
-    try:
-        pending: dict[Future[EpisodeResult], Job] = {}
-        queue = list(jobs)
-        queue.reverse()
-        while queue or pending:
-            while queue and len(pending) < 2 * workers:  # a short queue: cancelling on Ctrl-C is quick
-                job = queue.pop()
-                pending[pool.submit(_run_in_worker, job)] = job
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                job = pending.pop(future)
-                yield job, future.result()
-    finally:
-        pool.shutdown(wait=False, cancel_futures=True)
+                yield job, self._local.run(job)
+            return
+        if self._pool is None:
+            # spawn: a clean interpreter, no inherited PyBullet client, DB handle or torch threads
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
+                                             initializer=_init_worker, initargs=(self.setup, os.getpid()))
+        yield from self._stream(self._pool, jobs, ordered)
 
+    def _stream(self, pool: ProcessPoolExecutor, jobs: Sequence[Job],
+                ordered: bool) -> Iterator[tuple[Job, EpisodeResult]]:
+        pending: dict[Future[EpisodeResult], int] = {}
+        finished: dict[int, EpisodeResult] = {}
+        queue, submitted, next_out = list(jobs), 0, 0
+        try:
+            while next_out < len(queue):
+                while submitted < len(queue) and len(pending) < 2 * self.workers:  # short: Ctrl-C cancels quickly
+                    pending[pool.submit(_run_in_worker, queue[submitted])] = submitted
+                    submitted += 1
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    finished[pending.pop(future)] = future.result()
+                if ordered:
+                    while next_out in finished:
+                        yield queue[next_out], finished.pop(next_out)
+                        next_out += 1
+                else:
+                    for index in sorted(finished):
+                        yield queue[index], finished.pop(index)
+                        next_out += 1
+        finally:
+            for future in pending:
+                future.cancel()
+
+
+def run_jobs(jobs: Sequence[Job], setup: WorkerSetup, workers: int,
+             ordered: bool = False) -> Iterator[tuple[Job, EpisodeResult]]:
+    """`WorkerPool.run` on a pool of its own for these jobs only."""
+    with WorkerPool(setup, workers) as pool:
+        yield from pool.run(jobs, ordered)

@@ -100,3 +100,32 @@ def test_collector_and_watcher_share_one_sqlite_file(tmp_path: Path) -> None:
             Transition.episode_id * 100000 + Transition.step)))).scalar_one()
     assert n_episodes == 3
     assert rows == claimed == distinct  # no transition lost, none duplicated
+
+
+def _stored(url: str) -> tuple[list[tuple], list[bytes]]:
+    """(every transition's (world, trial, step, alpha_dot, r, done) in store order, every policy's weights)."""
+    engine = make_engine(url)
+    with engine.connect() as conn:
+        rows = conn.execute(select(Episode.world_id, Episode.trial, Transition.step, Transition.alpha_dot,
+                                   Transition.reward, Transition.done)
+                            .join(Episode, Transition.episode_id == Episode.id).order_by(Transition.id)).all()
+        blobs = [b for (b,) in conn.execute(select(Policy.weights).order_by(Policy.version))]
+    return [tuple(r) for r in rows], blobs
+
+
+@pytest.mark.timeout(600)
+def test_parallel_collection_is_reproducible(tmp_path: Path) -> None:
+    """`collect --workers 2` twice: identical transitions in identical order, identical policies (the episodes
+    were stored, and fed the replay window, in completion order: 448 and 449 transitions, other tensors)."""
+    results = []
+    for name in ("a", "b"):
+        url = f"sqlite:///{tmp_path / f'{name}.db'}"
+        out = runner.invoke(app, ["--db", url, *FAST, "--set", "episode.timeout_s=6.0", "collect", "--controller",
+                                  "pd", "--worlds", "7,14,21,28", "--episodes-per-world", "1",
+                                  "--updates-per-episode", "3", "--policy", "random", "--workers", "2"])
+        assert out.exit_code == 0, out.output
+        results.append(_stored(url))
+    (rows_a, blobs_a), (rows_b, blobs_b) = results
+    assert rows_a and len(blobs_a) >= 2
+    assert rows_a == rows_b
+    assert blobs_a == blobs_b

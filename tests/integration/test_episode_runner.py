@@ -34,7 +34,7 @@ def wall_world() -> World:
 
 @pytest.fixture(scope="module")
 def worker() -> EpisodeWorker:
-    return EpisodeWorker(WorkerSetup(config_files=(), overrides=("episode.timeout_s=12.0",), policies={}))
+    return EpisodeWorker(WorkerSetup.of(load_config(overrides=["episode.timeout_s=12.0"])))
 
 
 def test_pd_reaches_the_goal_in_an_empty_world(worker: EpisodeWorker) -> None:
@@ -66,7 +66,7 @@ def test_mpc_with_zcbf_stops_at_the_wall(worker: EpisodeWorker) -> None:
 
 def test_dwa_reaches_the_goal_on_an_easy_world() -> None:
     easy = {w.world_id: w for w in worldset.load_project_worlds()}[7]
-    worker = EpisodeWorker(WorkerSetup(config_files=(), overrides=("episode.timeout_s=40.0",), policies={}))
+    worker = EpisodeWorker(WorkerSetup.of(load_config(overrides=["episode.timeout_s=40.0"])))
     result = worker.run(Job(world=easy, controller="dwa", cbf="none", trial=0, seed=3))
     assert result.meta["outcome"] == "success"
 

@@ -85,7 +85,7 @@ def collect_command(
     console = Console()
     label = f"collect {name.upper()} SAC"
     total = len(world_list) * plan.episodes_per_world
-    status = "interrupted"
+    status, reason = "interrupted", None
     with EpisodeProgress(console, {label: total}) as progress:
         try:
             final = collect(engine, cfg, setup, plan, run_id,
@@ -98,8 +98,11 @@ def collect_command(
             progress.progress.stop()
             console.print(f"interrupted: finished episodes and published policies are kept (run {run_id})")
             raise typer.Exit(130) from None
+        except Exception as exc:
+            status, reason = "failed", runs.failure_reason(exc)
+            raise
         finally:
-            runs.end_run(engine, run_id, status)
+            runs.end_run(engine, run_id, status, reason=reason)
     console.print(f"collected {final.episodes} episodes, {final.transitions} transitions "
                   f"({', '.join(f'{k} {v}' for k, v in sorted(final.outcomes.items()))}); "
                   f"newest policy: {final.version if final.version is not None else 'none (random actions)'}")
@@ -142,7 +145,7 @@ def train_command(
     rounds_updates = updates or cfg.sac.updates_per_episode
     run_id = runs.start_run(engine, "train", command_line(), cfg.to_json(), __version__)
     console = Console()
-    status = "interrupted"
+    status, reason = "interrupted", None
     try:
         if not watch:
             with Progress(TextColumn("SAC updates"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
@@ -161,8 +164,11 @@ def train_command(
     except KeyboardInterrupt:
         status = "done"
         console.print("stopped: every published version is in the store")
+    except Exception as exc:
+        status, reason = "failed", runs.failure_reason(exc)
+        raise
     finally:
-        runs.end_run(engine, run_id, status)
+        runs.end_run(engine, run_id, status, reason=reason)
 
 
 def _print_round(console: Console, published) -> None:  # noqa: ANN001 - runtime.train.Published

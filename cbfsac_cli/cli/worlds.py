@@ -136,8 +136,11 @@ def import_barn(
     run_id = runs.start_run(engine, "import", command_line(), state.config.to_json(), __version__)
     try:
         count = world_store.save_world_set(engine, name, worlds, splits or None, replace=replace)
-    except BaseException:
-        runs.end_run(engine, run_id, "failed")
+    except KeyboardInterrupt:
+        runs.end_run(engine, run_id, "interrupted")
+        raise
+    except BaseException as exc:
+        runs.end_run(engine, run_id, "failed", reason=runs.failure_reason(exc))
         raise
     runs.end_run(engine, run_id, "done")
     Console().print(f"imported {count} worlds from {directory} as set '{name}'"

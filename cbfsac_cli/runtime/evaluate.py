@@ -87,19 +87,20 @@ def open_eval_run(engine: Engine, jobs: Sequence[Job], sig: dict[str, object], c
 
 def execute(engine: Engine, plan: EvalPlan, setup: WorkerSetup, workers: int,
             on_episode: Callable[[Job, dict[str, object]], None] | None = None) -> None:
-    """Run the plan's jobs, recording each episode as it finishes; the run is marked done, or interrupted."""
-    status = "interrupted"
+    """Run the plan's jobs, recording each episode as it finishes; the run is marked done, interrupted (Ctrl-C,
+    SIGTERM) or failed with the reason."""
+    status, reason = "interrupted", None
     try:
         for job, result in run_jobs(plan.todo, setup, workers):
             episode_store.record_episode(engine, plan.run_id, result.meta, result.transitions, result.trace)
             if on_episode is not None:
                 on_episode(job, result.meta)
         status = "done"
-    except Exception:
-        status = "failed"
+    except Exception as exc:
+        status, reason = "failed", runs.failure_reason(exc)
         raise
     finally:
-        runs.end_run(engine, plan.run_id, status)
+        runs.end_run(engine, plan.run_id, status, reason=reason)
 
 
 def summarise(frame: pd.DataFrame) -> dict[str, object]:

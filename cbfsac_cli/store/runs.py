@@ -67,16 +67,43 @@ def start_run(
         return int(conn.execute(_R.insert().values(**values)).inserted_primary_key[0])
 
 
-def end_run(engine: Engine, run_id: int, status: str = "done", notes: str | None = None) -> None:
-    """Mark a run finished now with `status` (one of RUN_STATUSES); `notes`, when given, replace the old."""
+def failure_reason(exc: BaseException) -> str:
+    """The one line a failed run keeps: the exception's type and the first line of its message."""
+    message = str(exc).strip().splitlines()
+    text = f"{type(exc).__name__}: {message[0]}" if message else type(exc).__name__
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def end_run(engine: Engine, run_id: int, status: str = "done", notes: str | None = None,
+            reason: str | None = None) -> None:
+    """Mark a run finished now with `status` (one of RUN_STATUSES); `notes`, when given, replace the old;
+    `reason` (why it failed) is added to the notes' JSON object as "error" (a plain-text note is kept beside it)."""
     if status not in RUN_STATUSES:
         raise ValueError(f"run status must be one of {RUN_STATUSES}, got {status!r}")
     values: dict[str, Any] = {"ended_at": datetime.now(UTC), "status": status}
     if notes is not None:
         values["notes"] = notes
+    if reason is not None:
+        values["notes"] = _with_error(notes if notes is not None else _notes_of(engine, run_id), reason)
     with write_scope(engine) as conn:
         if conn.execute(update(_R).where(_R.c.id == run_id).values(**values)).rowcount == 0:
             raise UsageError(f"run {run_id} does not exist")
+
+
+def _notes_of(engine: Engine, run_id: int) -> str | None:
+    with engine.connect() as conn:
+        return conn.execute(select(_R.c.notes).where(_R.c.id == run_id)).scalar_one_or_none()
+
+
+def _with_error(notes: str | None, reason: str) -> str:
+    """notes (a JSON object, plain text or None) with {"error": reason} added."""
+    try:
+        parsed = json.loads(notes) if notes else {}
+    except ValueError:
+        parsed = {"note": notes}
+    if not isinstance(parsed, dict):
+        parsed = {"note": notes}
+    return json.dumps({**parsed, "error": reason})
 
 
 def find_run(

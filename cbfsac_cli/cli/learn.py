@@ -92,7 +92,9 @@ def collect_command(
                             on_episode=lambda job, meta: progress.advance(label, meta["outcome"] == "success"),
                             on_round=lambda version, result: progress.progress.console.print(
                                 f"policy v{version}: {result.updates} updates on {result.window} tuples, "
-                                f"critic loss {result.metrics.get('qf1_loss', float('nan')):.3g}"))
+                                f"critic loss {result.metrics.get('qf1_loss', float('nan')):.3g}"),
+                            on_policy=lambda version: progress.progress.console.print(
+                                f"acting with policy v{version}, the newest for {name}"))
             status = "done"
         except KeyboardInterrupt:
             progress.progress.stop()

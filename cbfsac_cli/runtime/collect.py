@@ -77,16 +77,34 @@ def _jobs(plan: CollectPlan, state: CollectState, wave: Sequence[tuple[World, in
                 policy_blob=state.blob if state.version is not None else None) for w, e in wave]
 
 
+def _follow_latest(engine: Engine, plan: CollectPlan, state: CollectState) -> int | None:
+    """A collector that does not train (--updates-per-episode 0) asked for --policy latest acts with the newest
+    version for its controller, checked before each wave: the one a `train --watch` beside it published last.
+    Returns the version when it switched (it never did before: every episode acted with the start's)."""
+    if plan.policy != "latest" or plan.updates > 0:
+        return None
+    meta = policies.latest_policy(engine, controller=plan.controller)
+    if meta is None or meta.version == state.version:
+        return None
+    state.version, state.blob, _ = policies.load_policy(engine, meta.version)
+    return state.version
+
+
 def collect(engine: Engine, cfg: Config, setup: WorkerSetup, plan: CollectPlan, run_id: int,
             on_episode: Callable[[Job, dict[str, object]], None] | None = None,
-            on_round: Callable[[int, learner.RoundResult], None] | None = None) -> CollectState:
-    """Run the plan's episodes (world order, episodes_per_world each), training after each as configured."""
+            on_round: Callable[[int, learner.RoundResult], None] | None = None,
+            on_policy: Callable[[int], None] | None = None) -> CollectState:
+    """Run the plan's episodes (world order, episodes_per_world each), training after each as configured.
+    on_policy(version): a collector following `latest` switched to a newer version."""
     state = _start(engine, cfg, plan, run_id)
     rng = np.random.default_rng(plan.seed)
     order = [(w, e) for w in plan.worlds for e in range(plan.episodes_per_world)]  # the paper: 5 per world
     wave_size = max(1, plan.workers)
     with WorkerPool(setup, plan.workers) as pool:  # one pool for the command, not one per wave
         for start in range(0, len(order), wave_size):
+            switched = _follow_latest(engine, plan, state)
+            if switched is not None and on_policy is not None:
+                on_policy(switched)
             finished = 0
             # In job order, whichever worker finishes first: the store's order (and so the replay window the
             # updates sample) is the same with any number of workers.

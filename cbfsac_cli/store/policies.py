@@ -91,8 +91,11 @@ def list_policies(engine: Engine) -> list[PolicyMeta]:
         return [_meta(row) for row in conn.execute(select(*_META_COLUMNS).order_by(_P.c.version))]
 
 
-def latest_policy(engine: Engine) -> PolicyMeta | None:
-    """Metadata of the newest version, None when none was saved."""
+def latest_policy(engine: Engine, controller: str | None = None) -> PolicyMeta | None:
+    """Metadata of the newest version (for `controller` when given), None when none was saved."""
+    query = select(*_META_COLUMNS)
+    if controller is not None:
+        query = query.where(_P.c.controller == controller)
     with engine.connect() as conn:
-        row = conn.execute(select(*_META_COLUMNS).order_by(_P.c.version.desc()).limit(1)).first()
+        row = conn.execute(query.order_by(_P.c.version.desc()).limit(1)).first()
     return None if row is None else _meta(row)

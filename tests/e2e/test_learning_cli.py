@@ -129,3 +129,35 @@ def test_parallel_collection_is_reproducible(tmp_path: Path) -> None:
     assert rows_a and len(blobs_a) >= 2
     assert rows_a == rows_b
     assert blobs_a == blobs_b
+
+
+def test_a_collector_on_latest_follows_the_versions_a_learner_publishes(tmp_path: Path) -> None:
+    """--policy latest --updates-per-episode 0: each wave acts with the newest version (all 22 episodes of a
+    collector beside a watcher that published v1-v3 acted with no policy before)."""
+    from cbfsac_cli import worldset
+    from cbfsac_cli.config import load_config
+    from cbfsac_cli.runtime import learner
+    from cbfsac_cli.runtime.collect import CollectPlan, collect
+    from cbfsac_cli.runtime.pool import WorkerSetup
+    from cbfsac_cli.store import runs, schema
+
+    cfg = load_config(overrides=["episode.timeout_s=3.0", "sac.hidden=[32, 32]"])
+    engine = schema.open_store(f"sqlite:///{tmp_path / 'follow.db'}", create=True)
+    agent = learner.new_agent(cfg, "pd", seed=0)
+    first = learner.save_agent(engine, agent, None, 0, "pd", {}, None)
+    worlds = worldset.load_project_worlds()[:3]
+    plan = CollectPlan(controller="pd", worlds=worlds, episodes_per_world=1, policy="latest", updates=0, workers=1,
+                       seed=0)
+    run_id = runs.start_run(engine, "collect", "test", cfg.to_json(), "test")
+    published, switched = [], []
+
+    def learner_publishes(job: object, meta: dict[str, object]) -> None:  # a watcher beside the collector
+        published.append(learner.save_agent(engine, agent, published[-1] if published else first, 0, "pd", {},
+                                            None))
+
+    collect(engine, cfg, WorkerSetup.of(cfg), plan, run_id, on_episode=learner_publishes, on_policy=switched.append)
+    with engine.connect() as conn:
+        acted = [v for (v,) in conn.execute(select(Episode.policy_version).where(Episode.run_id == run_id)
+                                            .order_by(Episode.id))]
+    assert acted == [first, published[0], published[1]]
+    assert switched == published[:2]

@@ -6,6 +6,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from cbfsac_cli.errors import UsageError
 from cbfsac_cli.store import StoreStats, make_engine, store_stats, upgrade
 from cbfsac_cli.store.engine import display_url
 from cbfsac_cli.store.schema import open_store
@@ -76,6 +77,43 @@ def upgrade_command(ctx: typer.Context) -> None:
     url: str = ctx.obj.db_url
     before, after = run_upgrade(url)
     Console().print(upgrade_message(url, before, after))
+
+
+@app.command("prune")
+def prune_command(
+    ctx: typer.Context,
+    keep_policies: int | None = typer.Option(None, "--keep-policies", metavar="N", min=1,
+                                             help="Keep the weights of the newest N policy versions per "
+                                                  "controller; older versions keep only their metadata."),
+    keep_transitions: int | None = typer.Option(None, "--keep-transitions", metavar="N", min=0,
+                                                help="Keep the newest N transitions of the replay buffer."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Only say what would go and how many bytes."),
+) -> None:
+    """Bound the store's growth: drop old policy weights and old transitions (a policy version is ~3 MB).
+
+    Examples:
+      cbfsac db prune --keep-policies 5 --dry-run
+      cbfsac db prune --keep-policies 5 --keep-transitions 100000
+    """
+    from cbfsac_cli.store.prune import prune
+
+    if keep_policies is None and keep_transitions is None:
+        raise UsageError("say what to prune: --keep-policies N and/or --keep-transitions N")
+    engine = open_store(ctx.obj.db_url)
+    try:
+        result = prune(engine, keep_policies, keep_transitions, dry_run)
+    finally:
+        engine.dispose()
+    verb = "would drop" if result.dry_run else "dropped"
+    line = (f"{verb} the weights of {result.policies} policy versions ({_mb(result.policy_bytes)}) and "
+            f"{result.transitions:,} transitions (~{_mb(result.transition_bytes)})")
+    if not result.dry_run and result.file_bytes_before is not None and result.file_bytes_after is not None:
+        line += f"; store file {_mb(result.file_bytes_before)} -> {_mb(result.file_bytes_after)}"
+    Console().print(line)
+
+
+def _mb(n: int) -> str:
+    return f"{n / 1e6:.1f} MB"
 
 
 @app.command("stats")

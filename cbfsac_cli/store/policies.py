@@ -81,6 +81,9 @@ def load_policy(
         raise UsageError(f"no policy {version} {which}in the store: run `cbfsac train` first")
     fields = dict(row._mapping)
     weights = fields.pop("weights")
+    if not weights:
+        raise UsageError(f"policy version {fields['version']} was pruned (`cbfsac db prune`): its metadata is kept, "
+                         "its weights are not; use a newer version")
     fields["created_at"] = _utc(fields["created_at"])
     return int(fields["version"]), bytes(weights), PolicyMeta(**fields)
 

@@ -1,0 +1,92 @@
+"""Bounded growth: drop old policy weights and old transitions (`cbfsac db prune`).
+
+A policy version is ~3 MB of weights (networks, targets, optimiser state): 99 % of a store after 20 episodes, and
+~600 MB over the paper's 200-episode protocol. Pruning keeps every version's metadata row (lineage, metrics, what
+an episode acted with) and drops the weights of all but the newest versions per controller; a pruned version
+then cannot be loaded, and says so. Old transitions go by age (the replay window samples the newest anyway).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sqlalchemy import Engine, delete, func, select, update
+
+from cbfsac_cli.store.engine import read_scope, sqlite_file, write_scope
+from cbfsac_cli.store.models import Policy, Transition
+
+_P, _T = Policy.__table__, Transition.__table__
+#: Bytes one transitions row takes on disk, about (27 floats, 2 booleans, ids and the row overhead) [B].
+TRANSITION_ROW_BYTES = 260
+
+
+@dataclass(frozen=True)
+class PruneResult:
+    """What a prune dropped (or, dry_run, would drop): policy versions whose weights go and their bytes, old
+    transitions and their estimated bytes; file_bytes_before/after: the SQLite file's size (None otherwise)."""
+
+    policies: int
+    policy_bytes: int
+    transitions: int
+    transition_bytes: int
+    dry_run: bool
+    file_bytes_before: int | None = None
+    file_bytes_after: int | None = None
+
+
+def _doomed_versions(conn, keep: int) -> list[int]:  # noqa: ANN001 - a Connection
+    """Versions with weights, beyond the newest `keep` of their controller."""
+    rows = conn.execute(select(_P.c.version, _P.c.controller).where(func.length(_P.c.weights) > 0)
+                        .order_by(_P.c.version.desc())).all()
+    seen: dict[str | None, int] = {}
+    doomed = []
+    for version, controller in rows:
+        seen[controller] = seen.get(controller, 0) + 1
+        if seen[controller] > keep:
+            doomed.append(int(version))
+    return doomed
+
+
+def _transition_cutoff(conn, keep: int) -> int | None:  # noqa: ANN001
+    """The id of the oldest transition to keep (None: keep them all)."""
+    return conn.execute(select(_T.c.id).order_by(_T.c.id.desc()).offset(keep).limit(1)).scalar_one_or_none()
+
+
+def _vacuum(engine: Engine) -> None:
+    """Give the freed pages back to the file system: VACUUM outside any transaction (the driver connection's
+    autocommit mode, see store.engine), then a WAL checkpoint so the main file shrinks now."""
+    raw = engine.raw_connection()
+    try:
+        raw.driver_connection.execute("VACUUM")
+        raw.driver_connection.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    finally:
+        raw.close()
+
+
+def prune(engine: Engine, keep_policies: int | None = None, keep_transitions: int | None = None,
+          dry_run: bool = False) -> PruneResult:
+    """Keep the newest `keep_policies` weights per controller and the newest `keep_transitions` transitions
+    (None: leave that table alone); with dry_run only count. SQLite files are vacuumed so the bytes are freed."""
+    for name, value in (("keep_policies", keep_policies), ("keep_transitions", keep_transitions)):
+        if value is not None and value < (1 if name == "keep_policies" else 0):
+            raise ValueError(f"{name} must be >= {1 if name == 'keep_policies' else 0}, got {value}")
+    with read_scope(engine) as conn:
+        doomed = _doomed_versions(conn, keep_policies) if keep_policies is not None else []
+        policy_bytes = int(conn.execute(select(func.coalesce(func.sum(func.length(_P.c.weights)), 0))
+                                        .where(_P.c.version.in_(doomed))).scalar_one()) if doomed else 0
+        cutoff = _transition_cutoff(conn, keep_transitions) if keep_transitions is not None else None
+        old = int(conn.execute(select(func.count()).select_from(_T).where(_T.c.id <= cutoff)).scalar_one()) \
+            if cutoff is not None else 0
+    path = sqlite_file(str(engine.url))
+    before = path.stat().st_size if path is not None and path.exists() else None
+    if dry_run or (not doomed and not old):
+        return PruneResult(len(doomed), policy_bytes, old, old * TRANSITION_ROW_BYTES, dry_run, before, before)
+    with write_scope(engine) as conn:
+        if doomed:
+            conn.execute(update(_P).where(_P.c.version.in_(doomed)).values(weights=b""))
+        if old:
+            conn.execute(delete(_T).where(_T.c.id <= cutoff))
+    if path is not None:
+        _vacuum(engine)
+    after = path.stat().st_size if path is not None and path.exists() else None
+    return PruneResult(len(doomed), policy_bytes, old, old * TRANSITION_ROW_BYTES, False, before, after)

@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from cbfsac_cli.config import load_config
-from cbfsac_cli.control.barrier import Barrier, PaperBarrier
+from cbfsac_cli.control.barrier import Barrier, BrakingBarrier, PaperBarrier, PointBarrier
 from cbfsac_cli.control.mpc import MPCParams, TrackingMPC, predict_step
 from cbfsac_cli.control.mpc_qp import ClarabelQP
 from cbfsac_cli.control.mpc_reference import sample_reference
@@ -32,6 +32,9 @@ R_V, D1 = 0.333, 0.3
 CFG = load_config()  # the headline case runs what `cbfsac eval --controller mpc` runs
 SHIPPED = runtime_params.barrier(CFG)  # the configured barrier (zcbf.form), as the episode loop builds it
 PAPER = PaperBarrier(R_V, D1)  # eq:h_func_def, the paper's form, for comparison
+BRAKING = BrakingBarrier(SHIPPED.r_v, CFG.zcbf.a_brake, CFG.zcbf.reaction_time, CFG.zcbf.recovery_rate)
+#: Row forms the configured barrier supports (the stopping form has no continuous rows).
+FORMS = ("continuous", "discrete") if isinstance(SHIPPED, PointBarrier) else ("discrete",)
 
 
 def make_params(form: str, iterations: int, step_tol: float = 0.0, barrier: Barrier = SHIPPED) -> MPCParams:
@@ -224,7 +227,7 @@ def main() -> None:
     cfg_mpc = CFG.mpc
     sqp, tol, alpha = cfg_mpc.sqp_iterations, cfg_mpc.sqp_step_tol, CFG.zcbf.mpc.alpha_const
     main_name = f"episode_discs_{cfg_mpc.barrier_form}_{SHIPPED.name}_sqp{sqp}_alpha{alpha:g}"
-    for form in ("continuous", "discrete"):
+    for form in FORMS:
         for iterations in sorted({1, sqp}):
             mpc = TrackingMPC(make_params(form, iterations, tol))
             results[f"episode_discs_{form}_{SHIPPED.name}_sqp{iterations}_alpha{alpha:g}"] = episode(
@@ -232,9 +235,13 @@ def main() -> None:
     # the paper's form and bounds as they were shipped before the braking form (continuous, alpha 0.5)
     mpc = TrackingMPC(make_params("continuous", sqp, tol, PAPER))
     results[f"episode_discs_continuous_paper_sqp{sqp}_alpha0.5"] = episode(mpc, wave, discs, 0.5, args.seconds, start)
-    mpc = TrackingMPC(make_params("continuous", sqp, tol))
+    if SHIPPED.name != BRAKING.name:  # the previous default, same rows and alpha
+        mpc = TrackingMPC(make_params("discrete", sqp, tol, BRAKING))
+        results[f"episode_discs_discrete_braking_sqp{sqp}_alpha{alpha:g}"] = episode(
+            mpc, wave, discs, alpha, args.seconds, start)
+    mpc = TrackingMPC(make_params("discrete", sqp, tol))
     results[f"episode_discs_nocbf_sqp{sqp}"] = episode(mpc, wave, discs, None, args.seconds, start)
-    for form in ("continuous", "discrete"):
+    for form in FORMS:
         for iterations in (1, 2, 3):
             for wall_alpha in (CFG.zcbf.mpc.alpha_min, CFG.zcbf.mpc.alpha_max):
                 mpc = TrackingMPC(make_params(form, iterations))

@@ -107,11 +107,13 @@ def main() -> None:
     ap.add_argument("--worlds", type=int, default=3, help="first N worlds of the test split")
     ap.add_argument("--repeat", type=int, default=1, help="episodes per (controller, world)")
     ap.add_argument("--controllers", default="pd,mpc,dwa")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override, as cbfsac --set (e.g. zcbf.form=braking to time the previous barrier)")
     args = ap.parse_args()
     install_timers()
     by_id = {w.world_id: w for w in worldset.load_project_worlds()}
     worlds = [by_id[i] for i in worldset.project_split()["test"][: args.worlds]]
-    worker = EpisodeWorker(WorkerSetup.of(load_config()))
+    worker = EpisodeWorker(WorkerSetup.of(load_config(overrides=args.overrides)))
     summary: dict[str, dict[str, object]] = {}
     print(f"{'ctrl':5} {'world':>5} {'outcome':9} {'steps':>5} {'wall s':>7} {'ms/cyc':>7} {'cpu ms':>7}  "
           "phases (wall ms/cycle)")

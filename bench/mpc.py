@@ -198,7 +198,7 @@ def episode(mpc: TrackingMPC, traj, field, alpha: float | None, seconds: float, 
 
 def qp_update_vs_rebuild(repeats: int = 200) -> dict:
     """Median Clarabel time [ms] for one QP: value update on the fixed pattern vs. a new solver each time."""
-    mpc = TrackingMPC(make_params("continuous", 1))
+    mpc = TrackingMPC(make_params(FORMS[0], 1))
     data = mpc.first_qp(np.array([2.0, 0.0, 0.1, 1.5]), sample_reference(Line(1.5), 1.3, 0.1, 15), Wall(5.0), 0.3)
     out = {}
     for name, rebuild in (("update", False), ("rebuild", True)):

@@ -58,6 +58,7 @@ def stats_tables(stats: StoreStats) -> list[Table]:
     summary.add_column("value")
     summary.add_row("schema revision", f"{stats.revision} (code head {stats.head})")
     summary.add_row("latest policy", _policy_line(stats))
+    summary.add_row("runs", ", ".join(f"{n} {status}" for status, n in stats.run_statuses.items()) or "none")
     counts = Table(title="rows per table")
     counts.add_column("table", style="cyan")
     counts.add_column("rows", justify="right")

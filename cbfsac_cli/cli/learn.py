@@ -185,19 +185,23 @@ def policy_list(ctx: typer.Context,
                 as_json: bool = typer.Option(False, "--json", help="One JSON object per version.")) -> None:
     """Every stored policy version with its lineage and training metrics."""
     engine = schema.open_store(ctx.obj.db_url)
+    runs.reap_crashed(engine)  # a version's run shows as crashed when its process died
+    status = {r.id: r.status for r in runs.list_runs(engine)}
     metas = policies.list_policies(engine)
     if as_json:
         typer.echo(json.dumps([{"version": m.version, "parent": m.parent_version, "controller": m.controller,
                                 "transitions_seen": m.transitions_seen, "created_at": m.created_at.isoformat(),
-                                "metrics": m.metrics} for m in metas]))
+                                "metrics": m.metrics, "run_id": m.run_id, "run_status": status.get(m.run_id)}
+                               for m in metas]))
         return
     table = Table(title=f"{len(metas)} policy versions")
-    for col in ("version", "parent", "controller", "transitions seen", "created", "critic loss"):
+    for col in ("version", "parent", "controller", "transitions seen", "created", "critic loss", "run"):
         table.add_column(col, justify="right")
     for m in metas:
         loss = (m.metrics or {}).get("qf1_loss")
+        run = "-" if m.run_id is None else f"{m.run_id} ({status.get(m.run_id, '?')})"
         table.add_row(str(m.version), str(m.parent_version or "-"), m.controller or "-", str(m.transitions_seen),
-                      m.created_at.strftime("%Y-%m-%d %H:%M:%S"), "-" if loss is None else f"{loss:.4g}")
+                      m.created_at.strftime("%Y-%m-%d %H:%M:%S"), "-" if loss is None else f"{loss:.4g}", run)
     Console().print(table)
 
 

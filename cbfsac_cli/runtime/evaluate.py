@@ -74,7 +74,10 @@ def open_eval_run(engine: Engine, jobs: Sequence[Job], sig: dict[str, object], c
                   resume: bool, notes: dict[str, object] | None = None) -> EvalPlan:
     """Start a new eval run, or with `resume` continue the newest one with the same signature. notes: more
     entries for a new run's notes beside the signature (e.g. a sweep's mark)."""
+    runs.reap_crashed(engine)  # a run whose process died shows as crashed, and may be resumed
     run_id = find_resumable(engine, sig) if resume else None
+    if run_id is not None:
+        runs.claim_run(engine, run_id)  # refused while another live process runs it
     if run_id is None:
         run_id = runs.start_run(engine, "eval", command, config_json, __version__,
                                 notes=json.dumps({"signature": sig, **(notes or {})}))

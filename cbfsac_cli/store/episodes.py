@@ -15,6 +15,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import pandas as pd
 from sqlalchemy import Engine, select
+from sqlalchemy.exc import IntegrityError
 
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.store._json import jsonable
@@ -133,7 +134,12 @@ def record_episode(
     with write_scope(engine) as conn:
         if conn.execute(select(_RUNS.c.id).where(_RUNS.c.id == run_id)).first() is None:
             raise UsageError(f"run {run_id} does not exist: start it with start_run")
-        episode_id = int(conn.execute(_E.insert().values(**values)).inserted_primary_key[0])
+        try:
+            episode_id = int(conn.execute(_E.insert().values(**values)).inserted_primary_key[0])
+        except IntegrityError:
+            raise UsageError(f"run {run_id} already holds the episode {values.get('world_set')}:"
+                             f"{values.get('world_id')} {values.get('controller')}/{values.get('cbf_mode')} trial "
+                             f"{values.get('trial')}: another process is writing this run") from None
         insert_rows(conn, episode_id, 0, rows)
         if blob is not None:
             conn.execute(_TR.insert().values(episode_id=episode_id, data=blob))

@@ -54,6 +54,8 @@ class Run(Base):
     ended_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     status: Mapped[str] = mapped_column(String(16))
     notes: Mapped[str | None] = mapped_column(Text, nullable=True)
+    owner_host: Mapped[str | None] = mapped_column(String(255), nullable=True, doc="host of the process running it")
+    owner_pid: Mapped[int | None] = mapped_column(Integer, nullable=True, doc="its process id")
 
 
 class WorldRow(Base):
@@ -84,7 +86,12 @@ class Episode(Base):
     """One navigation episode: its identity, outcome and summary metrics."""
 
     __tablename__ = "episodes"
-    __table_args__ = (Index("ix_episodes_run_id", "run_id"),)
+    __table_args__ = (
+        Index("ix_episodes_run_id", "run_id"),
+        # an episode's identity inside its run (runtime.pool.Job.key): two writers cannot store one job twice
+        UniqueConstraint("run_id", "world_set", "world_id", "controller", "cbf_mode", "robot", "trial",
+                         name="uq_episodes_identity"),
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"))

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import socket
 from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -12,12 +14,12 @@ from sqlalchemy import Engine, Row, select, update
 
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.store._json import jsonable
-from cbfsac_cli.store.engine import write_scope
+from cbfsac_cli.store.engine import read_scope, write_scope
 from cbfsac_cli.store.models import Run
 
 _R = Run.__table__
 #: Values of `runs.status`.
-RUN_STATUSES: tuple[str, ...] = ("running", "done", "failed", "interrupted")
+RUN_STATUSES: tuple[str, ...] = ("running", "done", "failed", "interrupted", "crashed")
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,8 @@ class RunInfo:
     ended_at: datetime | None
     status: str
     notes: str | None
+    owner_host: str | None = None
+    owner_pid: int | None = None
 
 
 def _utc(moment: datetime | None) -> datetime | None:
@@ -62,9 +66,58 @@ def start_run(
         raise ValueError("run kind must be 1 to 32 characters")
     resolved = json.loads(config) if isinstance(config, str) else jsonable(config)
     values = {"kind": kind, "command": command, "config": resolved, "version": version}
-    values |= {"started_at": datetime.now(UTC), "status": "running", "notes": notes}
+    values |= {"started_at": datetime.now(UTC), "status": "running", "notes": notes, **_me()}
     with write_scope(engine) as conn:
         return int(conn.execute(_R.insert().values(**values)).inserted_primary_key[0])
+
+
+def _me() -> dict[str, Any]:
+    """This process as a run's owner."""
+    return {"owner_host": socket.gethostname(), "owner_pid": os.getpid()}
+
+
+def _owner_alive(host: str | None, pid: int | None) -> bool:
+    """Whether a run's owner may still be running: on this host, whether its process exists; on another host
+    (or unknown) it is assumed to (only its own host can tell)."""
+    if host != socket.gethostname() or pid is None:
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def reap_crashed(engine: Engine) -> list[int]:
+    """Mark `crashed` every running run whose owner process on this host is gone (kill -9, a power cut, an
+    out-of-memory kill: nothing ran to end it), with ended_at now; returns their ids. Runs owned on other hosts
+    are left to those hosts."""
+    with read_scope(engine) as conn:
+        rows = conn.execute(select(_R.c.id, _R.c.owner_host, _R.c.owner_pid).where(_R.c.status == "running")).all()
+    dead = [int(i) for i, host, pid in rows if not _owner_alive(host, pid)]
+    for run_id in dead:
+        with write_scope(engine) as conn:
+            conn.execute(update(_R).where(_R.c.id == run_id, _R.c.status == "running")
+                         .values(status="crashed", ended_at=datetime.now(UTC)))
+    return dead
+
+
+def claim_run(engine: Engine, run_id: int) -> None:
+    """Take the lease of run `run_id` for this process (a resume): refused with the owner named while another
+    live process holds it, so two resumes cannot run the same jobs; afterwards the run is running again, owned
+    by this process."""
+    with write_scope(engine) as conn:
+        row = conn.execute(select(_R.c.status, _R.c.owner_host, _R.c.owner_pid).where(_R.c.id == run_id)
+                           .with_for_update()).first()
+        if row is None:
+            raise UsageError(f"run {run_id} does not exist")
+        status, host, pid = row
+        if status == "running" and _owner_alive(host, pid) and (host, pid) != (socket.gethostname(), os.getpid()):
+            raise UsageError(f"run {run_id} is in progress (pid {pid} on {host}): let it finish or stop it, then "
+                             "resume")
+        conn.execute(update(_R).where(_R.c.id == run_id).values(status="running", ended_at=None, **_me()))
 
 
 def failure_reason(exc: BaseException) -> str:

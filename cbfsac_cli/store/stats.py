@@ -7,8 +7,9 @@ from dataclasses import dataclass
 from sqlalchemy import Engine, func, select
 
 from cbfsac_cli.store.engine import display_url, read_scope
-from cbfsac_cli.store.models import Base
+from cbfsac_cli.store.models import Base, Run
 from cbfsac_cli.store.policies import PolicyMeta, latest_policy
+from cbfsac_cli.store.runs import reap_crashed
 from cbfsac_cli.store.schema import current_revision, head_revision
 from cbfsac_cli.store.worlds import world_sets
 
@@ -23,6 +24,7 @@ class StoreStats:
     row_counts: dict[str, int]
     world_sets: list[tuple[str, int]]
     latest_policy: PolicyMeta | None
+    run_statuses: dict[str, int]
 
 
 def row_counts(engine: Engine) -> dict[str, int]:
@@ -43,4 +45,13 @@ def store_stats(engine: Engine) -> StoreStats:
         row_counts=row_counts(engine),
         world_sets=world_sets(engine),
         latest_policy=latest_policy(engine),
+        run_statuses=run_statuses(engine),
     )
+
+
+def run_statuses(engine: Engine) -> dict[str, int]:
+    """Runs per status, after marking crashed the running ones whose process on this host is gone."""
+    reap_crashed(engine)
+    with read_scope(engine) as conn:
+        rows = conn.execute(select(Run.status, func.count()).group_by(Run.status)).all()
+    return {str(status): int(n) for status, n in sorted(rows)}

@@ -60,3 +60,78 @@ def test_a_failing_collect_is_failed_with_its_reason(tmp_path: Path, monkeypatch
     run = find_run(make_engine(url), kind="collect")
     assert run is not None and run.status == "failed"
     assert json.loads(run.notes or "{}")["error"] == "RuntimeError: the simulator went away"
+
+
+def _eval_process(url: str, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-m", "cbfsac_cli.cli.main", "--db", url, "eval", "--controller", "mpc",
+                             "--cbf", "none", "--worlds", "own:0-5", *extra], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+def _wait_for_an_episode(url: str, proc: subprocess.Popen[str]) -> int:
+    engine = make_engine(url)
+    deadline, stored = time.monotonic() + 200, 0
+    while stored < 1 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.3)
+        with engine.connect() as conn:
+            stored = conn.execute(select(func.count()).select_from(Episode)).scalar_one()
+    assert stored >= 1, "no episode was stored"
+    return stored
+
+
+@pytest.mark.timeout(300)
+def test_a_killed_run_shows_as_crashed_and_a_resume_finishes_it_without_duplicates(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'crash.db'}"
+    assert runner.invoke(app, ["--db", url, "db", "upgrade"]).exit_code == 0
+    proc = _eval_process(url)
+    _wait_for_an_episode(url, proc)
+    proc.kill()  # kill -9: nothing in the process runs to end its run
+    proc.communicate(timeout=30)
+    engine = make_engine(url)
+    assert find_run(engine, kind="eval").status == "running"  # what the store says until someone checks
+    stats = runner.invoke(app, ["--db", url, "db", "stats"])
+    assert stats.exit_code == 0 and "1 crashed" in stats.output, stats.output
+    resumed = runner.invoke(app, ["--db", url, "eval", "--controller", "mpc", "--cbf", "none", "--worlds", "own:0-5",
+                                  "--resume", "--json"])
+    assert resumed.exit_code == 0, resumed.output
+    run = find_run(engine, kind="eval")
+    assert run.status == "done"
+    with engine.connect() as conn:
+        keys = conn.execute(select(Episode.world_id, Episode.trial).where(Episode.run_id == run.id)).all()
+    assert len(keys) == len(set(keys)) == 6
+
+
+@pytest.mark.timeout(300)
+def test_a_second_resume_of_a_run_in_progress_is_refused(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'lease.db'}"
+    assert runner.invoke(app, ["--db", url, "db", "upgrade"]).exit_code == 0
+    first = _eval_process(url)
+    try:
+        _wait_for_an_episode(url, first)
+        second = runner.invoke(app, ["--db", url, "eval", "--controller", "mpc", "--cbf", "none", "--worlds",
+                                     "own:0-5", "--resume"])
+        assert second.exit_code == 2, second.output
+        assert "is in progress (pid" in second.output
+    finally:
+        first.send_signal(signal.SIGTERM)
+        first.communicate(timeout=60)
+
+
+def test_the_migration_keeps_one_copy_of_an_episode_stored_twice(tmp_path: Path) -> None:
+    from sqlalchemy import text
+
+    from cbfsac_cli.store import upgrade
+
+    engine = make_engine(f"sqlite:///{tmp_path / 'dup.db'}")
+    upgrade(engine, "0001")
+    with engine.begin() as conn:
+        conn.execute(text("INSERT INTO runs (id, kind, command, config, version, started_at, status) VALUES "
+                          "(1, 'eval', 'c', '{}', 'v', '2026-12-17', 'done')"))
+        for episode_id in (1, 2, 3):  # 1 and 2: the same job stored twice; 3: another trial
+            conn.execute(text("INSERT INTO episodes (id, run_id, world_set, world_id, controller, cbf_mode, robot, "
+                              "trial, outcome, n_transitions, created_at) VALUES (:i, 1, 'own', 7, 'mpc', 'none', "
+                              "'jackal', :t, 'success', 0, '2026-12-17')"), {"i": episode_id,
+                                                                              "t": 0 if episode_id < 3 else 1})
+    upgrade(engine)
+    with engine.connect() as conn:
+        assert [i for (i,) in conn.execute(text("SELECT id FROM episodes ORDER BY id"))] == [1, 3]

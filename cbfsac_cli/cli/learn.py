@@ -81,7 +81,10 @@ def collect_command(
                        updates=cfg.sac.updates_per_episode if updates is None else updates, workers=workers,
                        seed=seed, robot=robot)
     setup = WorkerSetup.of(cfg, gui=gui)
-    run_id = runs.start_run(engine, "collect", command_line(), cfg.to_json(), __version__)
+    if plan.updates > 0:  # this collector is the learner: one per controller and store
+        run_id = runs.start_learner_run(engine, "collect", command_line(), cfg.to_json(), __version__, name)
+    else:
+        run_id = runs.start_run(engine, "collect", command_line(), cfg.to_json(), __version__)
     console = Console()
     label = f"collect {name.upper()} SAC"
     total = len(world_list) * plan.episodes_per_world
@@ -145,7 +148,7 @@ def train_command(
         policy = _policy_option(policy)
     cfg = state.config
     rounds_updates = updates or cfg.sac.updates_per_episode
-    run_id = runs.start_run(engine, "train", command_line(), cfg.to_json(), __version__)
+    run_id = runs.start_learner_run(engine, "train", command_line(), cfg.to_json(), __version__, name)
     console = Console()
     status, reason = "interrupted", None
     try:

@@ -104,6 +104,28 @@ def reap_crashed(engine: Engine) -> list[int]:
     return dead
 
 
+def start_learner_run(engine: Engine, kind: str, command: str, config: Mapping[str, Any] | str, version: str,
+                      controller: str) -> int:
+    """start_run for a run that publishes policy versions for `controller` (train, train --watch, a collect that
+    trains): refused, naming the other, while a live run already is that controller's learner on this store. One
+    learner per controller keeps one lineage (two collectors and a watcher built three interleaved ones, and
+    `latest` flipped between them)."""
+    reap_crashed(engine)
+    mark = json.dumps({"learner": controller})
+    with write_scope(engine) as conn:
+        rows = conn.execute(select(_R.c.id, _R.c.kind, _R.c.owner_host, _R.c.owner_pid)
+                            .where(_R.c.status == "running", _R.c.notes == mark)).all()
+        for other, other_kind, host, pid in rows:
+            if _owner_alive(host, pid):
+                raise UsageError(f"run {other} ({other_kind}, pid {pid} on {host}) is already the {controller} "
+                                 f"learner on this store: collect beside it with --updates-per-episode 0 and "
+                                 f"--policy latest, or stop it first")
+        resolved = json.loads(config) if isinstance(config, str) else jsonable(config)
+        values = {"kind": kind, "command": command, "config": resolved, "version": version,
+                  "started_at": datetime.now(UTC), "status": "running", "notes": mark, **_me()}
+        return int(conn.execute(_R.insert().values(**values)).inserted_primary_key[0])
+
+
 def claim_run(engine: Engine, run_id: int) -> None:
     """Take the lease of run `run_id` for this process (a resume): refused with the owner named while another
     live process holds it, so two resumes cannot run the same jobs; afterwards the run is running again, owned

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from cbfsac_cli.cli.main import app
 from cbfsac_cli.store import make_engine
-from cbfsac_cli.store.models import Episode, Policy, Transition
+from cbfsac_cli.store.models import Episode, Policy, Run, Transition
 
 runner = CliRunner()
 FAST = ["--set", "sac.batch_size=32", "--set", "episode.timeout_s=15.0", "--set", "sac.hidden=[32, 32]"]
@@ -161,3 +161,29 @@ def test_a_collector_on_latest_follows_the_versions_a_learner_publishes(tmp_path
                                             .order_by(Episode.id))]
     assert acted == [first, published[0], published[1]]
     assert switched == published[:2]
+
+
+@pytest.mark.timeout(300)
+def test_one_learner_per_controller_a_training_collector_beside_a_watcher_is_refused(tmp_path: Path) -> None:
+    """Two learners on one store built interleaved lineages; now the second is refused, naming the first, and
+    a collector that only collects may still run beside it."""
+    url = _url(tmp_path)
+    assert runner.invoke(app, ["--db", url, "db", "upgrade"]).exit_code == 0
+    watcher = _cli(tmp_path, "train", "--controller", "pd", "--watch", "--every", "1000", "--poll", "0.2")
+    try:
+        engine = make_engine(url)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            with engine.connect() as conn:
+                if conn.execute(select(func.count()).select_from(Run).where(Run.kind == "train")).scalar_one():
+                    break
+            time.sleep(0.2)
+        base = ["--db", url, *FAST, "--set", "episode.timeout_s=3.0", "collect", "--controller", "pd", "--worlds",
+                "7", "--episodes-per-world", "1", "--policy", "random"]
+        refused = runner.invoke(app, [*base, "--updates-per-episode", "3"])
+        assert refused.exit_code == 2 and "is already the pd learner on this store" in refused.output
+        allowed = runner.invoke(app, [*base, "--updates-per-episode", "0"])
+        assert allowed.exit_code == 0, allowed.output
+    finally:
+        watcher.send_signal(signal.SIGINT)
+        watcher.communicate(timeout=60)

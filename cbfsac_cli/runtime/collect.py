@@ -65,7 +65,8 @@ def _start(engine: Engine, cfg: Config, plan: CollectPlan, run_id: int) -> Colle
         return CollectState(agent=agent, version=version, blob=agent.state_dict_bytes())
     wanted = None if plan.policy == "latest" else plan.policy
     version, agent, meta = learner.load_agent(engine, wanted or "latest",
-                                              controller=plan.controller if wanted is None else None)
+                                              controller=plan.controller if wanted is None else None,
+                                              for_training=plan.updates > 0)
     if learner.policy_controller(meta) != plan.controller:
         raise UsageError(f"policy {version} was trained for {meta.controller}, not {plan.controller}")
     return CollectState(agent=agent, version=version, blob=agent.state_dict_bytes())

@@ -34,23 +34,36 @@ def new_agent(cfg: Config, controller: str, seed: int | None) -> SACAgent:
                     alpha_bounds=params.alpha_bounds(cfg, controller))
 
 
-def load_agent(engine: Engine, version: int | str, controller: str | None = None
+def load_agent(engine: Engine, version: int | str, controller: str | None = None, for_training: bool = False
                ) -> tuple[int, SACAgent, policies.PolicyMeta]:
-    """(version, agent, meta) of `latest` (for `controller` when given) or a version number from the store."""
+    """(version, agent, meta) of `latest` (for `controller` when given) or a version number from the store;
+    for_training: refuse a superseded version, which keeps only what acting needs."""
     if isinstance(version, str) and version != "latest":
         try:
             version = int(version)
         except ValueError:
             raise UsageError(f"policy must be 'latest', 'random' or a version number, not {version!r}") from None
     number, blob, meta = policies.load_policy(engine, version, controller=controller)  # type: ignore[arg-type]
-    return number, SACAgent.from_bytes(blob), meta
+    agent = SACAgent.from_bytes(blob)
+    if for_training and not agent.trainable:
+        raise UsageError(f"policy version {number} was superseded and keeps only its actor (full training state "
+                         f"stays with the newest version of a lineage): continue from `latest` or a newer version")
+    return number, agent, meta
 
 
 def save_agent(engine: Engine, agent: SACAgent, parent: int | None, transitions_seen: int, controller: str,
                metrics: dict[str, object], run_id: int | None) -> int:
-    """Store the agent's full checkpoint (networks, targets, optimisers, temperature) as a new version."""
-    return policies.save_policy(engine, agent.state_dict_bytes(), parent, transitions_seen, controller,
-                                metrics, run_id=run_id)
+    """Store the agent's full checkpoint (networks, targets, optimisers, temperature) as a new version; the
+    parent, now superseded, keeps only what acting needs (the full checkpoint is ~1.4 MB, its acting part 0.28 MB:
+    training resumes from the newest version of a lineage, evaluation and export need only the actor)."""
+    version = policies.save_policy(engine, agent.state_dict_bytes(), parent, transitions_seen, controller,
+                                   metrics, run_id=run_id)
+    if parent is not None:
+        _, blob, _ = policies.load_policy(engine, parent)
+        superseded = SACAgent.from_bytes(blob)
+        if superseded.trainable:
+            policies.replace_weights(engine, parent, superseded.acting_bytes())
+    return version
 
 
 @dataclass(frozen=True)

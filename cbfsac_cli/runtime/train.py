@@ -32,7 +32,8 @@ class Published:
 def _agent(engine: Engine, cfg: Config, controller: str, policy: str, seed: int | None):  # noqa: ANN202
     if policy == "new":
         return None, learner.new_agent(cfg, controller, seed)
-    version, agent, meta = learner.load_agent(engine, policy, controller=controller if policy == "latest" else None)
+    version, agent, meta = learner.load_agent(engine, policy, controller=controller if policy == "latest" else None,
+                                               for_training=True)
     if learner.policy_controller(meta) != controller:
         raise UsageError(f"policy {version} was trained for {meta.controller}, not {controller}")
     return version, agent

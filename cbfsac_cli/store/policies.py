@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, Literal
 
-from sqlalchemy import Engine, Row, select
+from sqlalchemy import Engine, Row, select, update
 
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.store._json import jsonable
@@ -86,6 +86,13 @@ def load_policy(
                          "its weights are not; use a newer version")
     fields["created_at"] = _utc(fields["created_at"])
     return int(fields["version"]), bytes(weights), PolicyMeta(**fields)
+
+
+def replace_weights(engine: Engine, version: int, blob: bytes) -> None:
+    """Store new weights for an existing version (a slimmer checkpoint of the same policy)."""
+    with write_scope(engine) as conn:
+        if conn.execute(update(_P).where(_P.c.version == int(version)).values(weights=bytes(blob))).rowcount == 0:
+            raise UsageError(f"no policy {version} in the store")
 
 
 def list_policies(engine: Engine) -> list[PolicyMeta]:

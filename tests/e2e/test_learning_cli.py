@@ -187,3 +187,29 @@ def test_one_learner_per_controller_a_training_collector_beside_a_watcher_is_ref
     finally:
         watcher.send_signal(signal.SIGINT)
         watcher.communicate(timeout=60)
+
+
+def test_a_superseded_version_keeps_only_what_acting_needs(tmp_path: Path) -> None:
+    """Full training state (critics, targets, optimisers) stays with the newest version of a lineage; its parent
+    keeps the actor: the same actions, a fraction of the bytes, and a clear refusal to train from it."""
+    import numpy as np
+
+    from cbfsac_cli.config import load_config
+    from cbfsac_cli.errors import UsageError
+    from cbfsac_cli.runtime import learner
+    from cbfsac_cli.store import load_policy, schema
+
+    cfg = load_config()
+    engine = schema.open_store(f"sqlite:///{tmp_path / 'slim.db'}", create=True)
+    agent = learner.new_agent(cfg, "mpc", seed=0)
+    first = learner.save_agent(engine, agent, None, 0, "mpc", {}, None)
+    full_bytes = len(load_policy(engine, first)[1])
+    second = learner.save_agent(engine, agent, first, 0, "mpc", {}, None)
+    assert len(load_policy(engine, second)[1]) == full_bytes  # the head keeps everything
+    assert len(load_policy(engine, first)[1]) < full_bytes / 4  # measured 0.28 of 1.40 MB
+    _, old, _ = learner.load_agent(engine, first)
+    s = np.random.default_rng(0).normal(size=(4, 9))
+    np.testing.assert_array_equal(old.act(s, deterministic=True), agent.act(s, deterministic=True))
+    with pytest.raises(UsageError, match=f"policy version {first} was superseded"):
+        learner.load_agent(engine, first, for_training=True)
+    assert learner.load_agent(engine, second, for_training=True)[1].trainable

@@ -297,8 +297,8 @@ class SACAgent:
         return agent
 
     def acting_bytes(self) -> bytes:
-        """The acting-only checkpoint (ACTING_KEYS): what evaluating or exporting a version needs, about a fifth of the
-        full one (0.28 of 1.40 MB); training cannot resume from it."""
+        """The acting-only checkpoint (ACTING_KEYS): what evaluating or exporting a version needs, a tenth of a
+        trained full one (0.28 of 3.07 MB: Adam keeps two moments per weight); training cannot resume from it."""
         ckpt = self.checkpoint()
         return serialize.checkpoint_to_bytes({k: ckpt[k] for k in ACTING_KEYS})
 

@@ -54,7 +54,7 @@ def load_agent(engine: Engine, version: int | str, controller: str | None = None
 def save_agent(engine: Engine, agent: SACAgent, parent: int | None, transitions_seen: int, controller: str,
                metrics: dict[str, object], run_id: int | None) -> int:
     """Store the agent's full checkpoint (networks, targets, optimisers, temperature) as a new version; the
-    parent, now superseded, keeps only what acting needs (the full checkpoint is ~1.4 MB, its acting part 0.28 MB:
+    parent, now superseded, keeps only what acting needs (a trained checkpoint is ~3.1 MB, its acting part 0.28 MB:
     training resumes from the newest version of a lineage, evaluation and export need only the actor)."""
     version = policies.save_policy(engine, agent.state_dict_bytes(), parent, transitions_seen, controller,
                                    metrics, run_id=run_id)

@@ -1,9 +1,10 @@
 """Bounded growth: drop old policy weights and old transitions (`cbfsac db prune`).
 
-A policy version is ~3 MB of weights (networks, targets, optimiser state): 99 % of a store after 20 episodes, and
-~600 MB over the paper's 200-episode protocol. Pruning keeps every version's metadata row (lineage, metrics, what
-an episode acted with) and drops the weights of all but the newest versions per controller; a pruned version
-then cannot be loaded, and says so. Old transitions go by age (the replay window samples the newest anyway).
+A trained version's full checkpoint is ~3 MB (networks, targets, optimiser state; issue 12 measured 99 % of a store
+after 20 episodes); superseded ones keep only their actor (runtime.learner.save_agent), still 0.28 MB each.
+Pruning keeps every version's metadata row (lineage, metrics, what an episode acted with) and drops the weights
+of all but the newest versions per controller; a pruned version then cannot be loaded, and says so. Old
+transitions go by age (the replay window samples the newest anyway).
 """
 
 from __future__ import annotations

@@ -206,7 +206,7 @@ def test_a_superseded_version_keeps_only_what_acting_needs(tmp_path: Path) -> No
     full_bytes = len(load_policy(engine, first)[1])
     second = learner.save_agent(engine, agent, first, 0, "mpc", {}, None)
     assert len(load_policy(engine, second)[1]) == full_bytes  # the head keeps everything
-    assert len(load_policy(engine, first)[1]) < full_bytes / 4  # measured 0.28 of 1.40 MB
+    assert len(load_policy(engine, first)[1]) < full_bytes / 4  # 0.28 of 1.40 MB (untrained: no Adam moments)
     _, old, _ = learner.load_agent(engine, first)
     s = np.random.default_rng(0).normal(size=(4, 9))
     np.testing.assert_array_equal(old.act(s, deterministic=True), agent.act(s, deterministic=True))

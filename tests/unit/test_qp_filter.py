@@ -28,7 +28,7 @@ _instance = st.tuples(
     st.floats(-10.0, 10.0),  # L_f h
     _component,
     _component,
-    st.floats(-0.5, 2.0),  # h (below 0 the caller passes the extended class-K slope as alpha: the same row)
+    st.floats(0.0, 2.0),  # h (below 0: the same row, see test_a_negative_h_is_the_same_half_plane)
     st.floats(0.5, 8.0),  # alpha
 )
 
@@ -52,6 +52,19 @@ def test_three_paths_agree(solvers, inst) -> None:
         u, info = solver.certify(*args, B)
         np.testing.assert_allclose(u, u_cf, atol=1e-5)
         assert info.infeasible == info_cf.infeasible and info.intervened == info_cf.intervened
+
+
+@settings(max_examples=100, deadline=None)
+@given(inst=_instance, h=st.floats(-0.5, -1e-6))
+def test_a_negative_h_is_the_same_half_plane(inst, h: float) -> None:
+    """Outside C the filter solves the same row L_g h u >= -(L_f h + alpha h) (the caller passes the extended
+    class-K slope as alpha): the answer equals the h = 0 instance with L_f h + alpha h folded into L_f h. It used
+    to return hardest braking, counted infeasible, whatever the row allowed."""
+    u_Lambda, lf, lg, _, alpha = _unpack(inst)
+    u, info = certify(u_Lambda, lf, lg, h, alpha, B)
+    u0, info0 = certify(u_Lambda, lf + alpha * h, lg, 0.0, alpha, B)
+    np.testing.assert_allclose(u, u0, atol=1e-12)
+    assert (info.infeasible, info.intervened) == (info0.infeasible, info0.intervened)
 
 
 @settings(max_examples=200, deadline=None)

@@ -30,7 +30,16 @@ from cbfsac_cli.store.replay import (
     sample_ids,
     transitions_since,
 )
-from cbfsac_cli.store.runs import RUN_STATUSES, RunInfo, end_run, find_run, list_runs, start_run
+from cbfsac_cli.store.runs import (
+    RUN_STATUSES,
+    RunInfo,
+    claim_run,
+    end_run,
+    find_run,
+    list_runs,
+    reap_crashed,
+    start_run,
+)
 from cbfsac_cli.store.schema import (
     check_at_head,
     current_revision,
@@ -68,7 +77,9 @@ __all__ = [
     "count_transitions",
     "current_revision",
     "delete_world_set",
+    "claim_run",
     "end_run",
+    "reap_crashed",
     "episode_transitions",
     "episodes_frame",
     "evict_older_than_newest",

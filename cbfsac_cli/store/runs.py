@@ -77,9 +77,12 @@ def _me() -> dict[str, Any]:
 
 
 def _owner_alive(host: str | None, pid: int | None) -> bool:
-    """Whether a run's owner may still be running: on this host, whether its process exists; on another host
-    (or unknown) it is assumed to (only its own host can tell)."""
-    if host != socket.gethostname() or pid is None:
+    """Whether a run's owner may still be running: on this host, whether its process exists; on another host it
+    is assumed to (only its own host can tell). A run without an owner predates migration 0002 (every process
+    of that code is gone once the store is migrated): not alive."""
+    if host is None or pid is None:
+        return False
+    if host != socket.gethostname():
         return True
     try:
         os.kill(pid, 0)

@@ -135,3 +135,18 @@ def test_the_migration_keeps_one_copy_of_an_episode_stored_twice(tmp_path: Path)
     upgrade(engine)
     with engine.connect() as conn:
         assert [i for (i,) in conn.execute(text("SELECT id FROM episodes ORDER BY id"))] == [1, 3]
+
+
+def test_a_running_run_from_before_owners_were_recorded_is_crashed_not_a_lease_forever(tmp_path: Path) -> None:
+    from sqlalchemy import text
+
+    from cbfsac_cli.store import claim_run, reap_crashed, start_run
+
+    engine = make_engine(f"sqlite:///{tmp_path / 'old.db'}")
+    runner.invoke(app, ["--db", str(engine.url), "db", "upgrade"])
+    run_id = start_run(engine, "eval", "c", {}, "v")
+    with engine.begin() as conn:  # what a store migrated from 0001 holds for a run that never ended
+        conn.execute(text("UPDATE runs SET owner_host = NULL, owner_pid = NULL WHERE id = :i"), {"i": run_id})
+    assert reap_crashed(engine) == [run_id]
+    claim_run(engine, run_id)  # resumable
+    assert find_run(engine, run_id).status == "running"

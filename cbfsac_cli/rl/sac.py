@@ -115,7 +115,7 @@ def _child_seeds(seed: int) -> tuple[int, int, int]:
     return int(init), int(update), int(act)
 
 
-#: The parts of a checkpoint acting needs (SACAgent.acting_bytes); the critics, targets, optimisers and update RNG
+#: The parts of a checkpoint acting needs (SACAgent.acting_blob); the critics, targets, optimisers and update RNG
 #: only serve further training.
 ACTING_KEYS = ("obs_dim", "act_dim", "params", "seed", "normalisation", "alpha_bounds", "n_updates", "actor",
                "log_beta", "act_generator")
@@ -296,10 +296,14 @@ class SACAgent:
         agent.n_updates = int(ckpt["n_updates"])
         return agent
 
-    def acting_bytes(self) -> bytes:
-        """The acting-only checkpoint (ACTING_KEYS): what evaluating or exporting a version needs, a tenth of a
-        trained full one (0.28 of 3.07 MB: Adam keeps two moments per weight); training cannot resume from it."""
-        ckpt = self.checkpoint()
+    @staticmethod
+    def acting_blob(blob: bytes) -> bytes | None:
+        """The acting-only checkpoint (ACTING_KEYS) of a stored full one, None when `blob` is acting-only already:
+        what evaluating or exporting a version needs, a tenth of a trained full one (0.28 of 3.07 MB: Adam keeps
+        two moments per weight); training cannot resume from it. Works on the bytes: no networks are built."""
+        ckpt = serialize.checkpoint_from_bytes(blob)
+        if "qf1" not in ckpt:
+            return None
         return serialize.checkpoint_to_bytes({k: ckpt[k] for k in ACTING_KEYS})
 
     def state_dict_bytes(self) -> bytes:

@@ -59,10 +59,9 @@ def save_agent(engine: Engine, agent: SACAgent, parent: int | None, transitions_
     version = policies.save_policy(engine, agent.state_dict_bytes(), parent, transitions_seen, controller,
                                    metrics, run_id=run_id)
     if parent is not None:
-        _, blob, _ = policies.load_policy(engine, parent)
-        superseded = SACAgent.from_bytes(blob)
-        if superseded.trainable:
-            policies.replace_weights(engine, parent, superseded.acting_bytes())
+        slim = SACAgent.acting_blob(policies.load_policy(engine, parent)[1])
+        if slim is not None:  # not slimmed by an earlier child
+            policies.replace_weights(engine, parent, slim)
     return version
 
 

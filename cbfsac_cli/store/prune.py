@@ -68,9 +68,10 @@ def prune(engine: Engine, keep_policies: int | None = None, keep_transitions: in
           dry_run: bool = False) -> PruneResult:
     """Keep the newest `keep_policies` weights per controller and the newest `keep_transitions` transitions
     (None: leave that table alone); with dry_run only count. SQLite files are vacuumed so the bytes are freed."""
-    for name, value in (("keep_policies", keep_policies), ("keep_transitions", keep_transitions)):
-        if value is not None and value < (1 if name == "keep_policies" else 0):
-            raise ValueError(f"{name} must be >= {1 if name == 'keep_policies' else 0}, got {value}")
+    if keep_policies is not None and keep_policies < 1:
+        raise ValueError(f"keep_policies must be >= 1, got {keep_policies}")
+    if keep_transitions is not None and keep_transitions < 0:
+        raise ValueError(f"keep_transitions must be >= 0, got {keep_transitions}")
     with read_scope(engine) as conn:
         doomed = _doomed_versions(conn, keep_policies) if keep_policies is not None else []
         policy_bytes = int(conn.execute(select(func.coalesce(func.sum(func.length(_P.c.weights)), 0))

@@ -64,11 +64,17 @@ def start_run(
     """Record the start of a run (status "running"); `config` is the resolved config (dict or JSON text)."""
     if not kind or len(kind) > 32:
         raise ValueError("run kind must be 1 to 32 characters")
-    resolved = json.loads(config) if isinstance(config, str) else jsonable(config)
-    values = {"kind": kind, "command": command, "config": resolved, "version": version}
-    values |= {"started_at": datetime.now(UTC), "status": "running", "notes": notes, **_me()}
     with write_scope(engine) as conn:
-        return int(conn.execute(_R.insert().values(**values)).inserted_primary_key[0])
+        return _insert_run(conn, kind, command, config, version, notes)
+
+
+def _insert_run(conn, kind: str, command: str, config: Mapping[str, Any] | str, version: str,  # noqa: ANN001
+                notes: str | None) -> int:
+    """Insert a running run owned by this process on `conn`; its id."""
+    resolved = json.loads(config) if isinstance(config, str) else jsonable(config)
+    values = {"kind": kind, "command": command, "config": resolved, "version": version,
+              "started_at": datetime.now(UTC), "status": "running", "notes": notes, **_me()}
+    return int(conn.execute(_R.insert().values(**values)).inserted_primary_key[0])
 
 
 def _me() -> dict[str, Any]:
@@ -100,9 +106,9 @@ def reap_crashed(engine: Engine) -> list[int]:
     with read_scope(engine) as conn:
         rows = conn.execute(select(_R.c.id, _R.c.owner_host, _R.c.owner_pid).where(_R.c.status == "running")).all()
     dead = [int(i) for i, host, pid in rows if not _owner_alive(host, pid)]
-    for run_id in dead:
+    if dead:
         with write_scope(engine) as conn:
-            conn.execute(update(_R).where(_R.c.id == run_id, _R.c.status == "running")
+            conn.execute(update(_R).where(_R.c.id.in_(dead), _R.c.status == "running")
                          .values(status="crashed", ended_at=datetime.now(UTC)))
     return dead
 
@@ -123,10 +129,7 @@ def start_learner_run(engine: Engine, kind: str, command: str, config: Mapping[s
                 raise UsageError(f"run {other} ({other_kind}, pid {pid} on {host}) is already the {controller} "
                                  f"learner on this store: collect beside it with --updates-per-episode 0 and "
                                  f"--policy latest, or stop it first")
-        resolved = json.loads(config) if isinstance(config, str) else jsonable(config)
-        values = {"kind": kind, "command": command, "config": resolved, "version": version,
-                  "started_at": datetime.now(UTC), "status": "running", "notes": mark, **_me()}
-        return int(conn.execute(_R.insert().values(**values)).inserted_primary_key[0])
+        return _insert_run(conn, kind, command, config, version, mark)
 
 
 def claim_run(engine: Engine, run_id: int) -> None:

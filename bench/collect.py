@@ -5,8 +5,9 @@ measures transitions per second, times SAC updates at the configured batch (512)
 the paper's protocol: 40 train worlds x 5 episodes with 500 updates after each terminal state, sequential (one
 process, one torch thread), = 200 x (episode wall) + 100,000 x (update time).
 
-Also times the command itself, `cbfsac collect` of --pool-episodes episodes (no updates) with --workers 1 and 2,
-start-up included: one worker pool serves the whole command.
+Also times the command itself, `cbfsac collect` of --pool-episodes episodes and of three times as many (no
+updates) with --workers 1 and 2, start-up included: one worker pool, forked from a fork server started with the
+command, serves the whole command.
 
 Run: .venv/bin/python bench/collect.py [--episodes 3] [--pool-episodes 8]. Ends with one JSON line.
 """
@@ -53,7 +54,7 @@ def collect_rate(controller: str, episodes: int) -> tuple[float, float]:
 def command_seconds(workers: int, episodes: int) -> float:
     """Wall seconds of `cbfsac collect` of `episodes` PD episodes (random actions, no updates) into a new store."""
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "cbfsac_cli.cli.main", "--db", f"sqlite:///{Path(tmp) / 'bench.db'}",
+        cmd = [sys.executable, "-m", "cbfsac_cli", "--db", f"sqlite:///{Path(tmp) / 'bench.db'}",
                "collect", "--controller", "pd", "--worlds", f"own:0-{episodes - 1}", "--episodes-per-world", "1",
                "--updates-per-episode", "0", "--policy", "random", "--workers", str(workers)]
         start = time.perf_counter()
@@ -89,10 +90,12 @@ def main() -> None:
         figures[f"{controller}_transitions_per_s"] = round(rate, 1)
         figures[f"{controller}_episode_wall_s"] = round(wall, 2)
         print(f"{controller}: {rate:.0f} transitions/s collected, {wall:.2f} s per episode")
-    for workers in (1, 2):
-        seconds = command_seconds(workers, args.pool_episodes)
-        figures[f"collect_command_s_workers{workers}"] = round(seconds, 1)
-        print(f"cbfsac collect, {args.pool_episodes} episodes, --workers {workers}: {seconds:.1f} s")
+    for episodes in sorted({args.pool_episodes, 3 * args.pool_episodes}):
+        for workers in (1, 2):
+            seconds = command_seconds(workers, episodes)
+            suffix = "" if episodes == args.pool_episodes else f"_{episodes}ep"
+            figures[f"collect_command_s_workers{workers}{suffix}"] = round(seconds, 1)
+            print(f"cbfsac collect, {episodes} episodes, --workers {workers}: {seconds:.1f} s")
     ms = update_ms()
     figures["update_ms_batch512"] = round(ms, 2)
     for controller in ("pd", "mpc"):

@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cbfsac_cli.cli.progress import EpisodeProgress
-from cbfsac_cli.cli.state import AppState, command_line
+from cbfsac_cli.cli.state import AppState, check_workers, command_line
 from cbfsac_cli.config import available_robots
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.runtime import worlds as world_runtime
@@ -79,10 +79,7 @@ def eval_command(
     Ctrl-C keeps every finished episode; the same command with --resume runs only the missing ones.
     """
     state: AppState = ctx.obj
-    if workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {workers}")
-    if gui and workers != 1:
-        raise UsageError("--gui needs --workers 1 (one window, in this process)")
+    check_workers(workers, gui)
     if matrix:
         if controller is not None or cbf is not None or alpha is not None or policy is not None or robot != "jackal":
             raise UsageError("--matrix runs every row itself: drop --controller, --cbf, --alpha, --policy, --robot")

@@ -13,7 +13,7 @@ from rich.table import Table
 from cbfsac_cli import __version__
 from cbfsac_cli.cli.eval_cmd import ControllerName
 from cbfsac_cli.cli.progress import EpisodeProgress
-from cbfsac_cli.cli.state import AppState, command_line
+from cbfsac_cli.cli.state import AppState, check_workers, command_line
 from cbfsac_cli.config import available_robots
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.runtime import worlds as world_runtime
@@ -49,7 +49,9 @@ def collect_command(
     updates: int | None = typer.Option(None, "--updates-per-episode", min=0,
                                        help="SAC updates after each terminal state (default sac.updates_per_episode, "
                                        "500); 0 only collects."),
-    workers: int = typer.Option(1, "--workers", help="Episodes run in parallel per wave."),
+    workers: int = typer.Option(1, "--workers",
+                                help="Worker processes, each its own PyBullet client (while training, episodes "
+                                "run in waves of this many, all with the newest policy)."),
     seed: int = typer.Option(0, "--seed", help="Base seed of episodes and training."),
     robot: str = typer.Option("jackal", "--robot", help=f"Robot profile: {', '.join(available_robots())}."),
     gui: bool = typer.Option(False, "--gui", help="Open the PyBullet window (needs --workers 1)."),
@@ -67,10 +69,7 @@ def collect_command(
     limit_threads(threads)
 
     state: AppState = ctx.obj
-    if workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {workers}")
-    if gui and workers != 1:
-        raise UsageError("--gui needs --workers 1")
+    check_workers(workers, gui)
     name = _controller(controller)
     cfg = state.with_robot(robot)
     engine = schema.open_store(state.db_url, create=True)

@@ -44,6 +44,21 @@ class AppState:
                            policies=dict(policies or {}), gui=gui)
 
 
+def check_workers(workers: int, gui: bool = False) -> None:
+    """Refuse a worker count the pool cannot honour; for several, start the workers' fork server now, so its
+    imports overlap the command's own set-up (store, worlds, policies) instead of following it."""
+    from cbfsac_cli.errors import UsageError
+
+    if workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
+    if gui and workers != 1:
+        raise UsageError("--gui needs --workers 1 (one window, in this process)")
+    if workers > 1:
+        from cbfsac_cli.runtime.worker_start import prepare_workers
+
+        prepare_workers()
+
+
 def command_line() -> str:
     """The command as the user typed it, stored with each run."""
     return shlex.join(["cbfsac", *sys.argv[1:]])

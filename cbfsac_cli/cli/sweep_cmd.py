@@ -12,7 +12,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cbfsac_cli.cli.progress import EpisodeProgress
-from cbfsac_cli.cli.state import AppState, command_line
+from cbfsac_cli.cli.state import AppState, check_workers, command_line
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.report import tables
 from cbfsac_cli.runtime import worlds as world_runtime
@@ -150,8 +150,7 @@ def sweep_command(
     if (alphas is None) == (steps is None):
         raise UsageError("give exactly one of --alphas A,B,... (the alphas) or --steps N (N alphas from "
                          "alpha_min to alpha_max on a log scale)")
-    if workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {workers}")
+    check_workers(workers)
     cfg = state.with_robot(ROBOT)
     if alphas is not None:
         values = parse_alphas(alphas)

@@ -13,12 +13,14 @@ The raw value is kept because the reward's b(alpha) penalises updates that would
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any, NamedTuple, TypeVar
+from typing import TYPE_CHECKING, Any, NamedTuple, TypeVar
 
 import numpy as np
-import torch
 
-ArrayLike = TypeVar("ArrayLike", float, np.ndarray, torch.Tensor)
+if TYPE_CHECKING:  # torch only for the type: an episode without SAC never imports it (1.1 s per process)
+    import torch
+
+ArrayLike = TypeVar("ArrayLike", float, np.ndarray, "torch.Tensor")
 
 
 @dataclass(frozen=True)

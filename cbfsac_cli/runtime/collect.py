@@ -8,7 +8,7 @@ collects (for `cbfsac train --watch`, the asynchronous mode).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -80,8 +80,8 @@ def _jobs(plan: CollectPlan, state: CollectState, wave: Sequence[tuple[World, in
 
 def _follow_latest(engine: Engine, plan: CollectPlan, state: CollectState) -> int | None:
     """A collector that does not train (--updates-per-episode 0) asked for --policy latest acts with the newest
-    version for its controller, checked before each wave: the one a `train --watch` beside it published last.
-    Returns the version when it switched (it never did before: every episode acted with the start's)."""
+    version for its controller, checked as each episode starts: the one a `train --watch` beside it published
+    last. Returns the version when it switched (it never did before: every episode acted with the start's)."""
     if plan.policy != "latest" or plan.updates > 0:
         return None
     meta = policies.latest_policy(engine, controller=plan.controller)
@@ -91,25 +91,41 @@ def _follow_latest(engine: Engine, plan: CollectPlan, state: CollectState) -> in
     return state.version
 
 
+def _batches(engine: Engine, plan: CollectPlan, state: CollectState, order: Sequence[tuple[World, int]],
+             on_policy: Callable[[int], None] | None) -> Iterator[Iterable[Job]]:
+    """The jobs in the groups the pool runs them: with training (K > 0), waves of one episode per worker, all
+    acting with the policy the last round published; without, one stream whose jobs are made as workers free
+    up, each with the newest version (a wave waited for its longest episode: --workers 2 was no faster)."""
+    if plan.updates > 0:
+        for start in range(0, len(order), max(1, plan.workers)):
+            yield _jobs(plan, state, order[start:start + max(1, plan.workers)])
+        return
+
+    def stream() -> Iterator[Job]:
+        for item in order:
+            switched = _follow_latest(engine, plan, state)
+            if switched is not None and on_policy is not None:
+                on_policy(switched)
+            yield from _jobs(plan, state, [item])
+
+    yield stream()
+
+
 def collect(engine: Engine, cfg: Config, setup: WorkerSetup, plan: CollectPlan, run_id: int,
             on_episode: Callable[[Job, dict[str, object]], None] | None = None,
             on_round: Callable[[int, learner.RoundResult], None] | None = None,
             on_policy: Callable[[int], None] | None = None) -> CollectState:
-    """Run the plan's episodes (world order, episodes_per_world each), training after each as configured.
+    """Run the plan's episodes (world order, episodes_per_world each), training after each wave as configured.
     on_policy(version): a collector following `latest` switched to a newer version."""
     state = _start(engine, cfg, plan, run_id)
     rng = np.random.default_rng(plan.seed)
     order = [(w, e) for w in plan.worlds for e in range(plan.episodes_per_world)]  # the paper: 5 per world
-    wave_size = max(1, plan.workers)
     with WorkerPool(setup, plan.workers) as pool:  # one pool for the command, not one per wave
-        for start in range(0, len(order), wave_size):
-            switched = _follow_latest(engine, plan, state)
-            if switched is not None and on_policy is not None:
-                on_policy(switched)
+        for batch in _batches(engine, plan, state, order, on_policy):
             finished = 0
             # In job order, whichever worker finishes first: the store's order (and so the replay window the
             # updates sample) is the same with any number of workers.
-            for job, result in pool.run(_jobs(plan, state, order[start:start + wave_size]), ordered=True):
+            for job, result in pool.run(batch, ordered=True):
                 meta = dict(result.meta)
                 episode_store.record_episode(engine, run_id, meta, result.transitions, result.trace)
                 state.episodes += 1

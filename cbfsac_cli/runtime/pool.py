@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import multiprocessing as mp
 import os
 import signal
 import sys
 import threading
 import time
 import zlib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 
@@ -27,6 +26,7 @@ from cbfsac_cli.runtime import params
 from cbfsac_cli.runtime.alpha_sources import AlphaSchedule, FixedAlpha, SacAlpha
 from cbfsac_cli.runtime.controllers import make_controller
 from cbfsac_cli.runtime.episode import EpisodeResult, EpisodeRunner, EpisodeSpec
+from cbfsac_cli.runtime.worker_start import prepare_workers, worker_context
 
 
 @dataclass(frozen=True)
@@ -132,23 +132,45 @@ PARENT_POLL_S = 0.5
 _PR_SET_PDEATHSIG = 1
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, owned by another user (a recycled pid)
+        return True
+    return True
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # a process of another user holds the pid
+        return True
+    return True
+
+
 def die_with_parent(parent: int) -> None:
-    """End this process when its parent (pid `parent`, passed in: the worker may start after its death) dies,
-    even by kill -9, which runs no cleanup in the parent: on Linux the kernel sends SIGKILL at the parent's death
-    (prctl PR_SET_PDEATHSIG); everywhere a daemon thread also exits once the process has been re-parented.
-    Without it a killed `--workers 2` parent left both workers alive, 300 MB each, some still simulating at full
-    CPU."""
+    """End this process when the process that started the pool (pid `parent`, passed in: the worker may start
+    after its death) dies, even by kill -9, which runs no cleanup in it: on Linux the kernel sends SIGKILL when
+    this process's own parent dies (prctl PR_SET_PDEATHSIG; a fork server, the parent of forked workers, exits
+    when the pool's process does); everywhere a daemon thread also exits once `parent` is gone or this process
+    was re-parented. Without it a killed `--workers 2` parent left both workers alive, 300 MB each, some still
+    simulating at full CPU."""
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):  # the watchdog below still ends it
             ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    direct = os.getppid()
 
     def watch() -> None:
-        while os.getppid() == parent:
+        while os.getppid() == direct and _alive(parent):
             time.sleep(PARENT_POLL_S)
         os._exit(1)
 
     threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
-    if os.getppid() != parent:  # died before the prctl
+    if not _alive(parent):  # died before the prctl
         os._exit(1)
 
 
@@ -168,13 +190,16 @@ def _run_in_worker(job: Job) -> EpisodeResult:
 
 class WorkerPool:
     """Worker processes kept for a whole command (a pool per wave cost more than it saved: 8 collect episodes
-    took 23.3 s with two workers, 7.8 s with one), each with its own PyBullet client. workers == 1 runs in this
-    process (and allows --gui). Use as a context manager; `run` may be called many times."""
+    took 23.3 s with two workers, 7.8 s with one), each with its own PyBullet client, forked from the fork server
+    (runtime.worker_start). workers == 1 runs in this process (and allows --gui). Use as a context manager; `run`
+    may be called many times."""
 
     def __init__(self, setup: WorkerSetup, workers: int) -> None:
         self.setup, self.workers = setup, max(1, int(workers))
         self._local: EpisodeWorker | None = None
         self._pool: ProcessPoolExecutor | None = None
+        if self.workers > 1:
+            prepare_workers()  # a no-op when the command started it already
 
     def __enter__(self) -> WorkerPool:
         return self
@@ -191,10 +216,12 @@ class WorkerPool:
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
 
-    def run(self, jobs: Sequence[Job], ordered: bool = False) -> Iterator[tuple[Job, EpisodeResult]]:
+    def run(self, jobs: Iterable[Job], ordered: bool = False) -> Iterator[tuple[Job, EpisodeResult]]:
         """Yield (job, result) as episodes finish, or in the jobs' order when `ordered` (what a learner fed from
-        the results needs to be reproducible). Closing the generator (or an exception such as
-        KeyboardInterrupt) cancels the episodes of this call not yet started."""
+        the results needs to be reproducible). `jobs` is read lazily, one job as a worker frees up, so a job made
+        by a generator is made when its episode starts (a collector following `latest` picks the version then).
+        Closing the generator (or an exception such as KeyboardInterrupt) cancels the episodes of this call not
+        yet started."""
         if self.workers == 1:
             if self._local is None:
                 self._local = EpisodeWorker(self.setup)
@@ -202,32 +229,47 @@ class WorkerPool:
                 yield job, self._local.run(job)
             return
         if self._pool is None:
-            # spawn: a clean interpreter, no inherited PyBullet client, DB handle or torch threads
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=worker_context(),
                                              initializer=_init_worker, initargs=(self.setup, os.getpid()))
-        yield from self._stream(self._pool, jobs, ordered)
+        yield from self._stream(self._pool, iter(jobs), ordered)
 
-    def _stream(self, pool: ProcessPoolExecutor, jobs: Sequence[Job],
+    def _stream(self, pool: ProcessPoolExecutor, jobs: Iterator[Job],
                 ordered: bool) -> Iterator[tuple[Job, EpisodeResult]]:
         pending: dict[Future[EpisodeResult], int] = {}
+        running: dict[int, Job] = {}  # by job index, until yielded (a job may carry a policy's weights)
+        submitted = 0
         finished: dict[int, EpisodeResult] = {}
-        queue, submitted, next_out = list(jobs), 0, 0
+        next_out, exhausted = 0, False  # next_out: the next job index an ordered stream yields
+
+        def refill() -> None:
+            # One episode per worker, none queued: a job is made when it can start, and Ctrl-C has only the
+            # running episodes to stop. Refilled before results are handed on, so no worker waits while the
+            # caller stores an episode (in waves of two, one idled behind the longer episode of each pair).
+            nonlocal exhausted, submitted
+            while not exhausted and len(pending) < self.workers:
+                job = next(jobs, None)
+                if job is None:
+                    exhausted = True
+                    return
+                pending[pool.submit(_run_in_worker, job)] = submitted
+                running[submitted] = job
+                submitted += 1
+
         try:
-            while next_out < len(queue):
-                while submitted < len(queue) and len(pending) < 2 * self.workers:  # short: Ctrl-C cancels quickly
-                    pending[pool.submit(_run_in_worker, queue[submitted])] = submitted
-                    submitted += 1
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    finished[pending.pop(future)] = future.result()
+            refill()
+            while pending or finished:
+                if pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        finished[pending.pop(future)] = future.result()
+                    refill()
                 if ordered:
                     while next_out in finished:
-                        yield queue[next_out], finished.pop(next_out)
+                        yield running.pop(next_out), finished.pop(next_out)
                         next_out += 1
                 else:
                     for index in sorted(finished):
-                        yield queue[index], finished.pop(index)
-                        next_out += 1
+                        yield running.pop(index), finished.pop(index)
         finally:
             for future in pending:
                 future.cancel()

@@ -3,6 +3,7 @@ the config the run resolved at its start (never a file rewritten since), and yie
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -28,9 +29,9 @@ PARENT = textwrap.dedent("""
 """)
 
 
-def _children(pid: int) -> list[int]:
-    """Pool workers (spawned interpreters) whose parent is pid, from /proc."""
-    found = []
+def _processes() -> dict[int, tuple[int, bytes]]:
+    """pid -> (parent pid, command line) of every process, from /proc."""
+    found = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
@@ -39,10 +40,27 @@ def _children(pid: int) -> list[int]:
             cmdline = (entry / "cmdline").read_bytes()
         except OSError:
             continue
-        ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        if ppid == pid and b"spawn_main" in cmdline:
-            found.append(int(entry.name))
+        found[int(entry.name)] = (int(stat.rsplit(")", 1)[1].split()[1]), cmdline)
     return found
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every process below pid: the fork server and the workers it forked, a resource tracker."""
+    table, found, frontier = _processes(), [], [pid]
+    while frontier:
+        parent = frontier.pop()
+        kids = [p for p, (ppid, _) in table.items() if ppid == parent]
+        found += kids
+        frontier += kids
+    return found
+
+
+def _children(pid: int) -> list[int]:
+    """The pool's workers below pid: forked by its fork server (or, without one, spawned by pid itself)."""
+    table = _processes()
+    servers = {p for p, (ppid, cmd) in table.items() if ppid == pid and b"forkserver" in cmd}
+    return [p for p, (ppid, cmd) in table.items()
+            if ppid in servers or (ppid == pid and b"spawn_main" in cmd)]
 
 
 def _alive(pid: int) -> bool:
@@ -58,6 +76,7 @@ def _alive(pid: int) -> bool:
 def test_kill_9_of_the_parent_ends_its_pool_workers() -> None:
     parent = subprocess.Popen([sys.executable, "-c", PARENT], cwd=ROOT, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
+    below: list[int] = []
     try:
         deadline = time.monotonic() + 60
         workers: list[int] = []
@@ -66,18 +85,20 @@ def test_kill_9_of_the_parent_ends_its_pool_workers() -> None:
             workers = _children(parent.pid)
         assert len(workers) == 2, "the pool never started its two workers"
         time.sleep(2.0)  # into their first episodes
+        below = _descendants(parent.pid)  # the workers, their fork server, a resource tracker
         os.kill(parent.pid, signal.SIGKILL)
         parent.wait(timeout=10)
         deadline = time.monotonic() + 5.0
-        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        while any(_alive(p) for p in below) and time.monotonic() < deadline:
             time.sleep(0.1)
-        left = [w for w in workers if _alive(w)]
-        assert not left, f"workers {left} outlived their killed parent"
+        left = {p: _processes().get(p, (0, b""))[1][:80] for p in below if _alive(p)}
+        assert not left, f"processes {left} outlived their killed parent"
     finally:
         if parent.poll() is None:
             parent.kill()
-        for w in _children(parent.pid):
-            os.kill(w, signal.SIGKILL)
+        for p in below or _children(parent.pid):
+            with contextlib.suppress(OSError):
+                os.kill(p, signal.SIGKILL)
 
 
 def _jobs(n: int) -> list:
@@ -109,3 +130,25 @@ def test_ordered_runs_yield_in_job_order_with_two_workers() -> None:
         first = [job.world.world_id for job, _ in pool.run(jobs, ordered=True)]
         again = [job.world.world_id for job, _ in pool.run(jobs[::-1], ordered=True)]  # the same pool, reused
     assert first == [j.world.world_id for j in jobs] and again == first[::-1]
+
+
+def test_jobs_are_read_as_workers_free_up_not_all_at_once() -> None:
+    """A collector following `latest` makes each job when its episode can start (the version it acts with is
+    read then): the pool must not drain the job generator ahead of its workers."""
+    from cbfsac_cli.config import load_config
+    from cbfsac_cli.runtime.pool import WorkerPool, WorkerSetup
+
+    jobs, pulled = _jobs(6), []
+
+    def make() -> object:
+        for i, job in enumerate(jobs):
+            pulled.append(i)
+            yield job
+
+    with WorkerPool(WorkerSetup.of(load_config(overrides=["episode.timeout_s=3.0"])), 2) as pool:
+        stream = pool.run(make(), ordered=True)
+        next(stream)
+        at_first_result = len(pulled)
+        rest = [job.world.world_id for job, _ in stream]
+    assert at_first_result < len(jobs), "the pool read every job before the first episode ended"
+    assert rest == [j.world.world_id for j in jobs[1:]] and len(pulled) == len(jobs)

@@ -1,0 +1,39 @@
+"""The `cbfsac` console script: starts the episode workers' fork server before the CLI imports itself.
+
+A command that will run several workers (`--workers N`, N > 1) has its workers' imports (torch, PyBullet, the
+episode code: about 2.5 s) run on the other core while this process imports the CLI (about 2.8 s), instead of
+after it. The real parsing is Typer's; this only peeks at argv, and a malformed value is left to Typer.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+#: Commands that run episodes in worker processes.
+POOL_COMMANDS = frozenset({"collect", "eval", "sweep"})
+
+
+def requested_workers(argv: Sequence[str]) -> int:
+    """The --workers value in argv (1 when absent or not a number)."""
+    for i, arg in enumerate(argv):
+        value = arg.split("=", 1)[1] if arg.startswith("--workers=") else (
+            argv[i + 1] if arg == "--workers" and i + 1 < len(argv) else None)
+        if value is not None:
+            try:
+                return int(value)
+            except ValueError:
+                return 1
+    return 1
+
+
+def main() -> None:
+    """Entry point of `cbfsac` and `python -m cbfsac_cli`."""
+    argv = sys.argv[1:]
+    if POOL_COMMANDS.intersection(argv) and requested_workers(argv) > 1:
+        from cbfsac_cli.runtime.worker_start import prepare_workers
+
+        prepare_workers()
+    from cbfsac_cli.cli.main import main as cli_main
+
+    cli_main()

@@ -20,10 +20,10 @@ import numpy as np
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control.barrier import Barrier, BrakingBarrier, PaperBarrier, PointBarrier
-from cbfsac_cli.control.mpc import MPCParams, TrackingMPC, predict_step
+from cbfsac_cli.control.mpc import MPCParams, TrackingMPC
 from cbfsac_cli.control.mpc_qp import ClarabelQP
 from cbfsac_cli.control.mpc_reference import sample_reference
-from cbfsac_cli.control.unicycle import InputBounds, step
+from cbfsac_cli.control.unicycle import InputBounds, predict_step, step
 from cbfsac_cli.geometry.field import FieldSample
 from cbfsac_cli.runtime import params as runtime_params
 

@@ -166,6 +166,7 @@ class PD(_Section):
     k_v: NonNeg
     k_y: NonNeg
     k_theta: NonNeg
+    barrier_form: Literal["discrete", "continuous"]
 
 
 class DWA(_Section):
@@ -285,6 +286,9 @@ class Config(_Section):
             # h_{k+1} >= (1 - alpha dt) h_k is meaningful only for alpha dt in (0, 1].
             raise ValueError(f"zcbf.mpc.alpha_max * mpc.dt must be <= 1 with mpc.barrier_form = 'discrete' "
                              f"(alpha_max <= {1.0 / self.mpc.dt:g} 1/s)")
+        if self.pd.barrier_form == "discrete" and self.zcbf.pd.alpha_max * self.rates.control_dt > 1.0:
+            raise ValueError(f"zcbf.pd.alpha_max * the control period must be <= 1 with pd.barrier_form = 'discrete' "
+                             f"(alpha_max <= {self.rates.control_hz:g} 1/s)")
         if self.zcbf.form == "stopping" and self.mpc.barrier_form == "continuous":
             raise ValueError("zcbf.form = 'stopping' reads the field along the stopping path, which the continuous "
                              "MPC rows cannot: use mpc.barrier_form = 'discrete' or zcbf.form = 'braking'")

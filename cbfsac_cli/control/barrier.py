@@ -38,6 +38,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from cbfsac_cli.control.unicycle import linearise_dynamics, predict_step
 from cbfsac_cli.geometry.field import DistanceField, FieldSample, bounded_curvature, field_samples
 
 #: [m/s]: below this speed a state outside C need only not lose h (see Barrier.rate).
@@ -62,6 +63,9 @@ class Barrier(ABC):
     """
 
     name: str = ""
+    #: The ZCBF condition still points toward C below h = 0 (not so for the paper's form, whose derivatives
+    #: change sign with d_o - r_v): controllers may then filter there instead of applying `recovery_input`.
+    meaningful_below_zero: bool = True
 
     def __init__(self, r_v: float, recovery_rate: float = 0.0) -> None:
         """r_v [m]; recovery_rate [1/s]: the extended class-K function's slope below h = 0 (see `rate`)."""
@@ -110,6 +114,32 @@ class Barrier(ABC):
         decay = np.maximum(0.0, 1.0 - self.rate(h_lin[:-1], alpha, x[:-1, 3]) * dt)
         affine = h_lin - np.einsum("ki,ki->k", grad_lin, x)  # h(x) ~ grad . x + affine
         return -decay[:, None] * grad_lin[:-1], grad_lin[1:].copy(), -affine[1:] + decay * affine[:-1]
+
+    # ------------------------------------------------------------------------------------------ PD row
+    def one_step_target(self, h_now: float, alpha: float, v: float, dt: float) -> float:
+        """target [m] of the discrete-time ZCBF over one control period, h(x_{k+1}) >= (1 - slope dt) h(x_k), at
+        speed v [m/s]: slope is `rate` capped at 1 / dt (beyond it the row would let h turn negative; it then
+        asks h(x_{k+1}) >= 0)."""
+        slope = min(float(self.rate(h_now, alpha, v)), 1.0 / dt)
+        return (1.0 - slope * dt) * float(h_now)
+
+    def h_after(self, x: np.ndarray, u: np.ndarray, field: DistanceField, dt: float) -> float:
+        """h [m] after one midpoint-rule step of eq:unicycle_dynamics with u held for dt [s]."""
+        return float(self.linearise(predict_step(np.asarray(x, dtype=float), np.asarray(u, dtype=float),
+                                                 dt)[None], field)[0][0])
+
+    def one_step_condition(self, x: np.ndarray, u: np.ndarray, field: DistanceField, target: float,
+                           dt: float) -> tuple[float, np.ndarray]:
+        """h(x_{k+1}) >= target linearised in the input at u [a, omega], in the ZCBF-QP's form lf + lg . u' >= 0
+        (lf [m/s], lg (2,) [s, m/rad]): the finite differences of h over the step in place of the Lie
+        derivatives. At 10 Hz and 2 m/s the continuous-time row, read at x_k, let the robot step out of C 38
+        times in 25 episodes (traced, alpha 4): a step is 0.2 m, much of the stopping path's margin."""
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        _, du, _ = linearise_dynamics(x[None], u[None], dt)
+        h_next, grad_next, _ = self.linearise(predict_step(x, u, dt)[None], field)
+        n = grad_next[0] @ du[0]  # d h(x_{k+1}) / d u: the input's authority over one step
+        return (float(h_next[0]) - float(n @ u) - target) / dt, n / dt
 
     # ------------------------------------------------------------------------------------------ recovery
     def recovery_input(self, u_lambda: np.ndarray, x: np.ndarray, grad: np.ndarray, a_min: float, a_max: float,
@@ -217,6 +247,7 @@ class PaperBarrier(PointBarrier):
     """eq:h_func_def: h = (d_o - r_v) exp(grad d_o . e_theta - v d1); d1 [s/m] with v d1 in (0, 1)."""
 
     name = "paper"
+    meaningful_below_zero = False
 
     def __init__(self, r_v: float, d1: float, recovery_rate: float = 0.0) -> None:
         super().__init__(r_v, recovery_rate)

@@ -46,7 +46,7 @@ import numpy as np
 from cbfsac_cli.control.barrier import CRAWL_SPEED, Barrier, PointBarrier
 from cbfsac_cli.control.mpc_qp import NU, NX, ClarabelQP, QPData, QPSolution
 from cbfsac_cli.control.mpc_reference import Reference
-from cbfsac_cli.control.unicycle import InputBounds, speed_limited_accel
+from cbfsac_cli.control.unicycle import InputBounds, linearise_dynamics, speed_limited_accel
 from cbfsac_cli.geometry.field import DistanceField, bounded_curvature, field_samples
 
 BarrierForm = Literal["discrete", "continuous"]
@@ -127,39 +127,6 @@ class MPCInfo:
         if self.field is None or self.barrier is None:
             return np.full(self.states.shape[0], np.nan)
         return self.barrier.linearise(self.states, self.field)[0]
-
-
-# ----------------------------------------------------------------------------------------------- prediction model
-def predict_step(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-    """Midpoint-rule unicycle step for (..., 4) states and (..., 2) inputs, dt [s]."""
-    speed = x[..., 3] + 0.5 * dt * u[..., 0]
-    heading = x[..., 2] + 0.5 * dt * u[..., 1]
-    return np.stack(
-        [
-            x[..., 0] + dt * speed * np.cos(heading),
-            x[..., 1] + dt * speed * np.sin(heading),
-            x[..., 2] + dt * u[..., 1],
-            x[..., 3] + dt * u[..., 0],
-        ],
-        axis=-1,
-    )
-
-
-def linearise_dynamics(x: np.ndarray, u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A (n,4,4), B (n,4,2), c (n,4)) with predict_step(x', u') ~ A x' + B u' + c around each (x_k, u_k)."""
-    n = x.shape[0]
-    speed = x[:, 3] + 0.5 * dt * u[:, 0]
-    heading = x[:, 2] + 0.5 * dt * u[:, 1]
-    cos_h, sin_h = np.cos(heading), np.sin(heading)
-    a = np.tile(np.eye(NX), (n, 1, 1))
-    a[:, 0, 2], a[:, 0, 3] = -dt * speed * sin_h, dt * cos_h
-    a[:, 1, 2], a[:, 1, 3] = dt * speed * cos_h, dt * sin_h
-    b = np.zeros((n, NX, NU))
-    b[:, 0, 0], b[:, 0, 1] = 0.5 * dt * dt * cos_h, -0.5 * dt * dt * speed * sin_h
-    b[:, 1, 0], b[:, 1, 1] = 0.5 * dt * dt * sin_h, 0.5 * dt * dt * speed * cos_h
-    b[:, 2, 1], b[:, 3, 0] = dt, dt
-    c = predict_step(x, u, dt) - np.einsum("kij,kj->ki", a, x) - np.einsum("kij,kj->ki", b, u)
-    return a, b, c
 
 
 def feasible_accel(v: float, a: float, dt: float, bounds: InputBounds) -> float:

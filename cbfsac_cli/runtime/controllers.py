@@ -7,6 +7,7 @@ Each adapter answers two questions per control cycle:
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Protocol
@@ -17,13 +18,21 @@ from cbfsac_cli.config import Config
 from cbfsac_cli.control import pd as pd_mod
 from cbfsac_cli.control.mpc import TrackingMPC
 from cbfsac_cli.control.mpc_reference import sample_reference
-from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds
+from cbfsac_cli.control.qp_filter import FilterInfo, QPFilter, tightened_bounds
+from cbfsac_cli.control.unicycle import InputBounds, clip_input
 from cbfsac_cli.geometry.field import DistanceField
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime import params
 
 #: [m/s]: a recovery input whose ZCBF condition value is above minus this meets it (round-off of the Lie terms).
 _CONSTRAINT_TOL = 1e-9
+#: Linearisations of the PD's one-step condition per cycle (pd.barrier_form = "discrete"), then bisections
+#: toward a braking input where the answer still misses it on the prediction model (to 2^-8 of the way).
+ONE_STEP_LINEARISATIONS = 2
+ONE_STEP_BISECTIONS = 8
+#: [m]: an input that misses the one-step target by less than this meets it (round-off: a robot at rest on the
+#: boundary, turning, was otherwise infeasible on alternate cycles, 233 in one episode, each short by < 1e-7 m).
+_ONE_STEP_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -48,7 +57,8 @@ class Perception:
 class ControlStep:
     """u: input to apply [a, omega]; intervened: the ZCBF changed u_Lambda; infeasible: the barrier could not
     be met (fallback or slack used); fallback: the solver fell back; solve_ms: controller/filter time [ms];
-    cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (MPC: minus the first stage's slack)."""
+    cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (MPC: minus the first stage's slack; the PD's
+    one-step row: (h(x_k+1) - target) / dt on the prediction model)."""
 
     u: np.ndarray
     intervened: bool = False
@@ -79,9 +89,51 @@ class PDController:
         self.filter = QPFilter(params.filter_params(cfg))
         self.barrier = params.barrier(cfg)
         self.dt = cfg.rates.control_dt
+        # The one-step row everywhere, inside C and out, for the forms whose half-plane keeps its meaning below
+        # h = 0 (control.qp_filter): no separate recovery, whose centre-distance rule let the robot accelerate
+        # along an obstacle its corners were touching (traced PD collisions). The paper's form keeps both.
+        self.one_step = cfg.pd.barrier_form == "discrete" and self.barrier.meaningful_below_zero
 
     def reset(self) -> None:
         pass
+
+    def _certify_one_step(self, p: Perception, u_nominal: np.ndarray, alpha: float,
+                          box: InputBounds) -> tuple[np.ndarray, FilterInfo]:
+        """The filter on the one-step discrete condition, linearised at the box-clipped u_Lambda and, where the
+        filter moved the input, once more at its answer. The row is then checked on the prediction model:
+        h(x_{k+1}) is concave in a (the stopping path grows as v^2) and turns bend the path, so a tangent read
+        away from the answer can overstate what the step allows, or call a cycle infeasible that braking
+        straight meets (traced: a robot 0.14 m inside C at alpha 0.3). An answer that misses the row is moved
+        toward the nearest of a few braking inputs that meet it; the cycle is infeasible only where none does."""
+        target = self.barrier.one_step_target(p.h, alpha, float(p.x[3]), self.dt)
+        u_lin = clip_input(u_nominal, box)
+        for _ in range(ONE_STEP_LINEARISATIONS):
+            lf, lg = self.barrier.one_step_condition(p.x, u_lin, p.field, target, self.dt)
+            u, info = self.filter.certify(u_nominal, lf, lg, 0.0, 0.0, box)
+            if not info.intervened:
+                return u, info
+            u_lin = u
+        if not info.infeasible and self._h_after(p, u) >= target:
+            return u, info
+        a_stop = box.a_min
+        candidates = [np.array([a_stop, u[1]]), np.array([a_stop, 0.0]), np.array([a_stop, box.omega_max]),
+                      np.array([a_stop, -box.omega_max]), np.array([min(max(0.0, a_stop), box.a_max), 0.0])]
+        margins = [self._h_after(p, c) - target for c in candidates]
+        meeting = [c for c, m in zip(candidates, margins, strict=True) if m >= -_ONE_STEP_TOL]
+        if not meeting:
+            return candidates[int(np.argmax(margins))], dataclasses.replace(info, infeasible=True)
+        safe = min(meeting, key=lambda c: float(np.sum((c - u_nominal) ** 2)))
+        lo, hi = 0.0, 1.0  # fraction of the way from the answer to `safe`: hi meets the row
+        for _ in range(ONE_STEP_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            if self._h_after(p, u + mid * (safe - u)) >= target - _ONE_STEP_TOL:
+                hi = mid
+            else:
+                lo = mid
+        return u + hi * (safe - u), dataclasses.replace(info, intervened=True, infeasible=False)
+
+    def _h_after(self, p: Perception, u: np.ndarray) -> float:
+        return self.barrier.h_after(p.x, u, p.field, self.dt)
 
     def nominal(self, p: Perception) -> np.ndarray:
         ref = pd_mod.reference_point(p.traj, p.t)
@@ -92,6 +144,12 @@ class PDController:
             return ControlStep(u=u_nominal)
         box = tightened_bounds(self.bounds, float(p.x[3]), self.dt)
         start = time.perf_counter()
+        if self.one_step:
+            u, info = self._certify_one_step(p, u_nominal, alpha, box)
+            target = self.barrier.one_step_target(p.h, alpha, float(p.x[3]), self.dt)
+            constraint = (self._h_after(p, u) - target) / self.dt  # the row on the model at the applied input
+            return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible,
+                               solve_ms=(time.perf_counter() - start) * 1e3, cbf_constraint=constraint)
         if self.barrier.outside(p.d_o):
             # The centre inside the barrier's radius: move only so as to get back out. Infeasible only where that
             # input misses the condition (a robot at rest there meets "h must not fall" by standing still).

@@ -23,7 +23,7 @@ from cbfsac_cli.control.barrier import (
     StoppingBarrier,
     make_barrier,
 )
-from cbfsac_cli.control.mpc import predict_step
+from cbfsac_cli.control.unicycle import predict_step
 from cbfsac_cli.errors import ConfigError
 from cbfsac_cli.geometry.field import FieldSample
 
@@ -267,3 +267,28 @@ def test_full_braking_keeps_the_stopping_h_among_discs(seed: int) -> None:
 def test_the_stopping_form_needs_the_discrete_rows() -> None:
     with pytest.raises(ConfigError, match="zcbf.form = 'stopping' reads the field along the stopping path"):
         load_config(overrides=["zcbf.form=stopping", "mpc.barrier_form=continuous"])
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), a=st.floats(-3.0, 3.0), w=st.floats(-1.8, 1.8))
+def test_one_step_row_is_the_step_of_h_linearised_in_the_input(seed: int, a: float, w: float) -> None:
+    """The PD's one-step row equals h(x_k+1) - target over dt at the input it was read at, and its input
+    gradient is the finite difference of h over the step."""
+    field, x = _random_world(seed)
+    barrier = StoppingBarrier(R_V, A_B, 0.1)
+    u, dt, target = np.array([a, w]), 0.1, 0.05
+    lf, lg = barrier.one_step_condition(x, u, field, target, dt)
+    assert math.isclose(lf + lg @ u, (barrier.h_after(x, u, field, dt) - target) / dt, rel_tol=1e-9, abs_tol=1e-9)
+    for i, eps in ((0, 1e-5), (1, 1e-6)):
+        du = np.zeros(2)
+        du[i] = eps
+        fd = (barrier.h_after(x, u + du, field, dt) - barrier.h_after(x, u - du, field, dt)) / (2 * eps * dt)
+        assert math.isclose(lg[i], fd, rel_tol=1e-3, abs_tol=1e-4), (i, lg[i], fd)
+
+
+def test_one_step_target_decays_h_and_caps_alpha_dt_at_one() -> None:
+    barrier = StoppingBarrier(R_V, A_B, 0.1, recovery_rate=2.0)
+    assert barrier.one_step_target(0.4, 4.0, 1.0, 0.1) == pytest.approx(0.24)
+    assert barrier.one_step_target(0.4, 40.0, 1.0, 0.1) == pytest.approx(0.0)  # alpha dt > 1: only h >= 0
+    assert barrier.one_step_target(-0.1, 4.0, 1.0, 0.1) == pytest.approx(-0.08)  # outside C: the recovery slope
+    assert barrier.one_step_target(-0.1, 4.0, 0.1, 0.1) == pytest.approx(-0.1)  # at a crawl: must not fall

@@ -14,15 +14,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbfsac_cli.control.barrier import Barrier, BrakingBarrier, PaperBarrier, make_barrier
-from cbfsac_cli.control.mpc import (
-    MPCParams,
-    TrackingMPC,
-    linearise_dynamics,
-    predict_step,
-    stage_weights,
-)
+from cbfsac_cli.control.mpc import MPCParams, TrackingMPC, stage_weights
 from cbfsac_cli.control.mpc_qp import ClarabelQP, CvxpyQP, QPData, QPSolution
 from cbfsac_cli.control.mpc_reference import Reference, sample_reference
+from cbfsac_cli.control.unicycle import linearise_dynamics, predict_step
 from cbfsac_cli.geometry.field import FieldSample, bounded_curvature
 
 N, DT = 15, 0.1

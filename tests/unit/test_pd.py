@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from _control_helpers import JACKAL_BOUNDS, PD_GAINS, WallField
+from _control_helpers import JACKAL_BOUNDS, PD_GAINS, DiscField, WallField
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
@@ -17,6 +19,17 @@ from cbfsac_cli.runtime.params import barrier
 
 DT = 0.1  # control period [s]
 SUBSTEPS = 10
+
+
+def _random_world(seed: int) -> tuple[DiscField, np.ndarray]:
+    """A few discs and a state outside all of them, away from distance-field ridges."""
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(1, 5))
+    field = DiscField(rng.uniform(-3.0, 3.0, size=(k, 2)), rng.uniform(0.2, 1.0, size=k))
+    while True:
+        p = rng.uniform(-4.0, 4.0, size=2)
+        if field.distance(p[None])[0] > 0.05 and field.gap(*p) > 0.05:
+            return field, np.array([p[0], p[1], rng.uniform(-math.pi, math.pi), rng.uniform(0.0, 2.0)])
 
 
 def _line(speed: float, duration: float) -> Trajectory:
@@ -102,10 +115,18 @@ def _perception_at_wall(d_o: float, v: float, heading: float) -> Perception:
                       t=0.0, goal=np.array([10.0, 0.0]))
 
 
+def _perception(field, x: np.ndarray) -> Perception:
+    sample = field.sample(float(x[0]), float(x[1]))
+    h, lf, lg = barrier(load_config()).evaluate(x, field, sample)
+    return Perception(x=x, field=field, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=_line(1.0, 4.0),
+                      t=0.0, goal=np.array([10.0, 0.0]))
+
+
 def test_pd_inside_the_barrier_radius_counts_infeasible_only_where_the_recovery_misses_the_condition() -> None:
-    """At rest inside r_v + margin, standing still meets "h must not fall": not an infeasible cycle (it was
-    counted as one every cycle, hundreds per episode). Closing in fast there, braking cannot meet it."""
-    pd = PDController(load_config())
+    """The continuous row (pd.barrier_form = continuous) with its recovery outside C: at rest inside r_v +
+    margin, standing still meets "h must not fall": not an infeasible cycle (it was counted as one every cycle,
+    hundreds per episode). Closing in fast there, braking cannot meet it."""
+    pd = PDController(load_config(overrides=["pd.barrier_form=continuous"]))
     radius = pd.barrier.r_v
     at_rest = _perception_at_wall(radius - 0.01, 0.0, 0.0)
     step = pd.act(at_rest, np.array([1.0, 0.0]), 1.0)
@@ -113,3 +134,41 @@ def test_pd_inside_the_barrier_radius_counts_infeasible_only_where_the_recovery_
     closing = _perception_at_wall(radius - 0.01, 1.5, -math.pi / 2)
     step = pd.act(closing, np.array([1.0, 0.0]), 1.0)
     assert step.infeasible and step.u[0] < 0.0
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), a=st.floats(-3.0, 3.0), w=st.floats(-1.8, 1.8), alpha=st.floats(0.5, 10.0))
+def test_pd_one_step_row_holds_on_the_prediction_model(seed: int, a: float, w: float, alpha: float) -> None:
+    """The default PD filter (pd.barrier_form = discrete) answers with an input whose step of the prediction
+    model keeps h(x_k+1) >= (1 - alpha dt) h(x_k) up to the row's linearisation, wherever it reports the cycle
+    feasible: the continuous row, read at x_k, let the robot step out of C 38 times in 25 episodes at 2 m/s."""
+    field, x = _random_world(seed)
+    pd = PDController(load_config())
+    p = _perception(field, x)
+    step = pd.act(p, np.array([a, w]), alpha)
+    if step.infeasible:
+        return
+    x1 = unicycle.predict_step(x, step.u, DT)
+    h1 = pd.barrier.linearise(x1[None], field)[0][0]
+    assert h1 >= pd.barrier.one_step_target(p.h, alpha, x[3], DT) - 1e-6, (p.h, h1, step.u)  # the round-off allowed
+
+
+def test_pd_held_at_the_boundary_is_feasible_where_braking_meets_the_row_on_the_model() -> None:
+    """Just outside C, rolling at 2 mm/s into a wall while u_Lambda drives on: braking meets "h must not fall"
+    on the prediction model, so the cycle is feasible and the robot is not driven on (the linearised row alone,
+    read at the nominal input, called such cycles infeasible: 480 in one held episode)."""
+    pd = PDController(load_config())
+    p = _perception_at_wall(pd.barrier.r_v - 0.005, 0.002, -math.pi / 2)
+    assert p.h < 0.0
+    step = pd.act(p, np.array([3.0, 0.0]), 1.5)
+    assert not step.infeasible and step.u[0] <= 0.0
+    assert pd.barrier.h_after(p.x, step.u, p.field, DT) >= pd.barrier.one_step_target(p.h, 1.5, p.x[3], DT)
+
+
+def test_pd_discrete_row_needs_alpha_dt_at_most_one_and_leaves_the_paper_form_its_recovery() -> None:
+    from cbfsac_cli.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="zcbf.pd.alpha_max"):
+        load_config(overrides=["zcbf.pd.alpha_max=16"])
+    assert PDController(load_config()).one_step
+    assert not PDController(load_config(overrides=["zcbf.form=paper"])).one_step  # its derivatives flip below 0

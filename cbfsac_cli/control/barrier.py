@@ -123,10 +123,13 @@ class Barrier(ABC):
         slope = min(float(self.rate(h_now, alpha, v)), 1.0 / dt)
         return (1.0 - slope * dt) * float(h_now)
 
-    def h_after(self, x: np.ndarray, u: np.ndarray, field: DistanceField, dt: float) -> float:
-        """h [m] after one midpoint-rule step of eq:unicycle_dynamics with u held for dt [s]."""
-        return float(self.linearise(predict_step(np.asarray(x, dtype=float), np.asarray(u, dtype=float),
-                                                 dt)[None], field)[0][0])
+    def h_after(self, x: np.ndarray, u: np.ndarray, field: DistanceField, dt: float) -> np.ndarray | float:
+        """h [m] after one midpoint-rule step of eq:unicycle_dynamics from x with u held for dt [s]: a float for
+        one input u (2,), an array (m,) for m inputs u (m, 2) (one batched field query)."""
+        u = np.asarray(u, dtype=float)
+        x = np.broadcast_to(np.asarray(x, dtype=float), (*u.shape[:-1], 4))
+        h = self.linearise(predict_step(x, u, dt).reshape(-1, 4), field)[0]
+        return float(h[0]) if u.ndim == 1 else h
 
     def one_step_condition(self, x: np.ndarray, u: np.ndarray, field: DistanceField, target: float,
                            dt: float) -> tuple[float, np.ndarray]:

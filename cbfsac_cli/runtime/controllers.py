@@ -116,13 +116,13 @@ class PDController:
         if not info.infeasible and self._h_after(p, u) >= target:
             return u, info
         a_stop = box.a_min
-        candidates = [np.array([a_stop, u[1]]), np.array([a_stop, 0.0]), np.array([a_stop, box.omega_max]),
-                      np.array([a_stop, -box.omega_max]), np.array([min(max(0.0, a_stop), box.a_max), 0.0])]
-        margins = [self._h_after(p, c) - target for c in candidates]
-        meeting = [c for c, m in zip(candidates, margins, strict=True) if m >= -_ONE_STEP_TOL]
-        if not meeting:
+        candidates = np.array([[a_stop, u[1]], [a_stop, 0.0], [a_stop, box.omega_max], [a_stop, -box.omega_max],
+                               [min(max(0.0, a_stop), box.a_max), 0.0]])
+        margins = self._h_after(p, candidates) - target
+        meeting = candidates[margins >= -_ONE_STEP_TOL]
+        if meeting.shape[0] == 0:
             return candidates[int(np.argmax(margins))], dataclasses.replace(info, infeasible=True)
-        safe = min(meeting, key=lambda c: float(np.sum((c - u_nominal) ** 2)))
+        safe = meeting[int(np.argmin(np.sum((meeting - u_nominal) ** 2, axis=1)))]
         lo, hi = 0.0, 1.0  # fraction of the way from the answer to `safe`: hi meets the row
         for _ in range(ONE_STEP_BISECTIONS):
             mid = 0.5 * (lo + hi)
@@ -132,7 +132,7 @@ class PDController:
                 lo = mid
         return u + hi * (safe - u), dataclasses.replace(info, intervened=True, infeasible=False)
 
-    def _h_after(self, p: Perception, u: np.ndarray) -> float:
+    def _h_after(self, p: Perception, u: np.ndarray) -> np.ndarray | float:
         return self.barrier.h_after(p.x, u, p.field, self.dt)
 
     def nominal(self, p: Perception) -> np.ndarray:

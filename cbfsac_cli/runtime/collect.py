@@ -97,8 +97,9 @@ def _batches(engine: Engine, plan: CollectPlan, state: CollectState, order: Sequ
     acting with the policy the last round published; without, one stream whose jobs are made as workers free
     up, each with the newest version (a wave waited for its longest episode: --workers 2 was no faster)."""
     if plan.updates > 0:
-        for start in range(0, len(order), max(1, plan.workers)):
-            yield _jobs(plan, state, order[start:start + max(1, plan.workers)])
+        size = max(1, plan.workers)
+        for start in range(0, len(order), size):
+            yield _jobs(plan, state, order[start:start + size])
         return
 
     def stream() -> Iterator[Job]:

@@ -104,33 +104,39 @@ class PDController:
         h(x_{k+1}) is concave in a (the stopping path grows as v^2) and turns bend the path, so a tangent read
         away from the answer can overstate what the step allows, or call a cycle infeasible that braking
         straight meets (traced: a robot 0.14 m inside C at alpha 0.3). An answer that misses the row is moved
-        toward the nearest of a few braking inputs that meet it; the cycle is infeasible only where none does."""
+        toward the nearest of a few braking inputs that meet it; the cycle is infeasible only where none does.
+        info.constraint is the row at the applied input on the model, (h(x_k+1) - target) / dt [m/s]."""
         target = self.barrier.one_step_target(p.h, alpha, float(p.x[3]), self.dt)
         u_lin = clip_input(u_nominal, box)
         for _ in range(ONE_STEP_LINEARISATIONS):
             lf, lg = self.barrier.one_step_condition(p.x, u_lin, p.field, target, self.dt)
             u, info = self.filter.certify(u_nominal, lf, lg, 0.0, 0.0, box)
             if not info.intervened:
-                return u, info
+                return u, info  # read at the applied input itself: the linearised row is the model's
             u_lin = u
-        if not info.infeasible and self._h_after(p, u) >= target:
-            return u, info
+        margin = self._h_after(p, u) - target
+        if not info.infeasible and margin >= 0.0:
+            return u, dataclasses.replace(info, constraint=margin / self.dt)
         a_stop = box.a_min
         candidates = np.array([[a_stop, u[1]], [a_stop, 0.0], [a_stop, box.omega_max], [a_stop, -box.omega_max],
                                [min(max(0.0, a_stop), box.a_max), 0.0]])
         margins = self._h_after(p, candidates) - target
-        meeting = candidates[margins >= -_ONE_STEP_TOL]
-        if meeting.shape[0] == 0:
-            return candidates[int(np.argmax(margins))], dataclasses.replace(info, infeasible=True)
-        safe = meeting[int(np.argmin(np.sum((meeting - u_nominal) ** 2, axis=1)))]
+        meets = margins >= -_ONE_STEP_TOL
+        if not meets.any():
+            best = int(np.argmax(margins))
+            return candidates[best], dataclasses.replace(info, infeasible=True, constraint=margins[best] / self.dt)
+        nearest = np.flatnonzero(meets)[int(np.argmin(np.sum((candidates[meets] - u_nominal) ** 2, axis=1)))]
+        safe, margin = candidates[nearest], float(margins[nearest])
         lo, hi = 0.0, 1.0  # fraction of the way from the answer to `safe`: hi meets the row
         for _ in range(ONE_STEP_BISECTIONS):
             mid = 0.5 * (lo + hi)
-            if self._h_after(p, u + mid * (safe - u)) >= target - _ONE_STEP_TOL:
-                hi = mid
+            tried = self._h_after(p, u + mid * (safe - u)) - target
+            if tried >= -_ONE_STEP_TOL:
+                hi, margin = mid, tried
             else:
                 lo = mid
-        return u + hi * (safe - u), dataclasses.replace(info, intervened=True, infeasible=False)
+        return u + hi * (safe - u), dataclasses.replace(info, intervened=True, infeasible=False,
+                                                        constraint=margin / self.dt)
 
     def _h_after(self, p: Perception, u: np.ndarray) -> np.ndarray | float:
         return self.barrier.h_after(p.x, u, p.field, self.dt)
@@ -146,10 +152,8 @@ class PDController:
         start = time.perf_counter()
         if self.one_step:
             u, info = self._certify_one_step(p, u_nominal, alpha, box)
-            target = self.barrier.one_step_target(p.h, alpha, float(p.x[3]), self.dt)
-            constraint = (self._h_after(p, u) - target) / self.dt  # the row on the model at the applied input
             return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible,
-                               solve_ms=(time.perf_counter() - start) * 1e3, cbf_constraint=constraint)
+                               solve_ms=(time.perf_counter() - start) * 1e3, cbf_constraint=info.constraint)
         if self.barrier.outside(p.d_o):
             # The centre inside the barrier's radius: move only so as to get back out. Infeasible only where that
             # input misses the condition (a robot at rest there meets "h must not fall" by standing still).

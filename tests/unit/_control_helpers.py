@@ -5,6 +5,8 @@ Exact gradients and Hessians, so the ZCBF derivatives can be checked against fin
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from cbfsac_cli.control.dwa import DWAParams
@@ -48,6 +50,17 @@ class DiscField:
         rel = np.array([x, y]) - self.centres
         dists = np.sort(np.linalg.norm(rel, axis=1) - self.radii)
         return float(dists[1] - dists[0]) if dists.size > 1 else np.inf
+
+def random_disc_world(seed: int) -> tuple[DiscField, np.ndarray]:
+    """A few random discs and a state [x, y, theta, v] outside all of them, away from distance-field ridges."""
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(1, 5))
+    field = DiscField(rng.uniform(-3.0, 3.0, size=(k, 2)), rng.uniform(0.2, 1.0, size=k))
+    while True:
+        p = rng.uniform(-4.0, 4.0, size=2)
+        if field.distance(p[None])[0] > 0.05 and field.gap(*p) > 0.05:
+            break
+    return field, np.array([p[0], p[1], rng.uniform(-math.pi, math.pi), rng.uniform(0.0, 2.0)])
 
 
 class WallField:

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from _control_helpers import D1, R_V, DiscField, WallField
+from _control_helpers import D1, R_V, DiscField, WallField, random_disc_world
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -37,19 +37,6 @@ def _h_at(field, x: np.ndarray, barrier: Barrier = PAPER) -> float:
     return barrier.h(x, field.sample(x[0], x[1]))
 
 
-def _random_world(seed: int) -> tuple[DiscField, np.ndarray]:
-    """A few random discs and a state outside all of them, away from distance-field ridges."""
-    rng = np.random.default_rng(seed)
-    k = int(rng.integers(1, 5))
-    field = DiscField(rng.uniform(-3.0, 3.0, size=(k, 2)), rng.uniform(0.2, 1.0, size=k))
-    while True:
-        p = rng.uniform(-4.0, 4.0, size=2)
-        if field.distance(p[None])[0] > 0.05 and field.gap(*p) > 0.05:
-            break
-    x = np.array([p[0], p[1], rng.uniform(-math.pi, math.pi), rng.uniform(0.0, 2.0)])
-    return field, x
-
-
 def test_h_matches_the_paper_formula_on_a_wall() -> None:
     field = WallField(np.array([0.0, 1.0]), 0.0)  # obstacle below y = 0, d_o = y
     x = np.array([0.3, 1.5, math.pi / 2, 1.0])  # heading straight away from the wall
@@ -74,7 +61,7 @@ def test_h_changes_sign_at_the_safe_set_boundary() -> None:
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_grad_h_matches_central_differences(barrier: Barrier, seed: int) -> None:
-    field, x = _random_world(seed)
+    field, x = random_disc_world(seed)
     eps = 1e-6
     diffs = [_h_at(field, x + eps * e, barrier) - _h_at(field, x - eps * e, barrier) for e in np.eye(4)]
     numeric = np.array(diffs) / (2 * eps)
@@ -86,7 +73,7 @@ def test_grad_h_matches_central_differences(barrier: Barrier, seed: int) -> None
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), a=st.floats(-3.0, 3.0), omega=st.floats(-1.8, 1.8))
 def test_lie_derivatives_match_h_dot_along_the_dynamics(barrier: Barrier, seed: int, a: float, omega: float) -> None:
-    field, x = _random_world(seed)
+    field, x = random_disc_world(seed)
     u = np.array([a, omega])
     lf, lg = barrier.lie_derivatives(x, field.sample(x[0], x[1]))
     eps = 1e-6
@@ -98,7 +85,7 @@ def test_lie_derivatives_match_h_dot_along_the_dynamics(barrier: Barrier, seed: 
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_lg_h_is_ordered_a_then_omega(seed: int) -> None:
-    field, x = _random_world(seed)
+    field, x = random_disc_world(seed)
     sample = field.sample(x[0], x[1])
     _, lg = PAPER.lie_derivatives(x, sample)
     dh = PAPER.grad_h(x, sample)
@@ -223,7 +210,7 @@ def test_stopping_h_at_rest_is_the_clearance_and_moving_it_reads_the_path_ahead(
 @settings(max_examples=100, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_stopping_h_exceeds_the_centres_clearance_by_less_than_the_sensing_margin(seed: int) -> None:
-    field, x = _random_world(seed)
+    field, x = random_disc_world(seed)
     optimism = SOFTMIN_SCALE * math.log(STOPPING_POINTS)
     assert _stopping_h(field, x) <= float(field.distance(x[None, :2])[0]) - R_V + optimism + 1e-12
     assert optimism < load_config().zcbf.sensing_margin
@@ -232,7 +219,7 @@ def test_stopping_h_exceeds_the_centres_clearance_by_less_than_the_sensing_margi
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_stopping_grad_h_matches_central_differences(seed: int) -> None:
-    field, x = _random_world(seed)
+    field, x = random_disc_world(seed)
     x[3] = max(x[3], 0.05)  # L(v) has a kink at rest
     eps = 1e-6
     numeric = np.array([_stopping_h(field, x + eps * e) - _stopping_h(field, x - eps * e) for e in np.eye(4)])
@@ -258,7 +245,7 @@ def test_stopping_h_is_continuous_where_the_nearest_obstacle_changes() -> None:
 def test_full_braking_keeps_the_stopping_h_among_discs(seed: int) -> None:
     """One control step of hardest braking (a = -a_max, omega = 0) on the prediction model never lowers h by
     more than the soft minimum's slack: the new stopping path lies inside the old one, whatever the obstacles."""
-    field, x = _random_world(seed)
+    field, x = random_disc_world(seed)
     x1 = predict_step(x, np.array([-3.0, 0.0]), 0.1)
     x1[3] = max(x1[3], 0.0)  # the speed floor v_min = 0
     assert _stopping_h(field, x1) >= _stopping_h(field, x) - SOFTMIN_SCALE * math.log(STOPPING_POINTS) - 1e-9
@@ -274,7 +261,7 @@ def test_the_stopping_form_needs_the_discrete_rows() -> None:
 def test_one_step_row_is_the_step_of_h_linearised_in_the_input(seed: int, a: float, w: float) -> None:
     """The PD's one-step row equals h(x_k+1) - target over dt at the input it was read at, and its input
     gradient is the finite difference of h over the step."""
-    field, x = _random_world(seed)
+    field, x = random_disc_world(seed)
     barrier = StoppingBarrier(R_V, A_B, 0.1)
     u, dt, target = np.array([a, w]), 0.1, 0.05
     lf, lg = barrier.one_step_condition(x, u, field, target, dt)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from _control_helpers import JACKAL_BOUNDS, PD_GAINS, DiscField, WallField
+from _control_helpers import JACKAL_BOUNDS, PD_GAINS, WallField, random_disc_world
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,17 +19,6 @@ from cbfsac_cli.runtime.params import barrier
 
 DT = 0.1  # control period [s]
 SUBSTEPS = 10
-
-
-def _random_world(seed: int) -> tuple[DiscField, np.ndarray]:
-    """A few discs and a state outside all of them, away from distance-field ridges."""
-    rng = np.random.default_rng(seed)
-    k = int(rng.integers(1, 5))
-    field = DiscField(rng.uniform(-3.0, 3.0, size=(k, 2)), rng.uniform(0.2, 1.0, size=k))
-    while True:
-        p = rng.uniform(-4.0, 4.0, size=2)
-        if field.distance(p[None])[0] > 0.05 and field.gap(*p) > 0.05:
-            return field, np.array([p[0], p[1], rng.uniform(-math.pi, math.pi), rng.uniform(0.0, 2.0)])
 
 
 def _line(speed: float, duration: float) -> Trajectory:
@@ -142,7 +131,7 @@ def test_pd_one_step_row_holds_on_the_prediction_model(seed: int, a: float, w: f
     """The default PD filter (pd.barrier_form = discrete) answers with an input whose step of the prediction
     model keeps h(x_k+1) >= (1 - alpha dt) h(x_k) up to the row's linearisation, wherever it reports the cycle
     feasible: the continuous row, read at x_k, let the robot step out of C 38 times in 25 episodes at 2 m/s."""
-    field, x = _random_world(seed)
+    field, x = random_disc_world(seed)
     pd = PDController(load_config())
     p = _perception(field, x)
     step = pd.act(p, np.array([a, w]), alpha)

@@ -153,6 +153,7 @@ class MPC(_Section):
     p: Annotated[list[NonNeg], Field(min_length=2, max_length=2)]
     m: Annotated[list[NonNeg], Field(min_length=6, max_length=6)]
     barrier_form: Literal["discrete", "continuous"]
+    certify_first_input: bool
     sqp_iterations: Annotated[int, Field(ge=1, le=20)]
     sqp_step_tol: NonNeg
     time_budget_ms: Pos

@@ -7,7 +7,6 @@ Each adapter answers two questions per control cycle:
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Protocol
@@ -18,21 +17,14 @@ from cbfsac_cli.config import Config
 from cbfsac_cli.control import pd as pd_mod
 from cbfsac_cli.control.mpc import TrackingMPC
 from cbfsac_cli.control.mpc_reference import sample_reference
-from cbfsac_cli.control.qp_filter import FilterInfo, QPFilter, tightened_bounds
-from cbfsac_cli.control.unicycle import InputBounds, clip_input
+from cbfsac_cli.control.one_step import OneStepCertificate
+from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds
 from cbfsac_cli.geometry.field import DistanceField
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime import params
 
 #: [m/s]: a recovery input whose ZCBF condition value is above minus this meets it (round-off of the Lie terms).
 _CONSTRAINT_TOL = 1e-9
-#: Linearisations of the PD's one-step condition per cycle (pd.barrier_form = "discrete"), then bisections
-#: toward a braking input where the answer still misses it on the prediction model (to 2^-8 of the way).
-ONE_STEP_LINEARISATIONS = 2
-ONE_STEP_BISECTIONS = 8
-#: [m]: an input that misses the one-step target by less than this meets it (round-off: a robot at rest on the
-#: boundary, turning, was otherwise infeasible on alternate cycles, 233 in one episode, each short by < 1e-7 m).
-_ONE_STEP_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -57,8 +49,8 @@ class Perception:
 class ControlStep:
     """u: input to apply [a, omega]; intervened: the ZCBF changed u_Lambda; infeasible: the barrier could not
     be met (fallback or slack used); fallback: the solver fell back; solve_ms: controller/filter time [ms];
-    cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (MPC: minus the first stage's slack; the PD's
-    one-step row: (h(x_k+1) - target) / dt on the prediction model)."""
+    cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (the one-step certificate of the PD and the
+    MPC: (h(x_k+1) - target) / dt on the prediction model; an uncertified MPC: minus the first stage's slack)."""
 
     u: np.ndarray
     intervened: bool = False
@@ -93,53 +85,10 @@ class PDController:
         # h = 0 (control.qp_filter): no separate recovery, whose centre-distance rule let the robot accelerate
         # along an obstacle its corners were touching (traced PD collisions). The paper's form keeps both.
         self.one_step = cfg.pd.barrier_form == "discrete" and self.barrier.meaningful_below_zero
+        self.certificate = OneStepCertificate(self.barrier, self.filter, self.dt)
 
     def reset(self) -> None:
         pass
-
-    def _certify_one_step(self, p: Perception, u_nominal: np.ndarray, alpha: float,
-                          box: InputBounds) -> tuple[np.ndarray, FilterInfo]:
-        """The filter on the one-step discrete condition, linearised at the box-clipped u_Lambda and, where the
-        filter moved the input, once more at its answer. The row is then checked on the prediction model:
-        h(x_{k+1}) is concave in a (the stopping path grows as v^2) and turns bend the path, so a tangent read
-        away from the answer can overstate what the step allows, or call a cycle infeasible that braking
-        straight meets (traced: a robot 0.14 m inside C at alpha 0.3). An answer that misses the row is moved
-        toward the nearest of a few braking inputs that meet it; the cycle is infeasible only where none does.
-        info.constraint is the row at the applied input on the model, (h(x_k+1) - target) / dt [m/s]."""
-        target = self.barrier.one_step_target(p.h, alpha, float(p.x[3]), self.dt)
-        u_lin = clip_input(u_nominal, box)
-        for _ in range(ONE_STEP_LINEARISATIONS):
-            lf, lg = self.barrier.one_step_condition(p.x, u_lin, p.field, target, self.dt)
-            u, info = self.filter.certify(u_nominal, lf, lg, 0.0, 0.0, box)
-            if not info.intervened:
-                return u, info  # read at the applied input itself: the linearised row is the model's
-            u_lin = u
-        margin = self._h_after(p, u) - target
-        if not info.infeasible and margin >= 0.0:
-            return u, dataclasses.replace(info, constraint=margin / self.dt)
-        a_stop = box.a_min
-        candidates = np.array([[a_stop, u[1]], [a_stop, 0.0], [a_stop, box.omega_max], [a_stop, -box.omega_max],
-                               [min(max(0.0, a_stop), box.a_max), 0.0]])
-        margins = self._h_after(p, candidates) - target
-        meets = margins >= -_ONE_STEP_TOL
-        if not meets.any():
-            best = int(np.argmax(margins))
-            return candidates[best], dataclasses.replace(info, infeasible=True, constraint=margins[best] / self.dt)
-        nearest = np.flatnonzero(meets)[int(np.argmin(np.sum((candidates[meets] - u_nominal) ** 2, axis=1)))]
-        safe, margin = candidates[nearest], float(margins[nearest])
-        lo, hi = 0.0, 1.0  # fraction of the way from the answer to `safe`: hi meets the row
-        for _ in range(ONE_STEP_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            tried = self._h_after(p, u + mid * (safe - u)) - target
-            if tried >= -_ONE_STEP_TOL:
-                hi, margin = mid, tried
-            else:
-                lo = mid
-        return u + hi * (safe - u), dataclasses.replace(info, intervened=True, infeasible=False,
-                                                        constraint=margin / self.dt)
-
-    def _h_after(self, p: Perception, u: np.ndarray) -> np.ndarray | float:
-        return self.barrier.h_after(p.x, u, p.field, self.dt)
 
     def nominal(self, p: Perception) -> np.ndarray:
         ref = pd_mod.reference_point(p.traj, p.t)
@@ -151,7 +100,7 @@ class PDController:
         box = tightened_bounds(self.bounds, float(p.x[3]), self.dt)
         start = time.perf_counter()
         if self.one_step:
-            u, info = self._certify_one_step(p, u_nominal, alpha, box)
+            u, info = self.certificate.certify(p.x, p.h, p.field, u_nominal, alpha, box)
             return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible,
                                solve_ms=(time.perf_counter() - start) * 1e3, cbf_constraint=info.constraint)
         if self.barrier.outside(p.d_o):
@@ -185,6 +134,14 @@ class MPCController:
         cutoff = cfg.map.esdf_max_distance - 3.0 * cfg.map.resolution
         self.mpc = TrackingMPC(self.params, barrier_cutoff=cutoff)
         self._next_input: np.ndarray | None = None
+        # The plan's rows are tangents of h at the previous plan (at most sqp_iterations of them): of the 73
+        # steps that left h more than 0.05 m below its one-step target in the last 2.5 s before the 22
+        # collisions at alpha 1 (test worlds x 3 trials), 63 came from a first input that met its tangent row
+        # but missed the condition on the model. The first input is certified like the PD's.
+        barrier = self.params.barrier
+        certified = cfg.mpc.certify_first_input and cfg.mpc.barrier_form == "discrete"
+        self.certificate = (OneStepCertificate(barrier, QPFilter(params.filter_params(cfg)), cfg.rates.control_dt)
+                            if certified and barrier.meaningful_below_zero else None)
 
     def reset(self) -> None:
         self.mpc.reset()
@@ -208,11 +165,20 @@ class MPCController:
             b = self.params.bounds
             u = barrier.recovery_input(u, p.x, p.grad, b.a_min, b.a_max, b.omega_max)
         self._next_input = info.inputs[1].copy() if info.inputs.shape[0] > 1 else None
+        solve_ms = float(info.solve_time_ms or float("nan"))
+        fallback = info.status != "ok"
+        if alpha is not None and self.certificate is not None:
+            start = time.perf_counter()
+            box = tightened_bounds(self.params.bounds, float(p.x[3]), self.certificate.dt)
+            u, cert = self.certificate.certify(p.x, p.h, p.field, u, alpha, box)
+            return ControlStep(u=u, intervened=cert.intervened, infeasible=cert.infeasible, fallback=fallback,
+                               solve_ms=solve_ms + (time.perf_counter() - start) * 1e3,
+                               cbf_constraint=cert.constraint)
         constraint = -info.slack_now if alpha is not None else float("nan")
         # infeasible: the applied input's barrier row needed slack (a later stage's slack is a forecast the next
         # cycles replan against, not a violation of what is sent to the robot)
-        return ControlStep(u=u, intervened=False, infeasible=info.violated_now, fallback=info.status != "ok",
-                           solve_ms=float(info.solve_time_ms or float("nan")), cbf_constraint=constraint)
+        return ControlStep(u=u, intervened=False, infeasible=info.violated_now, fallback=fallback,
+                           solve_ms=solve_ms, cbf_constraint=constraint)
 
 
 def make_controller(name: str, cfg: Config) -> Controller:

@@ -63,6 +63,18 @@ def random_disc_world(seed: int) -> tuple[DiscField, np.ndarray]:
     return field, np.array([p[0], p[1], rng.uniform(-math.pi, math.pi), rng.uniform(0.0, 2.0)])
 
 
+def fast_into_clutter(seed: int) -> tuple[DiscField, np.ndarray] | None:
+    """Small discs 0.3-2 m ahead of a robot at the origin driving 0.8-2 m/s, so the stopping path sweeps them
+    (None where the draw starts within 0.4 m of a disc or on a distance-field ridge)."""
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(2, 8))
+    field = DiscField(rng.uniform([0.3, -1.0], [2.0, 1.0], size=(k, 2)), rng.uniform(0.05, 0.3, size=k))
+    x = np.array([0.0, 0.0, rng.uniform(-0.8, 0.8), rng.uniform(0.8, 2.0)])
+    if field.distance(x[None, :2])[0] < 0.4 or field.gap(0.0, 0.0) < 0.02:
+        return None
+    return field, x
+
+
 class WallField:
     """d_o = n . p - c for the half-plane wall n . p <= c (n unit): zero Hessian."""
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from _control_helpers import JACKAL_BOUNDS, PD_GAINS, WallField, random_disc_world
+from _control_helpers import JACKAL_BOUNDS, PD_GAINS, DiscField, WallField, fast_into_clutter, random_disc_world
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -161,3 +161,39 @@ def test_pd_discrete_row_needs_alpha_dt_at_most_one_and_leaves_the_paper_form_it
         load_config(overrides=["zcbf.pd.alpha_max=16"])
     assert PDController(load_config()).one_step
     assert not PDController(load_config(overrides=["zcbf.form=paper"])).one_step  # its derivatives flip below 0
+
+
+def test_pd_one_step_answer_passing_u_lambda_after_a_second_tangent_is_checked_on_the_model() -> None:
+    """Traced PD collision (world 42, alpha 2): the first tangent row, read at u_Lambda = full throttle, had no
+    feasible input; the second, read at that answer (full braking), passed u_Lambda, which was applied unchecked
+    and took h from 0.02 to -0.19 in one step. Here the same: u_Lambda's step would leave h at -0.107."""
+    field = DiscField(np.array([[0.521, 0.696], [0.787, 0.202], [0.735, -0.924], [1.187, 0.518], [1.733, -0.4]]),
+                      np.array([0.068, 0.116, 0.171, 0.274, 0.257]))
+    x = np.array([0.0, 0.0, -0.507, 1.457])
+    pd = PDController(load_config())
+    p = _perception(field, x)
+    u_lambda, alpha = np.array([2.338, -0.419]), 1.66
+    target = pd.barrier.one_step_target(p.h, alpha, x[3], DT)
+    assert pd.barrier.h_after(x, u_lambda, field, DT) < target - 0.1
+    step = pd.act(p, u_lambda, alpha)
+    assert step.intervened and not step.infeasible and step.u[0] < u_lambda[0]
+    assert pd.barrier.h_after(x, step.u, field, DT) >= target - 1e-6
+
+
+@settings(max_examples=1500, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), a=st.floats(1.5, 3.0), w=st.floats(-1.8, 1.8), alpha=st.floats(0.5, 2.5))
+def test_pd_one_step_row_holds_on_the_model_driving_fast_into_clutter(seed: int, a: float, w: float,
+                                                                     alpha: float) -> None:
+    """The property above where it is hardest: fast, throttle open, discs along the stopping path (about 1 in
+    250 such cycles broke it before the fix above)."""
+    world = fast_into_clutter(seed)
+    if world is None:
+        return
+    field, x = world
+    pd = PDController(load_config())
+    p = _perception(field, x)
+    if p.h < 0.0:
+        return
+    step = pd.act(p, np.array([a, w]), alpha)
+    if not step.infeasible:
+        assert pd.barrier.h_after(x, step.u, field, DT) >= pd.barrier.one_step_target(p.h, alpha, x[3], DT) - 1e-6

@@ -439,6 +439,24 @@ def _explain(exc: ValidationError, origin: dict[tuple[str, ...], str], order: li
 def load_config(files: list[Path] | None = None, overrides: list[str] | None = None,
                 robot: str | None = None) -> Config:
     """Resolve default.toml <- robot overlay <- files <- overrides into a validated Config."""
+    merged, origin, order = _resolve(files, overrides, robot)
+    try:
+        return Config.model_validate(merged)
+    except ValidationError as exc:
+        raise ConfigError(_explain(exc, origin, order)) from None
+
+
+def config_origins(files: list[Path] | None = None, overrides: list[str] | None = None,
+                   robot: str | None = None) -> dict[str, str]:
+    """Dotted key -> the layer its resolved value came from: default.toml's path, an overlay file's path or
+    "--set key=value" (what `cbfsac config show` names as a value's source)."""
+    _, origin, _ = _resolve(files, overrides, robot)
+    return {".".join(path): label for path, label in origin.items()}
+
+
+def _resolve(files: list[Path] | None, overrides: list[str] | None,
+             robot: str | None) -> tuple[dict[str, Any], dict[tuple[str, ...], str], list[str]]:
+    """The merged layers (unvalidated), which layer set each key, and the layers' labels in order."""
     default_path = default_config_path()
     merged = _read_toml(default_path)
     origin = _leaf_origins(merged, str(default_path))
@@ -452,8 +470,4 @@ def load_config(files: list[Path] | None = None, overrides: list[str] | None = N
     layers += [_Layer(f"--set {expr}", parse_set(expr)) for expr in overrides or []]
     for layer in layers:
         _merge(merged, layer.data, origin, layer.label)
-    try:
-        return Config.model_validate(merged)
-    except ValidationError as exc:
-        order = [str(default_path)] + [layer.label for layer in layers]
-        raise ConfigError(_explain(exc, origin, order)) from None
+    return merged, origin, [str(default_path)] + [layer.label for layer in layers]

@@ -24,7 +24,16 @@ class ConfigError(UsageError):
     """A config file or --set override is invalid."""
 
 
-class SchemaError(CbfsacError):
-    """The store's schema is not at the head revision; the message names `cbfsac db upgrade`."""
+class StoreError(CbfsacError):
+    """The store cannot be used as it is: no driver, unreachable, not a database, unreadable contents. Exit 3."""
 
     exit_code = 3
+
+
+class SchemaError(StoreError):
+    """The store's schema is not at the head revision; the message says what to do (`cbfsac db upgrade`...)."""
+
+
+class PolicyBlobError(StoreError, ValueError):
+    """A policy version's stored weights do not decode. A ValueError too: callers that caught the old
+    `ValueError("not a SAC checkpoint")` still do."""

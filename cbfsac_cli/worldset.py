@@ -6,10 +6,12 @@ from the repository's `worlds/` directory.
 
 A world spec names worlds everywhere in the tool: `SET:SELECTOR` or a bare `SELECTOR` (the project's own set),
 SELECTOR = `train` | `test` | `all` | a list of ids and inclusive ranges such as `3,7,12`, `0-49`, `1-3,9`.
+A bare set name (`barn`) means that whole set (`barn:all`).
 """
 
 from __future__ import annotations
 
+import difflib
 import io
 import json
 import re
@@ -52,13 +54,26 @@ def parse_world_spec(spec: str, default_set: str = OWN_SET) -> tuple[str, str | 
     text = spec.strip()
     set_name, sep, selector = text.partition(":")
     if not sep:
-        set_name, selector = default_set, text
+        set_name, selector = _bare(spec, text, default_set)
     set_name, selector = set_name.strip(), selector.strip()
     if not _SET_NAME.match(set_name):
         raise UsageError(f"bad world spec {spec!r}: bad set name {set_name!r}; {_SPEC_FORMS}")
     if selector in (*SPLIT_NAMES, ALL):
         return set_name, selector
     return set_name, _parse_ids(spec, selector)
+
+
+def _bare(spec: str, text: str, default_set: str) -> tuple[str, str]:
+    """A spec without `SET:`: a selector of `default_set`, or a set's name meaning the whole set (`barn`).
+
+    A word close to a selector (`tset`) is a typo, refused here rather than looked up as a set."""
+    if text in (*SPLIT_NAMES, ALL) or not _SET_NAME.match(text):
+        return default_set, text
+    close = difflib.get_close_matches(text, (*SPLIT_NAMES, ALL), n=1, cutoff=0.6)
+    if close:
+        raise UsageError(f"bad world spec {spec!r}: did you mean {close[0]!r}? {_SPEC_FORMS}; a bare set name "
+                         "means the whole set")
+    return text, ALL
 
 
 def _parse_ids(spec: str, selector: str) -> list[int]:
@@ -147,6 +162,11 @@ def load_project_worlds() -> list[World]:
         )
         for k in range(len(arrays["world_ids"]))
     ]
+
+
+def project_world_count() -> int:
+    """How many worlds the project's own set holds (from its manifest: no grids are loaded)."""
+    return len(project_manifest()["worlds"])
 
 
 def project_split() -> dict[str, list[int]]:

@@ -5,22 +5,26 @@ from __future__ import annotations
 import typer
 from rich.console import Console
 from rich.table import Table
+from sqlalchemy import Engine
 
-from cbfsac_cli.errors import UsageError
+from cbfsac_cli import worldset
+from cbfsac_cli.cli.state import hint
+from cbfsac_cli.errors import CbfsacError, SchemaError, UsageError
 from cbfsac_cli.store import StoreStats, make_engine, store_stats, upgrade
-from cbfsac_cli.store.engine import display_url
-from cbfsac_cli.store.schema import open_store
+from cbfsac_cli.store.engine import display_url, sqlite_file, user_errors
+from cbfsac_cli.store.schema import head_revision, open_store, stamp
 
 app = typer.Typer(help="Create, migrate and inspect the experience store (--db URL).", no_args_is_help=True)
 
 
 def run_upgrade(url: str) -> tuple[str | None, str | None]:
     """Migrate the store at `url` to head (creating it when new); (revision before, revision after)."""
-    engine = make_engine(url)
-    try:
-        return upgrade(engine)
-    finally:
-        engine.dispose()
+    with user_errors(url):
+        engine = make_engine(url)
+        try:
+            return upgrade(engine)
+        finally:
+            engine.dispose()
 
 
 def upgrade_message(url: str, before: str | None, after: str | None) -> str:
@@ -53,12 +57,15 @@ def _policy_line(stats: StoreStats) -> str:
 
 def stats_tables(stats: StoreStats) -> list[Table]:
     """The rich tables `db stats` prints: store summary, row counts, world sets."""
+    own = _own_world_count()
+    imported = sum(count for _, count in stats.world_sets)
     summary = Table(title=f"store {stats.url}", show_header=False)
     summary.add_column("what", style="cyan")
     summary.add_column("value")
     summary.add_row("schema revision", f"{stats.revision} (code head {stats.head})")
     summary.add_row("latest policy", _policy_line(stats))
     summary.add_row("runs", ", ".join(f"{n} {status}" for status, n in stats.run_statuses.items()) or "none")
+    summary.add_row("usable worlds", f"{(own or 0) + imported} ({own or 0} built in + {imported} imported)")
     counts = Table(title="rows per table")
     counts.add_column("table", style="cyan")
     counts.add_column("rows", justify="right")
@@ -67,9 +74,20 @@ def stats_tables(stats: StoreStats) -> list[Table]:
     sets = Table(title="world sets")
     sets.add_column("set", style="cyan")
     sets.add_column("worlds", justify="right")
+    sets.add_column("where")
+    # The project's own set is package data, not rows of the store, yet every world spec can name it.
+    sets.add_row(worldset.OWN_SET, "missing" if own is None else str(own), "built in")
     for name, count in stats.world_sets:
-        sets.add_row(name, str(count))
+        sets.add_row(name, str(count), "imported")
     return [summary, counts, sets]
+
+
+def _own_world_count() -> int | None:
+    """Worlds of the project's own set; None when its files are missing (the store is still worth showing)."""
+    try:
+        return worldset.project_world_count()
+    except CbfsacError:
+        return None
 
 
 @app.command("upgrade")
@@ -77,7 +95,39 @@ def upgrade_command(ctx: typer.Context) -> None:
     """Create the store or migrate it to the schema this version of cbfsac needs."""
     url: str = ctx.obj.db_url
     before, after = run_upgrade(url)
-    Console().print(upgrade_message(url, before, after))
+    Console().print(upgrade_message(url, before, after), soft_wrap=True)  # one line, a long URL unbroken
+
+
+@app.command("stamp")
+def stamp_command(
+    ctx: typer.Context,
+    revision: str = typer.Argument(..., metavar="REVISION",
+                                   help="The revision the store's tables are at (the error that sent you here "
+                                        "names it)."),
+) -> None:
+    """Record the schema revision of a store that lost its version row (its tables must match it); no migration.
+
+    `cbfsac db stats` or any other command names the revision to stamp when a store needs this.
+    """
+    url: str = ctx.obj.db_url
+    engine = _open_unchecked(url)
+    try:
+        with user_errors(url):
+            stamp(engine, revision)
+    finally:
+        engine.dispose()
+    then = "" if revision == head_revision() else f"; run `cbfsac db upgrade` to migrate it to {head_revision()}"
+    Console().print(hint(ctx, f"store {display_url(url)} stamped at revision {revision}{then}"), soft_wrap=True,
+                    markup=False)
+
+
+def _open_unchecked(url: str) -> Engine:
+    """An engine on an existing store whatever its revision (stamp repairs the revision itself)."""
+    engine = make_engine(url)
+    path = sqlite_file(url)
+    if path is not None and not path.exists():
+        raise SchemaError(f"store {display_url(url)} does not exist: nothing to stamp")
+    return engine
 
 
 @app.command("prune")

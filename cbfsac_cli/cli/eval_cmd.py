@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import json
+import math
 from enum import StrEnum
 
 import typer
+from rich import box
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from cbfsac_cli.cli.progress import EpisodeProgress
-from cbfsac_cli.cli.state import AppState, check_workers, command_line
+from cbfsac_cli.cli.state import AppState, check_workers, command_line, hint
 from cbfsac_cli.config import available_robots
-from cbfsac_cli.errors import UsageError
+from cbfsac_cli.errors import PolicyBlobError, UsageError
 from cbfsac_cli.runtime import worlds as world_runtime
 from cbfsac_cli.store import episodes as episode_store
 from cbfsac_cli.store import policies, schema
@@ -38,14 +41,14 @@ def resolve_policy(engine, spec: str | None, controller: str) -> tuple[int, byte
     if spec is None or spec == "latest":
         if not any(m.controller == controller for m in policies.list_policies(engine)):
             raise UsageError(f"the store holds no {controller} policy yet: train one with "
-                             f"`cbfsac collect --controller {controller}` (or `cbfsac train`)")
-        version, blob, _ = policies.load_policy(engine, "latest", controller=controller)
+                             f"`cbfsac collect --controller {controller}`")
+        version, blob, _ = policies.load_readable_policy(engine, "latest", controller=controller)
         return version, blob
     try:
         number = int(spec)
     except ValueError:
         raise UsageError(f"--policy must be 'latest' or a version number, not {spec!r}") from None
-    version, blob, meta = policies.load_policy(engine, number)
+    version, blob, meta = policies.load_readable_policy(engine, number)
     if meta.controller not in (None, controller):
         raise UsageError(f"policy {version} was trained for {meta.controller}, not {controller}")
     return version, blob
@@ -65,7 +68,7 @@ def eval_command(
                                       help="Policy for --cbf sac (default latest)."),
     worlds: str = typer.Option("test", "--worlds", metavar="SPEC", help="World spec: test, own:0-49, barn:all ..."),
     trials: int = typer.Option(1, "--trials", min=1, help="Episodes per world."),
-    workers: int = typer.Option(1, "--workers", help="Worker processes (each its own PyBullet client)."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes (each its own PyBullet client)."),
     seed: int = typer.Option(0, "--seed", help="Base seed; each (world, trial) derives its own."),
     robot: str = typer.Option("jackal", "--robot", help=f"Robot profile: {', '.join(available_robots())}."),
     resume: bool = typer.Option(False, "--resume", help="Continue the newest identical eval run, skipping "
@@ -83,7 +86,7 @@ def eval_command(
     if matrix:
         if controller is not None or cbf is not None or alpha is not None or policy is not None or robot != "jackal":
             raise UsageError("--matrix runs every row itself: drop --controller, --cbf, --alpha, --policy, --robot")
-        run_matrix(state, worlds, trials, seed, workers, resume, as_json, gui)
+        run_matrix(ctx, worlds, trials, seed, workers, resume, as_json, gui)
         return
     controller = controller or ControllerName.mpc
     cbf = cbf or (CbfMode.none if controller is ControllerName.dwa else CbfMode.const)
@@ -91,6 +94,8 @@ def eval_command(
         raise UsageError(f"--robot {robot!r}: unknown profile (known: {', '.join(available_robots())})")
     if alpha is not None and cbf is not CbfMode.const:
         raise UsageError("--alpha goes with --cbf const")
+    if alpha is not None and not (math.isfinite(alpha) and alpha > 0.0):
+        raise UsageError(f"--alpha must be a finite number > 0 (the class-K slope, 1/s), got {alpha:g}")
     if policy is not None and cbf is not CbfMode.sac:
         raise UsageError("--policy goes with --cbf sac")
     if controller is ControllerName.dwa and cbf is not CbfMode.none:
@@ -110,11 +115,12 @@ def eval_command(
     run_rows(state, engine, [row], world_list, trials, seed, workers, resume, as_json, gui, blobs, cfg.to_json())
 
 
-def run_matrix(state: AppState, worlds: str, trials: int, seed: int, workers: int, resume: bool, as_json: bool,
-               gui: bool) -> None:
+def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, workers: int, resume: bool,
+               as_json: bool, gui: bool) -> None:
     """Table I: all rows on the same worlds and seeds, one eval run, one progress display."""
     from cbfsac_cli.runtime import evaluate
 
+    state: AppState = ctx.obj
     engine = schema.open_store(state.db_url, create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
     console = Console(stderr=as_json)
@@ -124,8 +130,8 @@ def run_matrix(state: AppState, worlds: str, trials: int, seed: int, workers: in
         rows += [evaluate.EvalRow(ctrl, "none"), evaluate.EvalRow(ctrl, "const"), evaluate.EvalRow(ctrl, "schedule")]
         try:
             version, blob = resolve_policy(engine, None, ctrl)
-        except UsageError as exc:
-            console.print(f"[yellow]skipping {ctrl.upper()} SAC rows: {exc}[/yellow]")
+        except (UsageError, PolicyBlobError) as exc:  # the other rows still run
+            console.print(Text(hint(ctx, f"skipping {ctrl.upper()} SAC rows: {exc}"), style="yellow"))
             continue
         blobs[version] = blob
         rows.append(evaluate.EvalRow(ctrl, "sac", policy_version=version))
@@ -190,9 +196,13 @@ def report_summary(console: Console, frame, rows, run_id: int, as_json: bool) ->
             payload["rows"] = per_row
         typer.echo(json.dumps(payload))
         return
-    table = Table(title=f"eval run {run_id}")
-    for col in ("row", "n", "success", "collision", "timeout", "BARN", "T succ (s)", "wall (s)"):
-        table.add_column(col, justify="right", no_wrap=True)
+    # Light borders and short headers, as `cbfsac report` prints Table I. A piped run or a log gets 80 columns:
+    # the numbers never wrap (rich would otherwise cut them to "0.5..."), a long row label or a two-word header
+    # breaks onto a second line instead.
+    table = Table(title=f"eval run {run_id}", box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False)
+    table.add_column("Row", justify="left")
+    for col in ("N", "Success", "Coll", "Tout", "BARN", "T succ (s)", "Wall (s)"):
+        table.add_column(col, justify="right", no_wrap=" " not in col, min_width=4)
     for r in per_row:
         table.add_row(r["row"], str(r["episodes"]), _fmt(r, "success_rate"), _fmt(r, "collision_rate"),
                       _fmt(r, "timeout_rate"), _fmt(r, "mean_barn_score"), _fmt(r, "mean_sim_time_success", 1),

@@ -28,12 +28,16 @@ def requested_workers(argv: Sequence[str]) -> int:
 
 
 def main() -> None:
-    """Entry point of `cbfsac` and `python -m cbfsac_cli`."""
-    argv = sys.argv[1:]
-    if POOL_COMMANDS.intersection(argv) and requested_workers(argv) > 1:
-        from cbfsac_cli.runtime.worker_start import prepare_workers
+    """Entry point of `cbfsac` and `python -m cbfsac_cli`. A Ctrl-C before the CLI has imported itself (its
+    own handler is in cli.main) ends in the same one line, not a traceback from inside an import."""
+    try:
+        argv = sys.argv[1:]
+        if POOL_COMMANDS.intersection(argv) and requested_workers(argv) > 1:
+            from cbfsac_cli.runtime.worker_start import prepare_workers
 
-        prepare_workers()
-    from cbfsac_cli.cli.main import main as cli_main
-
+            prepare_workers()
+        from cbfsac_cli.cli.main import main as cli_main
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
     cli_main()

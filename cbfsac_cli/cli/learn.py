@@ -49,7 +49,7 @@ def collect_command(
     updates: int | None = typer.Option(None, "--updates-per-episode", min=0,
                                        help="SAC updates after each terminal state (default sac.updates_per_episode, "
                                        "500); 0 only collects."),
-    workers: int = typer.Option(1, "--workers",
+    workers: int = typer.Option(1, "--workers", min=1,
                                 help="Worker processes, each its own PyBullet client (while training, episodes "
                                 "run in waves of this many, all with the newest policy)."),
     seed: int = typer.Option(0, "--seed", help="Base seed of episodes and training."),

@@ -5,14 +5,17 @@ from __future__ import annotations
 import signal
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 import typer
+from sqlalchemy.exc import DBAPIError
 from typer.core import TyperGroup
 
 from cbfsac_cli import __version__
 from cbfsac_cli.cli import config_cmd, eval_cmd, learn, report, sweep_cmd
-from cbfsac_cli.cli.state import AppState
+from cbfsac_cli.cli.state import AppState, carry_db, given_db
 from cbfsac_cli.errors import CbfsacError
+from cbfsac_cli.store.engine import store_error
 
 HELP = """\
 cbfsac: safe, not timid, robot navigation.
@@ -35,14 +38,31 @@ Config: defaults in configs/default.toml; overlay with --config FILE (repeatable
 """
 
 class _Group(TyperGroup):
-    """Turns a CbfsacError raised by any command into one line on stderr and its exit code, no traceback."""
+    """Turns a CbfsacError raised by any command (or a database failure of the user's store) into one line on
+    stderr and its exit code, no traceback."""
 
     def invoke(self, ctx: typer.Context):  # noqa: ANN201 - the framework's signature
         try:
             return super().invoke(ctx)
         except CbfsacError as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(exc.exit_code) from None
+            _fail(ctx, exc)
+        except typer.BadParameter as exc:
+            # A value out of range or of the wrong type (`--trials 0`): one line in the same style as the
+            # project's own checks (`--workers 0` answered so, `--trials 0` with four lines of usage).
+            where = exc.ctx.command_path if exc.ctx is not None else "cbfsac"
+            typer.echo(f"error: {exc.format_message()} (see `{where} --help`)", err=True)
+            raise typer.Exit(2) from None
+        except DBAPIError as exc:  # the store failing mid-command (server gone, damaged file): one line too
+            error = store_error(exc, ctx.obj.db_url) if isinstance(ctx.obj, AppState) else None
+            if error is None:
+                raise
+            _fail(ctx, error)
+
+
+def _fail(ctx: typer.Context, exc: CbfsacError) -> NoReturn:
+    """Print the error's one line, its suggested commands carrying the user's --db, and exit with its code."""
+    typer.echo(f"error: {carry_db(str(exc), given_db(ctx))}", err=True)
+    raise typer.Exit(exc.exit_code) from None
 
 
 app = typer.Typer(cls=_Group, help=HELP, no_args_is_help=True, rich_markup_mode=None, add_completion=False,

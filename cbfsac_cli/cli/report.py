@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from cbfsac_cli.cli.state import AppState
+from cbfsac_cli.cli.state import AppState, hint
 from cbfsac_cli.report import build
 from cbfsac_cli.report.render import format_cell
 from cbfsac_cli.store import schema
@@ -37,7 +37,7 @@ def report_command(
         console.print(sweep_rich(result))
     for note in result.notes:
         # Text, not markup: a note may quote brackets (e.g. a list of world sets) that rich would swallow.
-        console.print(Text.assemble(("note: ", "yellow"), note))
+        console.print(Text.assemble(("note: ", "yellow"), hint(ctx, note)))
     written = [p for p in (result.html, result.markdown) if p is not None] + list(result.csvs.values())
     console.print("wrote " + ", ".join(str(p) for p in written), highlight=False)
 
@@ -47,13 +47,18 @@ def table_one_rich(result: build.ReportResult) -> Table:
     # Light borders and short headers: the table should fit an 80-column terminal without wrapping a row.
     # Two decimals (as the paper prints them; the files keep full precision) and short headers.
     title = f"Table I (eval runs {', '.join(map(str, result.run_ids))})"
-    table = Table(title=title, box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False)
+    few = not build.few_rows(result.table1).empty
+    # The caption says what a marked N and the BARN column mean: 1.00 beside the paper's 0.71 at N = 3 is noise.
+    caption = (f"* fewer than {build.FEW_EPISODES} episodes: too few to compare with the paper\n" if few else "")
+    table = Table(title=title, box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False,
+                  caption=caption + "BARN score: at most 0.5 (a success within 2 OT)")
     for name in ("Row", "N", "Success", "95% CI", "Coll", "Tout", "BARN", "Paper", "Runs"):
         table.add_column(name, justify="left" if name in ("Row", "Runs") else "right", no_wrap=name != "Runs")
     for row in result.table1.itertuples(index=False):
         cells = [format_cell(v, 2) for v in (row.success_rate, row.ci_low, row.ci_high, row.collision_rate,
                                              row.timeout_rate, row.mean_barn_score, row.paper_success_rate)]
-        table.add_row(row.label, str(row.episodes), cells[0], f"[{cells[1]}, {cells[2]}]", *cells[3:], row.runs)
+        n = f"{row.episodes}*" if row.episodes < build.FEW_EPISODES else str(row.episodes)
+        table.add_row(row.label, n, cells[0], f"[{cells[1]}, {cells[2]}]", *cells[3:], row.runs)
     return table
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shlex
 import sys
 from collections.abc import Iterable, Mapping
@@ -9,6 +10,8 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+import typer
 
 from cbfsac_cli.config import Config, load_config
 
@@ -53,6 +56,12 @@ def check_workers(workers: int, gui: bool = False) -> None:
         raise UsageError(f"--workers must be >= 1, got {workers}")
     if gui and workers != 1:
         raise UsageError("--gui needs --workers 1 (one window, in this process)")
+    if gui:
+        from cbfsac_cli.sim.display import display_problem
+
+        problem = display_problem()  # PyBullet would print "cannot connect to X server" and hang
+        if problem is not None:
+            raise UsageError(f"--gui: {problem}")
     if workers > 1:
         from cbfsac_cli.runtime.worker_start import prepare_workers
 
@@ -62,3 +71,31 @@ def check_workers(workers: int, gui: bool = False) -> None:
 def command_line() -> str:
     """The command as the user typed it, stored with each run."""
     return shlex.join(["cbfsac", *sys.argv[1:]])
+
+
+# `cbfsac <command>` where a message suggests one; "cbfsac.db" or "cbfsac_cli" never match.
+_SUGGESTED = re.compile(r"(?<![\w./-])cbfsac (?=(?:db|worlds|eval|collect|train|policy|report|sweep|config)\b)")
+
+
+def given_db(ctx: typer.Context) -> str | None:
+    """The --db URL the user typed on the command line; None for the default or CBFSAC_DB (a command printed
+    in the same shell reaches that store without help)."""
+    root = ctx.find_root()
+    source = root.get_parameter_source("db")
+    return root.params.get("db") if source is not None and source.name == "COMMANDLINE" else None
+
+
+def hint(ctx: typer.Context, text: str) -> str:
+    """`text` (a note that suggests `cbfsac ...` commands) carrying the --db the user gave; for output that is
+    not an error (errors get this in cli/main.py)."""
+    return carry_db(text, given_db(ctx))
+
+
+def carry_db(text: str, db_url: str | None) -> str:
+    """Every `cbfsac <command>` suggested in `text` with `--db URL` inserted, so it works as printed on the store
+    the user named. The password stays masked: a secret is never printed, even in a command to copy."""
+    if not db_url:
+        return text
+    from cbfsac_cli.store.engine import display_url
+
+    return _SUGGESTED.sub(lambda _: f"cbfsac --db {shlex.quote(display_url(db_url))} ", text)

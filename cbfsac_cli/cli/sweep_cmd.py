@@ -117,7 +117,7 @@ def sweep_command(
                                      "significant digits)."),
     worlds: str = typer.Option("test", "--worlds", metavar="SPEC", help="World spec: test, own:0-49, barn:all ..."),
     trials: int = typer.Option(1, "--trials", min=1, help="Episodes per world and alpha."),
-    workers: int = typer.Option(1, "--workers", help="Worker processes (each its own PyBullet client)."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes (each its own PyBullet client)."),
     seed: int = typer.Option(0, "--seed", help="Base seed; each (world, trial) derives its own, the same for "
                              "every alpha."),
     resume: bool = typer.Option(False, "--resume", help="Continue the newest eval run of each alpha of an "
@@ -218,8 +218,10 @@ def print_summary(console: Console, controller: str, summary: list[dict[str, obj
     # Light borders and short headers, as `cbfsac report` prints Table I: one row per line in 80 columns.
     table = Table(title=f"{controller.upper()} alpha sweep (constant-alpha ZCBF)", box=box.SIMPLE_HEAD,
                   collapse_padding=True, pad_edge=False)
+    # At 80 columns (a piped run, a log) a two-word header breaks onto a second line; the numbers never wrap
+    # (the interval's cell has a space, so its header stays whole).
     for col in ("alpha", "N", "Success", "95% CI", "Coll", "Tout", "T succ (s)", "Infeas/ep", "Eval run"):
-        table.add_column(col, justify="right", no_wrap=True)
+        table.add_column(col, justify="right", no_wrap=col in ("95% CI",) or " " not in col)
     for r in summary:
         table.add_row(f"{r['alpha']:g}", str(r["episodes"]), _fmt(r["success_rate"]),
                       f"[{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}]", _fmt(r["collision_rate"]),

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import typer
 from rich.console import Console
 from rich.table import Table
+from sqlalchemy import Engine
 
 from cbfsac_cli import __version__, worldset
 from cbfsac_cli.cli.state import AppState, command_line
@@ -18,6 +20,7 @@ from cbfsac_cli.geometry.world import METRIC_NAMES, World
 from cbfsac_cli.runtime import worlds as world_runtime
 from cbfsac_cli.store import runs, schema
 from cbfsac_cli.store import worlds as world_store
+from cbfsac_cli.store.engine import check_sqlite_directory, display_url, sqlite_file
 
 app = typer.Typer(
     help="World sets: the project's own 300 generated worlds (train/test split) and imported BARN sets.\n\n"
@@ -30,8 +33,20 @@ _SHORT = {"distance_to_closest_obstacle": "dist", "average_visibility": "vis", "
           "characteristic_dimension": "char.dim", "tortuosity": "tort"}
 
 
-def _engine_factory(state: AppState):  # noqa: ANN202 - a zero-argument callable returning an Engine
-    return lambda: schema.open_store(state.db_url)
+def _engine_factory(state: AppState, spec: str) -> Callable[[], Engine]:
+    """Opens the store when `spec` names a stored set; a store file that does not exist holds no set, so the error
+    names the command that imports one (it creates the store) rather than `db upgrade`."""
+    def open_engine() -> Engine:
+        check_sqlite_directory(state.db_url)  # a mistyped folder first: importing would not help there
+        path = sqlite_file(state.db_url)
+        if path is not None and not path.exists():
+            name, _ = worldset.parse_world_spec(spec)
+            raise UsageError(f"world set {name!r} is not in store {display_url(state.db_url)}, which does not exist "
+                             f"yet: import the set with `cbfsac worlds import-barn DIR --name {name}` (DIR a BARN "
+                             "folder with grid_files/ and path_files/; it creates the store)")
+        return schema.open_store(state.db_url)
+
+    return open_engine
 
 
 def _split_of(worlds: list[World], splits: dict[str, list[int]] | None) -> dict[int, str]:
@@ -58,7 +73,7 @@ def list_worlds(
 ) -> None:
     """List worlds with their split and the five BARN difficulty metrics (cell units)."""
     state: AppState = ctx.obj
-    worlds = world_runtime.resolve(spec, _engine_factory(state))
+    worlds = world_runtime.resolve(spec, _engine_factory(state, spec))
     set_name = worlds[0].set_name
     engine = None if set_name == worldset.OWN_SET else schema.open_store(state.db_url)
     split_of = _split_of(worlds, world_runtime.set_splits(set_name, engine))
@@ -87,7 +102,7 @@ def show(
     from cbfsac_cli.report.world_plot import world_png, world_text
 
     state: AppState = ctx.obj
-    worlds = world_runtime.resolve(world_id, _engine_factory(state))
+    worlds = world_runtime.resolve(world_id, _engine_factory(state, world_id))
     if len(worlds) != 1:
         raise UsageError(f"worlds show takes one world, {world_id!r} names {len(worlds)}")
     world = worlds[0]

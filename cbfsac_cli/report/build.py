@@ -66,7 +66,7 @@ def resolve_runs(engine: Engine, run_ids: Sequence[int] | None) -> list[RunInfo]
     """The eval runs to report on: `run_ids` (each must be an eval run), else every eval run in the store."""
     runs = list_runs(engine, kind="eval")
     if not runs:
-        raise UsageError("the store holds no eval runs: run `cbfsac eval --controller mpc --cbf sac --worlds test`")
+        raise UsageError("the store holds no eval runs: run `cbfsac eval --controller mpc --cbf const --worlds test`")
     if not run_ids:
         return runs
     by_id = {run.id: run for run in runs}
@@ -85,6 +85,25 @@ def run_r_v(run: RunInfo) -> float:
         return DEFAULT_R_V if value is None else float(value)
     except (TypeError, ValueError):
         return DEFAULT_R_V
+
+
+def run_alpha_bounds(run: RunInfo | None, controller: str) -> tuple[float, float] | None:
+    """(alpha_min, alpha_max) [1/s] of `controller` from a run's resolved config (zcbf.<controller>), None when
+    the run, the controller (DWA has no ZCBF) or the values are missing or unreadable."""
+    zcbf = run.config.get("zcbf") if run is not None and isinstance(run.config, dict) else None
+    section = zcbf.get(controller) if isinstance(zcbf, dict) else None
+    if not isinstance(section, dict):
+        return None
+    try:
+        low, high = float(section["alpha_min"]), float(section["alpha_max"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return (low, high) if math.isfinite(low) and math.isfinite(high) and 0 < low < high else None
+
+
+def _run_of(row: pd.Series, runs: Sequence[RunInfo]) -> RunInfo | None:
+    """The run that recorded the episode `row`."""
+    return next((r for r in runs if r.id == int(row["run_id"])), None)
 
 
 def _default_world_loader(engine: Engine) -> WorldLoader:
@@ -150,18 +169,101 @@ def sample_traces(engine: Engine, episodes: pd.DataFrame, limit: int,
     return samples, read
 
 
+#: Rows with fewer episodes than this are marked as too few to compare with the paper: at N = 50 (one episode
+#: per test world) the 95% Wilson interval of a 0.8 success rate is already +-0.11 wide, at N = 3 it is [0.44, 1].
+FEW_EPISODES: int = 50
+#: What the Table I display says beside the interval of a row with fewer than FEW_EPISODES episodes.
+FEW_MARK: str = "few episodes"
+#: What the BARN score is, for the reader of Table I (geometry.barn.barn_score).
+BARN_SCORE_NOTE: str = (
+    "BARN score: success x OT / clip(T, 2 OT, 8 OT) per episode (T the time to goal, OT the time BARN's reference "
+    "path takes at 2 m/s), averaged per world first, then across worlds: 0 for a failure, 0.125 to 0.5 for a "
+    "success, so its maximum is 0.5 (every episode a success within 2 OT), not 1.")
+
+
+def few_rows(table: pd.DataFrame) -> pd.DataFrame:
+    """The Table I rows with fewer than FEW_EPISODES episodes."""
+    return table[table["episodes"] < FEW_EPISODES]
+
+
+def _how_many_few(table: pd.DataFrame) -> str:
+    """"All 4" or "1 of 4": how many Table I rows have few episodes."""
+    count = len(few_rows(table))
+    return f"All {count}" if count == len(table) else f"{count} of {len(table)}"
+
+
+def few_note(table: pd.DataFrame) -> str | None:
+    """One sentence on the rows with few episodes (None when there are none)."""
+    few = few_rows(table)
+    if few.empty:
+        return None
+    rows = ", ".join(f"{label} N = {n}" for label, n in zip(few["label"], few["episodes"], strict=True))
+    return (f"{_how_many_few(table)} rows have fewer than {FEW_EPISODES} episodes ({rows}; marked "
+            f"\"{FEW_MARK}\"): their success rate is uncertain by as much as its 95% Wilson interval shows, "
+            "so it is no measurement to set beside the paper's figure; more worlds or trials "
+            "(e.g. --worlds test --trials 5) narrow it.")
+
+
 def _table_one_display(table: pd.DataFrame) -> pd.DataFrame:
-    """Table I for people: rates with 3 decimals, the Wilson interval as one cell, the paper's figure beside."""
+    """Table I for people: rates with 3 decimals, the Wilson interval as one cell with the few-episode mark
+    beside it, the paper's figure beside."""
     pct = render.format_cell
     bounds = zip(table["ci_low"], table["ci_high"], strict=True)
     return pd.DataFrame({
         "Row": table["label"], "Episodes": table["episodes"], "Worlds": table["worlds"],
         "Success": [pct(v) for v in table["success_rate"]],
         "95% CI (Wilson)": [f"[{pct(lo)}, {pct(hi)}]" for lo, hi in bounds],
+        "Sample": [FEW_MARK if n < FEW_EPISODES else "" for n in table["episodes"]],
         "Collision": [pct(v) for v in table["collision_rate"]], "Timeout": [pct(v) for v in table["timeout_rate"]],
-        "BARN score": [pct(v) for v in table["mean_barn_score"]],
+        "BARN (max 0.5)": [pct(v) for v in table["mean_barn_score"]],
         "Paper": [pct(v) for v in table["paper_success_rate"]], "Runs": table["runs"],
     })
+
+
+def _controller_name(controller: str, robot: str) -> str:
+    """"MPC", or "MPC (spot)" off the Jackal."""
+    return controller.upper() if robot == tables.DEFAULT_ROBOT else f"{controller.upper()} ({robot})"
+
+
+def _world_names(frame: pd.DataFrame) -> list[str]:
+    """"own:7" per row."""
+    return [f"{s}:{w}" for s, w in zip(frame["world_set"], frame["world_id"], strict=True)]
+
+
+def _per_world_display(worlds: pd.DataFrame) -> pd.DataFrame:
+    """The per-world table for people: the row label stands for controller, mode and robot; units in headers."""
+    return pd.DataFrame({
+        "Row": worlds["label"], "World": _world_names(worlds), "Episodes": worlds["episodes"],
+        "Successes": worlds["successes"], "Success": worlds["success_rate"], "Collision": worlds["collision_rate"],
+        "Timeout": worlds["timeout_rate"], "BARN score": worlds["mean_barn_score"],
+        "Min clearance [m]": worlds["min_clearance"],
+    })
+
+
+def _diff_display(diffs: pd.DataFrame) -> pd.DataFrame:
+    """The Fig. 4(e) table for people."""
+    return pd.DataFrame({
+        "Controller": [_controller_name(c, r) for c, r in zip(diffs["controller"], diffs["robot"], strict=True)],
+        "World": _world_names(diffs), "SAC episodes": diffs["sac_episodes"],
+        "Const episodes": diffs["const_episodes"], "SAC success": diffs["sac_success_rate"],
+        "Const success": diffs["const_success_rate"], "SAC - const": diffs["difference"],
+    })
+
+
+#: Display headers (with units) of the timing tables' columns.
+_WALL_HEADERS: dict[str, str] = {
+    "label": "Row", "episodes": "Episodes", "wall_s_mean": "Mean [s]", "wall_s_median": "Median [s]",
+    "wall_s_p95": "p95 [s]", "wall_s_max": "Max [s]", "solve_ms_median_of_medians": "Solve time [ms]",
+}
+_SOLVE_HEADERS: dict[str, str] = {
+    "label": "Row", "cycles": "Cycles", "solve_ms_median": "Median [ms]", "solve_ms_p90": "p90 [ms]",
+    "solve_ms_p99": "p99 [ms]", "solve_ms_max": "Max [ms]",
+}
+
+
+def _headed(frame: pd.DataFrame, headers: dict[str, str]) -> pd.DataFrame:
+    """`frame` with its columns renamed for people (the CSVs keep the raw names)."""
+    return frame.rename(columns=headers)
 
 
 def missing_notes(table: pd.DataFrame) -> list[str]:
@@ -235,18 +337,35 @@ class _Figures:
         self.blocks.setdefault(section, []).append(FigureBlock(title, path, caption))
 
 
-def _diff_figure(diffs: pd.DataFrame, common: pd.DataFrame, figs: _Figures, notes: list[str]) -> None:
-    """Fig. 4(e) when SAC and const rows share worlds and differ somewhere."""
+def _several_per_world(common: pd.DataFrame) -> bool:
+    """Whether several controllers (or robots) share the worlds of `common` (a row per controller-world pair)."""
+    return len(common) > len(common[tables.WORLD_KEY].drop_duplicates())
+
+
+def common_worlds_text(common: pd.DataFrame) -> str:
+    """How many worlds the SAC and const rows share: "3 worlds", or "3 worlds (6 controller-world pairs)"."""
+    worlds = len(common[tables.WORLD_KEY].drop_duplicates())
+    text = f"{worlds} world" + ("" if worlds == 1 else "s")
+    return f"{text} ({len(common)} controller-world pairs)" if _several_per_world(common) else text
+
+
+def _diff_figure(diffs: pd.DataFrame, common: pd.DataFrame, figs: _Figures, notes: list[str]) -> str | None:
+    """Fig. 4(e) when SAC and const rows share worlds and differ somewhere; otherwise the sentence saying why
+    there is none (also added to `notes`)."""
     if common.empty:
-        notes.append("Fig. 4(e) needs a SAC row and a const-alpha row of the same controller on the same worlds")
-        return
-    if diffs.empty:
-        notes.append(f"Fig. 4(e): SAC and const alpha have the same success rate on all {len(common)} common worlds")
-        return
-    path = figures.success_diff_png(diffs, figs.directory / "success_diff.png")
-    caption = (f"{len(diffs)} of {len(common)} (controller, world) pairs differ; positive bars: SAC succeeded "
-               "more often than constant alpha.")
-    figs.add("diff", "success_diff", path, "Fig. 4(e): success rate, SAC minus constant alpha", caption)
+        why = "Fig. 4(e) needs a SAC row and a const-alpha row of the same controller on the same worlds"
+    elif diffs.empty:
+        why = (f"Fig. 4(e): SAC and const alpha have the same success rate on all {common_worlds_text(common)} "
+               "both rows visited, so there is nothing to draw")
+    else:
+        path = figures.success_diff_png(diffs, figs.directory / "success_diff.png")
+        pairs = "controller-world pairs" if _several_per_world(common) else "worlds"
+        caption = (f"{len(diffs)} of {len(common)} {pairs} differ; positive bars: SAC succeeded more often than "
+                   "constant alpha.")
+        figs.add("diff", "success_diff", path, "Fig. 4(e): success rate, SAC minus constant alpha", caption)
+        return None
+    notes.append(why)
+    return why
 
 
 def _episode_row(frame: pd.DataFrame, episode_id: int) -> pd.Series:
@@ -254,31 +373,47 @@ def _episode_row(frame: pd.DataFrame, episode_id: int) -> pd.Series:
     return frame.loc[frame["id"] == episode_id].iloc[0]
 
 
+def time_span(start: float, end: float) -> str:
+    """A time interval as text at 0.1 s: "2.6-13.2 s", or "4.5 s" when both ends print alike (one cycle)."""
+    a, b = f"{start:.1f}", f"{end:.1f}"
+    return f"{a} s" if a == b else f"{a}-{b} s"
+
+
 def _alpha_h_figure(row: pd.Series, trace: dict[str, np.ndarray], runs: Sequence[RunInfo], figs: _Figures) -> None:
-    """Fig. 3(e)/4(f) of one episode, with r_v taken from the config of the run that recorded it."""
-    run = next((r for r in runs if r.id == int(row["run_id"])), None)
+    """Fig. 3(e)/4(f) of one episode, with r_v and the alpha bounds taken from the config of the run that
+    recorded it."""
+    run = _run_of(row, runs)
     r_v = DEFAULT_R_V if run is None else run_r_v(run)
+    bounds = run_alpha_bounds(run, str(row["controller"]))
     events = tables.trace_events(trace["t"], trace["d_o"], r_v)
-    path = figures.alpha_h_png(trace, events, r_v, _episode_title(row, "alpha and h"), figs.directory / "alpha_h.png")
-    gaps = ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in events.gaps) or "none"
+    path = figures.alpha_h_png(trace, events, r_v, _episode_title(row, "alpha and h"), figs.directory / "alpha_h.png",
+                               bounds)
+    gaps = ", ".join(time_span(a, b) for a, b in events.gaps) or "none"
+    limits = "" if bounds is None else f" Dotted lines: the alpha bounds [{bounds[0]:g}, {bounds[1]:g}] 1/s."
     caption = (f"Closest approach d_o = {events.closest_d:.3f} m at t = {events.closest_t:.1f} s; narrow gaps "
-               f"(d_o < r_v + 0.1 m, r_v = {r_v:.3f} m): {gaps}.")
+               f"(d_o < r_v + 0.1 m, r_v = {r_v:.3f} m): {gaps}.{limits}")
     figs.add("episode", "alpha_h", path, "Fig. 3(e)/4(f): alpha(t) and h(t)", caption)
 
 
-def _trajectory_figures(shown: Sequence[tuple[pd.Series, dict[str, np.ndarray], str]], geometries: _Geometries,
-                        figs: _Figures) -> None:
-    """One trajectory plot per (row, trace, key), all on one alpha colour scale so they compare."""
-    alphas = np.concatenate([np.asarray(trace["alpha"], dtype=float) for _, trace, _ in shown])
+def _trajectory_figures(shown: Sequence[tuple[pd.Series, dict[str, np.ndarray], str]], runs: Sequence[RunInfo],
+                        geometries: _Geometries, figs: _Figures) -> None:
+    """One trajectory plot per (row, trace, key), all on one alpha colour scale so they compare: the span of
+    the alphas drawn and of their controllers' alpha bounds (a constant alpha then sits inside the bounds)."""
+    values = [np.asarray(trace["alpha"], dtype=float) for _, trace, _ in shown]
+    for row, _, _ in shown:
+        bounds = run_alpha_bounds(_run_of(row, runs), str(row["controller"]))
+        values.append(np.asarray(bounds if bounds is not None else [], dtype=float))
+    alphas = np.concatenate(values)
     alphas = alphas[np.isfinite(alphas)]
     alpha_range = (float(alphas.min()), float(alphas.max())) if alphas.size else None
+    scale = " (one colour scale for both plots)" if len(shown) > 1 else ""
     for row, trace, key in shown:
         geometry = geometries.get(str(row["world_set"]), int(row["world_id"]))
         path = figures.trajectory_png(trace, geometry, _episode_title(row, "path"), figs.directory / f"{key}.png",
                                       alpha_range)
         figs.add("episode", key, path, f"Trajectory: {row['label']}",
-                 "Path coloured by alpha (one colour scale for both plots); light red: cells the LiDAR saw "
-                 "occupied, grey: never seen, dark discs: the true obstacles.")
+                 f"Path coloured by alpha{scale}; a constant alpha is marked on the colour bar; light red: cells "
+                 "the LiDAR saw occupied, grey: never seen, dark discs: the true obstacles.")
 
 
 def _episode_figures(engine: Engine, frame: pd.DataFrame, runs: Sequence[RunInfo], geometries: _Geometries,
@@ -300,7 +435,7 @@ def _episode_figures(engine: Engine, frame: pd.DataFrame, runs: Sequence[RunInfo
                          "to compare with")
         else:
             shown.append((_episode_row(frame, twin[0]), twin[1], "trajectory_const"))
-    _trajectory_figures(shown, geometries, figs)
+    _trajectory_figures(shown, runs, geometries, figs)
 
 
 def _timing_figure(engine: Engine, frame: pd.DataFrame, limit: int, rng: np.random.Generator,
@@ -405,7 +540,7 @@ def build_report(engine: Engine, run_ids: Sequence[int] | None = None, out: Path
         fig_dir = out / "figures" if fmt in ("md", "all") else Path(stack.enter_context(tempfile.TemporaryDirectory()))
         figs = _Figures(fig_dir)
         _sweep_figure(sweep, references, figs)
-        _diff_figure(diffs, common, figs, notes)
+        no_diff = _diff_figure(diffs, common, figs, notes)
         geometries = _Geometries(world_loader or _default_world_loader(engine), notes)
         _episode_figures(engine, frame, runs, geometries, figs, notes)
         solve = _timing_figure(engine, frame, trace_sample, np.random.default_rng(seed), figs)
@@ -413,7 +548,7 @@ def build_report(engine: Engine, run_ids: Sequence[int] | None = None, out: Path
                       "solve_times": solve, "alpha_sweep": sweep}
         csvs = dict(zip(csv_frames, render.write_csvs(csv_frames, out), strict=True))
         doc = _document(runs, everything, table1, worlds, diffs, walls, solve, figs, notes,
-                        _sweep_section(sweep, references, run_alphas, figs, missing_sweeps))
+                        _sweep_section(sweep, references, run_alphas, figs, missing_sweeps), no_diff)
         html_path = md_path = None
         if fmt in ("html", "all"):
             html_path = out / "report.html"
@@ -448,8 +583,8 @@ def _sweep_section(sweep: pd.DataFrame, references: pd.DataFrame, run_alphas: di
 
 def _document(runs: Sequence[RunInfo], frame: pd.DataFrame, table1: pd.DataFrame, worlds: pd.DataFrame,
               diffs: pd.DataFrame, walls: pd.DataFrame, solve: pd.DataFrame, figs: _Figures,
-              notes: list[str], sweep: Section) -> Document:
-    """The report's sections, in the paper's order."""
+              notes: list[str], sweep: Section, no_diff: str | None = None) -> Document:
+    """The report's sections, in the paper's order. `no_diff`: why Fig. 4(e) is not drawn (None: it is)."""
     now = datetime.now(UTC)
     intro = [f"Generated {now:%Y-%m-%d %H:%M} UTC by cbfsac {__version__} from {len(frame)} episodes.",
              _runs_paragraph(runs, frame)]
@@ -457,20 +592,32 @@ def _document(runs: Sequence[RunInfo], frame: pd.DataFrame, table1: pd.DataFrame
     if not pooled.empty:
         rows = zip(pooled["label"], pooled["runs"], strict=True)
         intro.append("Rows pooling episodes of several runs: " + "; ".join(f"{a} (runs {b})" for a, b in rows) + ".")
+    few = few_note(table1)
+    if few is not None:
+        # Said first, before any number is read: 1.000 beside the paper's 0.71 means little at N = 3.
+        intro.insert(0, f"Caution: {_how_many_few(table1)} Table I rows have fewer than {FEW_EPISODES} episodes, "
+                        "too few to compare with the paper's figures (see Table I).")
     sections = [
         Section("Table I: success rate", [
             "Success, collision and timeout rates per controller and ZCBF mode; 95% Wilson interval on the success "
-            "rate; BARN score averaged per world first, then across worlds; the paper's success rate beside.",
+            "rate; the paper's success rate beside.", *([few] if few is not None else []), BARN_SCORE_NOTE,
         ], [TableBlock("Table I", _table_one_display(table1), "Runs: the eval runs whose episodes the row pools.")]),
     ]
     if notes:
         sections.append(Section("Missing or incomplete", notes))
     sections.append(sweep)
-    sections.append(Section("Fig. 4(e): where SAC and constant alpha differ", [],
-                            [*figs.blocks.get("diff", []), TableBlock("Success difference per world", diffs)]))
+    # An empty table would show headers and no rows: say why there is none instead.
+    diff_blocks = [] if diffs.empty else [TableBlock("Success difference per world", _diff_display(diffs))]
+    sections.append(Section("Fig. 4(e): where SAC and constant alpha differ", [f"{no_diff}."] if no_diff else [],
+                            [*figs.blocks.get("diff", []), *diff_blocks]))
     sections.append(Section("Fig. 3(e)/4(f): one episode", [], figs.blocks.get("episode", [])))
     sections.append(Section("Computation time", [], [*figs.blocks.get("timing", []),
-                                                     TableBlock("Per-cycle solve time [ms]", solve),
-                                                     TableBlock("Wall time per episode [s]", walls)]))
-    sections.append(Section("Per-world results", [], [TableBlock("Per world", worlds)]))
+                                                     TableBlock("Per-cycle solve time", _headed(solve, _SOLVE_HEADERS)),
+                                                     TableBlock("Wall time per episode", _headed(walls, _WALL_HEADERS),
+                                                                "Solve time: the median over episodes of each "
+                                                                "episode's median per-cycle solve time.")]))
+    sections.append(Section("Per-world results", [], [TableBlock("Per world", _per_world_display(worlds),
+                                                                 "Min clearance: the least true (signed) distance "
+                                                                 "between the robot's footprint and an obstacle over "
+                                                                 "the world's episodes.")]))
     return Document("cbfsac report: adaptive ZCBF with SAC-tuned alpha", intro, sections)

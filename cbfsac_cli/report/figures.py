@@ -18,6 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.colors import ListedColormap, Normalize
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
 from matplotlib.ticker import FuncFormatter, NullFormatter
 
@@ -65,16 +66,22 @@ def success_diff_png(diffs: pd.DataFrame, out: Path) -> Path:
     return _save(fig, out)
 
 
-def alpha_h_png(trace: Mapping[str, np.ndarray], events: TraceEvents, r_v: float, title: str, out: Path) -> Path:
-    """Fig. 3(e)/4(f): alpha(t) above h(t) for one episode, with the closest approach and narrow gaps marked."""
+def alpha_h_png(trace: Mapping[str, np.ndarray], events: TraceEvents, r_v: float, title: str, out: Path,
+                alpha_bounds: tuple[float, float] | None = None) -> Path:
+    """Fig. 3(e)/4(f): alpha(t) above h(t) [m] for one episode, with the closest approach and narrow gaps marked
+    and, when known, the controller's alpha bounds [alpha_min, alpha_max] as lines."""
     t = np.asarray(trace["t"], dtype=float)
     fig = _figure(6.4, 4.2)
     ax_a, ax_h = fig.subplots(2, 1, sharex=True)
     ax_a.plot(t, np.asarray(trace["alpha"], dtype=float), color="tab:blue", lw=1.3)
+    if alpha_bounds is not None:
+        # The bounds show how much room the policy had (and that a constant alpha is one value inside it).
+        for value, name in zip(alpha_bounds, ("alpha_min", "alpha_max"), strict=True):
+            ax_a.axhline(value, color="0.45", ls=":", lw=1.0, label=f"{name} = {value:g} 1/s")
     ax_a.set_ylabel("alpha(t) [1/s]")
     ax_h.plot(t, np.asarray(trace["h"], dtype=float), color="tab:green", lw=1.3)
     ax_h.axhline(0.0, color="0.3", lw=0.8)
-    ax_h.set_ylabel("h(t)")
+    ax_h.set_ylabel("h(t) [m]")
     ax_h.set_xlabel("t [s]")
     for ax in (ax_a, ax_h):
         for i, (start, end) in enumerate(events.gaps):
@@ -117,7 +124,8 @@ def trajectory_png(trace: Mapping[str, np.ndarray], geometry: WorldGeometry | No
                    alpha_range: tuple[float, float] | None = None) -> Path:
     """The path coloured by alpha over the sensed map and the true obstacles, with start and goal.
 
-    `alpha_range` fixes the colour scale so that two episodes (SAC and const) can be compared side by side.
+    `alpha_range` fixes the colour scale so that two episodes (SAC and const) can be compared side by side (the
+    report spans the alpha bounds with it). A constant alpha is marked on the colour bar and named in the legend.
     """
     x = np.asarray(trace["x"], dtype=float)
     y = np.asarray(trace["y"], dtype=float)
@@ -130,18 +138,22 @@ def trajectory_png(trace: Mapping[str, np.ndarray], geometry: WorldGeometry | No
     points = np.column_stack((x, y)).reshape(-1, 1, 2)
     segments = np.concatenate([points[:-1], points[1:]], axis=1)
     finite = alpha[np.isfinite(alpha)]
-    low, high = alpha_range or ((float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0))
-    norm = Normalize(vmin=low, vmax=high if high > low else low + 1e-6)
-    lines = LineCollection(segments, cmap="viridis", norm=norm, lw=2.2, zorder=3)
+    low, high = colour_range(alpha_range or ((float(finite.min()), float(finite.max())) if finite.size
+                                             else (0.0, 1.0)))
+    lines = LineCollection(segments, cmap="viridis", norm=Normalize(vmin=low, vmax=high), lw=2.2, zorder=3)
     lines.set_array(alpha[:-1])  # one value per segment: the alpha in force when it started
     ax.add_collection(lines)
-    fig.colorbar(lines, ax=ax, label="alpha [1/s]", shrink=0.6)
+    constant = float(finite[0]) if finite.size and np.ptp(finite) <= 1e-9 * max(1.0, abs(finite[0])) else None
+    _alpha_colourbar(fig, ax, lines, constant)
     start = geometry.start[:2] if geometry is not None else (x[0], y[0]) if x.size else None
     if start is not None:
         ax.plot(*start, "o", color="tab:green", ms=8, zorder=4, label="start")
     if geometry is not None:
         ax.plot(*geometry.goal, "*", color="tab:red", ms=13, zorder=4, label="goal")
     handles, _ = ax.get_legend_handles_labels()
+    if constant is not None:
+        handles.append(Line2D([], [], color=lines.cmap(lines.norm(constant)), lw=2.2,
+                              label=f"path: alpha = {constant:g} 1/s (constant)"))
     if has_map:
         handles += [Patch(color=MAP_COLOURS[2], label="seen occupied"), Patch(color=MAP_COLOURS[0], label="unknown")]
     if geometry is not None:
@@ -159,6 +171,29 @@ def trajectory_png(trace: Mapping[str, np.ndarray], geometry: WorldGeometry | No
     ax.set_ylabel("y [m]")
     ax.set_title(title, fontsize=9)
     return _save(fig, out)
+
+
+def colour_range(span: tuple[float, float]) -> tuple[float, float]:
+    """A colour scale [low, high] of non-zero width: a single value v (a constant alpha with no bounds known)
+    is centred in [v / 2, 3 v / 2] (or [v - 1, v + 1] at v <= 0) rather than given a width of round-off,
+    which would print an offset on the colourbar and paint v as its lowest colour."""
+    low, high = (float(v) for v in span)
+    if high > low:
+        return low, high
+    return (low / 2.0, 1.5 * low) if low > 0 else (low - 1.0, low + 1.0)
+
+
+def _alpha_colourbar(fig: Figure, ax: Axes, lines: LineCollection, constant: float | None) -> None:
+    """The alpha colourbar in plain numbers (never an offset); a constant alpha is marked on it and labelled."""
+    bar = fig.colorbar(lines, ax=ax, label="alpha [1/s]", shrink=0.6)
+    bar.formatter = FuncFormatter(lambda value, _: f"{value:g}")
+    if constant is not None:
+        low, high = lines.norm.vmin, lines.norm.vmax
+        bar.ax.axhline(constant, color="k", lw=1.5)
+        # The constant as a tick of its own; the locator's ticks that would crowd it (or lie off the bar) go.
+        ticks = [t for t in bar.get_ticks() if low <= t <= high and abs(t - constant) > 0.08 * (high - low)]
+        bar.set_ticks(sorted([*ticks, constant]))
+    bar.update_ticks()
 
 
 def timings_png(solve_ms: Mapping[str, np.ndarray], wall_s: Mapping[str, np.ndarray], out: Path) -> Path:

@@ -64,8 +64,9 @@ def format_cell(value: object, digits: int = 3) -> str:
 
 _CSS = """
 body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em; color: #222; }
-table { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 0.9em; }
-th, td { border: 1px solid #bbb; padding: 0.25em 0.6em; text-align: right; }
+table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
+.table-wrap { overflow-x: auto; max-width: 100%; margin-bottom: 1em; }
+th, td { border: 1px solid #bbb; padding: 0.25em 0.6em; text-align: right; } td { white-space: nowrap; }
 th { background: #eee; } td:first-child, th:first-child { text-align: left; }
 figure { margin: 1em 0 2em; } figcaption { font-size: 0.85em; color: #555; }
 img { max-width: 100%; } .caption { font-size: 0.85em; color: #555; }
@@ -75,11 +76,13 @@ img { max-width: 100%; } .caption { font-size: 0.85em; color: #555; }
 def _html_table(block: TableBlock) -> list[str]:
     """A <table> with an escaped header and cells."""
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in block.frame.columns)
-    lines = [f"<h3>{html.escape(block.title)}</h3>", "<table>", f"<thead><tr>{head}</tr></thead>", "<tbody>"]
+    # The wrapper scrolls a table wider than the page inside itself instead of widening the page.
+    lines = [f"<h3>{html.escape(block.title)}</h3>", '<div class="table-wrap">', "<table>",
+             f"<thead><tr>{head}</tr></thead>", "<tbody>"]
     for row in block.frame.itertuples(index=False):
         cells = "".join(f"<td>{html.escape(format_cell(v))}</td>" for v in row)
         lines.append(f"<tr>{cells}</tr>")
-    lines += ["</tbody>", "</table>"]
+    lines += ["</tbody>", "</table>", "</div>"]
     if block.caption:
         lines.append(f'<p class="caption">{html.escape(block.caption)}</p>')
     return lines

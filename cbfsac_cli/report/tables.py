@@ -146,7 +146,10 @@ def missing_rows(table: pd.DataFrame) -> list[tuple[str, str]]:
         command = f"cbfsac eval --controller {controller}"
         command += "" if controller == "dwa" else f" --cbf {mode}"
         command += "" if robot == DEFAULT_ROBOT else f" --robot {robot}"
-        hints.append((label, f"{command} --worlds test --trials 5"))
+        command += " --worlds test --trials 5"
+        if mode == "sac":  # an eval of SAC needs a policy: the command that trains one comes first
+            command = f"cbfsac collect --controller {controller} && {command}"
+        hints.append((label, command))
     return hints
 
 

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import nn
 
+from cbfsac_cli.errors import PolicyBlobError
 from cbfsac_cli.rl.alpha_update import AlphaBounds, action_scale_offset
 from cbfsac_cli.rl.state import STATE_FIELDS, StateNormaliser
 
@@ -48,15 +49,28 @@ def checkpoint_to_bytes(ckpt: dict[str, Any]) -> bytes:
 
 
 def checkpoint_from_bytes(blob: bytes) -> dict[str, Any]:
-    """Inverse of `checkpoint_to_bytes`; ValueError if the bytes are not one of our checkpoints."""
+    """Inverse of `checkpoint_to_bytes`; PolicyBlobError (a ValueError) if the bytes are not one of our checkpoints.
+
+    The message is ours alone: torch's own text for a failed weights_only load advises `weights_only=False`,
+    which would let a blob from the store run code, so it is never passed on.
+    """
     try:
         ckpt = torch.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for corrupt or foreign archives
-        raise ValueError(f"not a SAC checkpoint: {exc}") from exc
+    except Exception:  # torch raises several types for corrupt or foreign archives
+        raise PolicyBlobError("not a SAC checkpoint: the bytes are corrupt or truncated") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
-        raise ValueError(f"unsupported checkpoint format {found!r}, expected {CHECKPOINT_FORMAT!r}")
+        raise PolicyBlobError(f"unsupported checkpoint format {found!r}, expected {CHECKPOINT_FORMAT!r}")
     return ckpt
+
+
+def check_policy_blob(blob: bytes, version: int) -> None:
+    """PolicyBlobError naming policy `version` unless its stored weights decode as one of our checkpoints."""
+    try:
+        checkpoint_from_bytes(blob)
+    except PolicyBlobError as exc:
+        raise PolicyBlobError(f"policy version {version}: its stored weights are unreadable ({exc}); use another "
+                              "version (`cbfsac policy list`)") from None
 
 
 class DeployedAlphaPolicy(nn.Module):

@@ -87,7 +87,7 @@ def _follow_latest(engine: Engine, plan: CollectPlan, state: CollectState) -> in
     meta = policies.latest_policy(engine, controller=plan.controller)
     if meta is None or meta.version == state.version:
         return None
-    state.version, state.blob, _ = policies.load_policy(engine, meta.version)
+    state.version, state.blob, _ = policies.load_readable_policy(engine, meta.version)
     return state.version
 
 
@@ -147,7 +147,7 @@ def _train_after_wave(engine: Engine, cfg: Config, plan: CollectPlan, state: Col
     result = learner.train_round(engine, state.agent, cfg, plan.controller, plan.updates * finished, rng)
     if result.updates == 0:
         return  # fewer tuples than one batch so far: keep collecting
-    seen = count_transitions(engine)
+    seen = count_transitions(engine, controller=plan.controller)
     state.version = learner.save_agent(engine, state.agent, state.version, seen, plan.controller,
                                        {**result.metrics, "updates": result.updates, "window": result.window},
                                        run_id)

@@ -43,7 +43,7 @@ def load_agent(engine: Engine, version: int | str, controller: str | None = None
             version = int(version)
         except ValueError:
             raise UsageError(f"policy must be 'latest', 'random' or a version number, not {version!r}") from None
-    number, blob, meta = policies.load_policy(engine, version, controller=controller)  # type: ignore[arg-type]
+    number, blob, meta = policies.load_readable_policy(engine, version, controller=controller)  # type: ignore[arg-type]
     agent = SACAgent.from_bytes(blob)
     if for_training and not agent.trainable:
         raise UsageError(f"policy version {number} was superseded and keeps only its actor (full training state "

@@ -167,10 +167,16 @@ def die_with_parent(parent: int) -> None:
 def _init_worker(setup: WorkerSetup, parent: int) -> None:
     global _WORKER
     die_with_parent(parent)
-    import torch
+    # A Ctrl-C during set-up is the command's to report (the executor logged each worker's traceback); the
+    # worker then ends with the command (die_with_parent). Running episodes stop on Ctrl-C as before.
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import torch
 
-    torch.set_num_threads(1)  # one core per worker: the pool is the parallelism
-    _WORKER = EpisodeWorker(setup)
+        torch.set_num_threads(1)  # one core per worker: the pool is the parallelism
+        _WORKER = EpisodeWorker(setup)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _run_in_worker(job: Job) -> EpisodeResult:

@@ -48,7 +48,7 @@ def train_once(engine: Engine, cfg: Config, controller: str, updates: int, polic
     if result.updates == 0:
         raise UsageError(f"the store holds {result.window} {controller} transitions, fewer than a batch of "
                          f"{cfg.sac.batch_size}: collect more first (cbfsac collect --controller {controller})")
-    version = learner.save_agent(engine, agent, parent, count_transitions(engine), controller,
+    version = learner.save_agent(engine, agent, parent, count_transitions(engine, controller=controller), controller,
                                  {**result.metrics, "updates": result.updates, "window": result.window}, run_id)
     return Published(version=version, parent=parent, result=result)
 
@@ -74,7 +74,8 @@ def watch(engine: Engine, cfg: Config, controller: str, every: int, updates: int
         result = learner.train_round(engine, agent, cfg, controller, updates, rng)
         if result.updates == 0:
             continue  # not a batch of this controller's tuples yet
-        version = learner.save_agent(engine, agent, parent, count_transitions(engine), controller,
+        seen = count_transitions(engine, controller=controller)
+        version = learner.save_agent(engine, agent, parent, seen, controller,
                                      {**result.metrics, "updates": result.updates, "window": result.window}, run_id)
         on_round(Published(version=version, parent=parent, result=result))
         parent = version

@@ -12,8 +12,8 @@ from __future__ import annotations
 import multiprocessing as mp
 from multiprocessing.context import BaseContext
 
-#: What the fork server imports once for every worker.
-PRELOAD = ["torch", "cbfsac_cli.runtime.pool"]
+#: What the fork server imports once for every worker (torch and runtime.pool, Ctrl-C held off meanwhile).
+PRELOAD = ["cbfsac_cli.runtime.worker_preload"]
 
 
 def worker_context() -> BaseContext:

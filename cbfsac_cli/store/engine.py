@@ -9,13 +9,17 @@ with "database is locked" when another process committed in between.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Connection, Engine, create_engine, event
-from sqlalchemy.engine import make_url
+from sqlalchemy.engine import URL, make_url
+from sqlalchemy.exc import ArgumentError, DatabaseError, DBAPIError, NoSuchModuleError, OperationalError
+
+from cbfsac_cli.errors import CbfsacError, StoreError, UsageError
 
 #: Seconds a connection waits for another writer's lock before failing.
 BUSY_TIMEOUT_S = 30.0
@@ -23,11 +27,28 @@ BUSY_TIMEOUT_S = 30.0
 CACHE_KIB = 65536
 MMAP_BYTES = 1 << 30
 _WRITE_OPTION = "cbfsac_write"
+_URL_FORMS = "e.g. sqlite:///cbfsac.db (a file here), sqlite:////abs/path/store.db or postgresql://user@host/dbname"
+#: The optional extra that installs the PostgreSQL driver SQLAlchemy uses for postgresql:// (pyproject.toml).
+POSTGRES_EXTRA = "pip install 'cbfsac[postgres]'"
+# user:password@ in a URL SQLAlchemy could not parse, so the password can still be masked in the message.
+_PASSWORD = re.compile(r"(//[^/:@]*:)[^/@]*@")
+
+
+def parse_url(url: str) -> URL:
+    """The parsed store URL; UsageError (exit 2) naming it when it is not a database URL at all."""
+    try:
+        return make_url(url)
+    except ArgumentError:
+        raise UsageError(f"store URL {_masked(url)!r} (--db or CBFSAC_DB) is not a database URL: "
+                         f"expected {_URL_FORMS}") from None
 
 
 def sqlite_file(url: str) -> Path | None:
-    """The database file of a file-backed SQLite URL, else None (in-memory or another backend)."""
-    parsed = make_url(url)
+    """The database file of a file-backed SQLite URL, else None (in-memory or another backend).
+
+    The path is the one SQLite opens: relative to the working directory, `~` not expanded.
+    """
+    parsed = parse_url(url)
     if parsed.get_backend_name() != "sqlite" or parsed.database in (None, "", ":memory:"):
         return None
     if parsed.database.startswith("file:"):  # URI filenames: leave them to SQLite
@@ -35,22 +56,62 @@ def sqlite_file(url: str) -> Path | None:
     return Path(parsed.database)
 
 
+def check_sqlite_directory(url: str) -> None:
+    """UsageError naming the directory when a SQLite store's folder is missing (or the path is a folder): a
+    mistyped path must not grow a directory tree (SQLite creates the file only, inside a folder that exists)."""
+    path = sqlite_file(url)
+    if path is None:
+        return
+    if path.is_dir():
+        raise UsageError(f"store {display_url(url)}: {path} is a directory; name a store file in it, e.g. "
+                         f"sqlite:///{path / 'cbfsac.db'}")
+    folder = path.parent
+    if folder.is_dir():
+        return
+    what = "is not a directory" if folder.exists() else "does not exist"
+    tilde = " (SQLite does not expand ~: write the full path)" if str(path).startswith("~") else ""
+    raise UsageError(f"store {display_url(url)}: directory {folder} {what}{tilde}; create it first or fix the path")
+
+
 def make_engine(url: str, **kwargs: Any) -> Engine:
     """An Engine for any SQLAlchemy URL; SQLite files get WAL, NORMAL sync, busy timeout, foreign keys.
 
-    Creates the parent directory of a SQLite file (SQLite itself creates the file on first connect).
+    Lazy: nothing is opened. Raises UsageError for a malformed URL, an unknown backend or a SQLite file in a
+    missing directory (never created), StoreError when the backend's driver is not installed.
     Extra keyword arguments go to `sqlalchemy.create_engine`.
     """
-    path = sqlite_file(url)
-    if make_url(url).get_backend_name() != "sqlite":
-        return create_engine(url, **kwargs)
-    if path is not None:
-        path.expanduser().parent.mkdir(parents=True, exist_ok=True)
+    parsed = parse_url(url)
+    check_sqlite_directory(url)
+    if parsed.get_backend_name() != "sqlite":
+        return _create(url, parsed, **kwargs)
     connect_args = {"timeout": BUSY_TIMEOUT_S, **kwargs.pop("connect_args", {})}
-    engine = create_engine(url, connect_args=connect_args, **kwargs)
+    engine = _create(url, parsed, connect_args=connect_args, **kwargs)
     event.listen(engine, "connect", _sqlite_on_connect)
     event.listen(engine, "begin", _sqlite_on_begin)
     return engine
+
+
+def _create(url: str, parsed: URL, **kwargs: Any) -> Engine:
+    """create_engine, with an unknown backend or a missing driver (imported here) said in one line."""
+    try:
+        return create_engine(url, **kwargs)
+    except NoSuchModuleError:
+        hint = "; did you mean postgresql://?" if parsed.get_backend_name() == "postgres" else ""
+        raise UsageError(f"store URL {display_url(url)}: unknown database kind {parsed.drivername!r}{hint} "
+                         f"({_URL_FORMS})") from None
+    except ModuleNotFoundError as exc:
+        raise StoreError(_missing_driver(url, parsed, exc.name or "?")) from None
+
+
+def _missing_driver(url: str, parsed: URL, module: str) -> str:
+    """What to install for a backend whose driver module is missing."""
+    where = f"store {display_url(url)} needs the Python module {module!r}, which is not installed"
+    if parsed.get_backend_name() != "postgresql":
+        return f"{where}: install it (pip install {module})"
+    if module == "psycopg":
+        return f"{where}: {POSTGRES_EXTRA}"
+    # Another PostgreSQL driver named in the URL (or SQLAlchemy's default before 2.1, psycopg2).
+    return f"{where}: pip install {module}, or {POSTGRES_EXTRA} and write the URL as postgresql+psycopg://..."
 
 
 def _sqlite_on_connect(dbapi_connection: Any, _record: Any) -> None:
@@ -94,6 +155,50 @@ def read_scope(engine: Engine) -> Iterator[Connection]:
 
 
 def display_url(engine_or_url: Engine | str) -> str:
-    """The URL with any password masked, for messages."""
-    url = engine_or_url.url if isinstance(engine_or_url, Engine) else make_url(engine_or_url)
-    return url.render_as_string(hide_password=True)
+    """The URL with any password masked, for messages (also for a string that is not a URL)."""
+    if isinstance(engine_or_url, Engine):
+        return engine_or_url.url.render_as_string(hide_password=True)
+    try:
+        return make_url(engine_or_url).render_as_string(hide_password=True)
+    except ArgumentError:
+        return _masked(engine_or_url)
+
+
+def _masked(text: str) -> str:
+    return _PASSWORD.sub(r"\1***@", text)
+
+
+def store_error(exc: BaseException, url: str) -> CbfsacError | None:
+    """The one-line error for a database failure the user's setup causes (server unreachable, database
+    missing, a file that is no database, a damaged file); None for anything else (a bug: keep its traceback)."""
+    if not isinstance(exc, OperationalError) and type(exc) is not DatabaseError:
+        return None
+    assert isinstance(exc, DBAPIError)
+    reason = _first_line(exc.orig, url)
+    where = display_url(url)
+    if reason == "file is not a database":
+        return StoreError(f"store {where}: {sqlite_file(url) or 'the file'} is not a SQLite database; point --db "
+                          "at a cbfsac store or at a file that does not exist yet (it is created)")
+    if isinstance(exc, OperationalError):
+        return StoreError(f"cannot use store {where}: {reason}")
+    return StoreError(f"store {where} is damaged: {reason}")
+
+
+def _first_line(error: BaseException | None, url: str) -> str:
+    """The driver's message, first line only, with the URL's password (should a driver echo it) masked."""
+    lines = str(error or "").strip().splitlines()
+    line = lines[0].strip() if lines else type(error).__name__
+    password = make_url(url).password
+    return line.replace(str(password), "***") if password else line
+
+
+@contextmanager
+def user_errors(url: str) -> Iterator[None]:
+    """Raise `store_error`'s one-line StoreError in place of the database failures it recognises."""
+    try:
+        yield
+    except DBAPIError as exc:
+        error = store_error(exc, url)
+        if error is None:
+            raise
+        raise error from None

@@ -13,6 +13,7 @@ from cbfsac_cli.errors import UsageError
 from cbfsac_cli.store._json import jsonable
 from cbfsac_cli.store.engine import write_scope
 from cbfsac_cli.store.models import Policy
+from cbfsac_cli.store.replay import count_transitions
 from cbfsac_cli.store.runs import _utc
 
 _P = Policy.__table__
@@ -77,8 +78,7 @@ def load_policy(
     with engine.connect() as conn:
         row = conn.execute(query).first()
     if row is None:
-        which = f"for controller {controller!r} " if controller and version == "latest" else ""
-        raise UsageError(f"no policy {version} {which}in the store: run `cbfsac train` first")
+        raise _no_policy(engine, version, controller)
     fields = dict(row._mapping)
     weights = fields.pop("weights")
     if not weights:
@@ -86,6 +86,38 @@ def load_policy(
                          "its weights are not; use a newer version")
     fields["created_at"] = _utc(fields["created_at"])
     return int(fields["version"]), bytes(weights), PolicyMeta(**fields)
+
+
+def load_readable_policy(
+    engine: Engine, version: int | Literal["latest"] = "latest", *, controller: str | None = None
+) -> tuple[int, bytes, PolicyMeta]:
+    """`load_policy`, refusing weights that do not decode (PolicyBlobError naming the version, one line).
+
+    For the process that hands a blob to workers: a bad one then fails once, before any episode starts.
+    """
+    from cbfsac_cli.rl.serialize import check_policy_blob  # torch: only where weights are decoded
+
+    number, blob, meta = load_policy(engine, version, controller=controller)
+    check_policy_blob(blob, number)
+    return number, blob, meta
+
+
+def _no_policy(engine: Engine, version: int | str, controller: str | None) -> UsageError:
+    """The error for a policy the store lacks, with the command that gets one (in the order it works)."""
+    with engine.connect() as conn:
+        versions = list(conn.execute(select(_P.c.version).order_by(_P.c.version)).scalars())
+    if version != "latest" and versions:
+        held = f"version {versions[0]}" if len(versions) == 1 else f"versions {versions[0]} to {versions[-1]}"
+        return UsageError(f"no policy {version} in the store (it holds {held}): `cbfsac policy list` shows them")
+    which = f" for controller {controller!r}" if controller else ""
+    name = controller or "mpc"
+    train = f"`cbfsac train --controller {name}`"
+    seen = count_transitions(engine, controller=name)
+    if seen:  # experience is there already: a training round is enough
+        return UsageError(f"no policy{which} in the store yet: {train} trains one from its {seen} transitions")
+    # `train` alone fails on a store without transitions: the command that gets them comes first.
+    return UsageError(f"no policy{which} in the store yet: `cbfsac collect --controller {name}` runs episodes and "
+                      f"trains one ({train} needs its transitions first)")
 
 
 def replace_weights(engine: Engine, version: int, blob: bytes) -> None:

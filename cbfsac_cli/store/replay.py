@@ -243,10 +243,13 @@ def sample_batch(engine: Engine, batch_size: int, newest: int, rng: np.random.Ge
     )
 
 
-def count_transitions(engine: Engine) -> int:
-    """Number of stored tuples."""
+def count_transitions(engine: Engine, controller: str | None = None) -> int:
+    """Number of stored tuples (of episodes run with `controller` when given: what its learner draws from)."""
+    query = select(func.count()).select_from(_T)
+    if controller is not None:
+        query = query.join(_E, _E.c.id == _T.c.episode_id).where(_E.c.controller == controller)
     with engine.connect() as conn:
-        return int(conn.execute(select(func.count()).select_from(_T)).scalar_one())
+        return int(conn.execute(query).scalar_one())
 
 
 def max_transition_id(engine: Engine) -> int:

@@ -122,13 +122,21 @@ def load_world_set(engine: Engine, name: str, split: str | None = None) -> list[
     with engine.connect() as conn:
         rows = conn.execute(query).all()
         if not rows and not _set_size(conn, name):
-            raise UsageError(f"world set {name!r} is not in the store; known: {_names(conn)}")
+            raise _missing_set(conn, name)
     return [_world(row) for row in rows]
 
 
 def _names(conn: Connection) -> list[str]:
     """Names of the stored world sets, for error messages."""
     return list(conn.execute(select(_W.c.set_name).distinct().order_by(_W.c.set_name)).scalars())
+
+
+def _missing_set(conn: Connection, name: str) -> UsageError:
+    """The error for a set the store lacks: what it has, and the command that imports one."""
+    stored = ", ".join(_names(conn)) or "none"
+    return UsageError(f"world set {name!r} is not in the store (stored sets: {stored}; 'own' is built in): import "
+                      f"it with `cbfsac worlds import-barn DIR --name {name}`, DIR a BARN folder with grid_files/ "
+                      "and path_files/")
 
 
 def world_sets(engine: Engine) -> list[tuple[str, int]]:
@@ -144,7 +152,7 @@ def world_splits(engine: Engine, name: str) -> dict[int, str | None]:
     with engine.connect() as conn:
         rows = conn.execute(query).all()
         if not rows:
-            raise UsageError(f"world set {name!r} is not in the store; known: {_names(conn)}")
+            raise _missing_set(conn, name)
     return {int(world_id): split for world_id, split in rows}
 
 

@@ -78,7 +78,7 @@ def test_steps_span_alpha_min_to_alpha_max_of_the_resolved_config(tmp_path: Path
         (["--steps", "1"], "--steps must be >= 2"),
         (["--controller", "dwa", "--steps", "3"], "--controller dwa has no ZCBF"),
         (["--controller", "lqr", "--steps", "3"], "--controller lqr is not a controller"),
-        (["--steps", "3", "--workers", "0"], "--workers must be >= 1"),
+        (["--steps", "3", "--workers", "0"], "Invalid value for '--workers'"),
         (["--steps", "3", "--worlds", "own:4000"], "unknown world id(s) 4000"),
     ],
 )

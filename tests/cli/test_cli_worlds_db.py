@@ -21,7 +21,7 @@ def _db(tmp_path: Path) -> list[str]:
 
 def test_db_upgrade_then_stats(tmp_path: Path) -> None:
     missing = runner.invoke(app, [*_db(tmp_path), "db", "stats"])
-    assert missing.exit_code == 3 and "cbfsac db upgrade" in missing.stderr
+    assert missing.exit_code == 3 and f"cbfsac {' '.join(_db(tmp_path))} db upgrade" in missing.stderr
     assert runner.invoke(app, [*_db(tmp_path), "db", "upgrade"]).exit_code == 0
     stats = runner.invoke(app, [*_db(tmp_path), "db", "stats"])
     assert stats.exit_code == 0 and "transitions" in stats.output

@@ -150,3 +150,22 @@ def test_a_running_run_from_before_owners_were_recorded_is_crashed_not_a_lease_f
     assert reap_crashed(engine) == [run_id]
     claim_run(engine, run_id)  # resumable
     assert find_run(engine, run_id).status == "running"
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("delay_s", [0.3, 1.5, 3.0])
+def test_ctrl_c_while_the_workers_start_is_one_line(tmp_path: Path, delay_s: float) -> None:
+    """Ctrl-C reaches the whole process group (the command, the workers' fork server, the workers): at any
+    moment of start-up it ends in one line and exit 130 (it printed ~80 lines of KeyboardInterrupt tracebacks,
+    from the CLI's imports and the fork server's torch import)."""
+    url = f"sqlite:///{tmp_path / 'int.db'}"
+    proc = subprocess.Popen([sys.executable, "-m", "cbfsac_cli", "--db", url, "eval", "--controller", "pd",
+                             "--worlds", "own:0-3", "--workers", "2"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    time.sleep(delay_s)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C does
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert len(err.strip().splitlines()) <= 2, err

@@ -8,9 +8,9 @@ import pytest
 from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
-from sqlalchemy import inspect, text
+from sqlalchemy import inspect
 
-from cbfsac_cli.errors import SchemaError
+from cbfsac_cli.errors import SchemaError, UsageError
 from cbfsac_cli.store import check_at_head, current_revision, head_revision, make_engine, open_store, upgrade
 from cbfsac_cli.store.models import Base
 from cbfsac_cli.store.schema import alembic_config, downgrade, is_empty, migrations_dir
@@ -18,6 +18,7 @@ from cbfsac_cli.store.schema import alembic_config, downgrade, is_empty, migrati
 
 @pytest.fixture
 def url(tmp_path: Path) -> str:
+    (tmp_path / "nested").mkdir()  # the store's folder must exist: cbfsac creates the file, never directories
     return f"sqlite:///{tmp_path / 'nested' / 'store.db'}"
 
 
@@ -50,9 +51,8 @@ def test_check_at_head_on_empty_store_names_the_upgrade_command(url: str) -> Non
 def test_check_at_head_on_old_revision_names_both_revisions(url: str) -> None:
     engine = make_engine(url)
     upgrade(engine)
-    with engine.begin() as conn:
-        conn.execute(text("UPDATE alembic_version SET version_num = '0000_old'"))
-    message = rf"at revision 0000_old, the code needs {head_revision()}: run `cbfsac db upgrade`"
+    downgrade(engine, "0001")  # a real older revision: `db upgrade` migrates it (an unknown one it cannot)
+    message = rf"at revision 0001, the code needs {head_revision()}: run `cbfsac db upgrade`"
     with pytest.raises(SchemaError, match=message):
         check_at_head(engine)
     with pytest.raises(SchemaError, match="cbfsac db upgrade"):
@@ -98,10 +98,15 @@ def test_migrations_dir_holds_env_and_the_initial_revision() -> None:
 
 
 def test_engine_from_url_is_lazy_and_needs_no_file_at_import(tmp_path: Path) -> None:
-    url = f"sqlite:///{tmp_path / 'a' / 'b' / 'lazy.db'}"
-    make_engine(url)
-    assert (tmp_path / "a" / "b").is_dir()  # parent made, the file itself only on first connect
-    assert not (tmp_path / "a" / "b" / "lazy.db").exists()
+    make_engine(f"sqlite:///{tmp_path / 'lazy.db'}")
+    assert not (tmp_path / "lazy.db").exists()  # the file only on first connect
+
+
+def test_engine_never_creates_the_directory_of_a_mistyped_path(tmp_path: Path) -> None:
+    with pytest.raises(UsageError, match=rf"directory {tmp_path / 'a' / 'b'} does not exist") as raised:
+        make_engine(f"sqlite:///{tmp_path / 'a' / 'b' / 'lazy.db'}")
+    assert raised.value.exit_code == 2
+    assert not (tmp_path / "a").exists()
 
 
 def test_migrations_dir_prefers_the_wheel_package(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

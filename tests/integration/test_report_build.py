@@ -101,7 +101,8 @@ def test_table_one_numbers_come_from_the_episodes(store: tuple[Engine, dict[str,
     assert (const["episodes"], const["success_rate"], const["paper_success_rate"]) == (3, 1 / 3, 0.78)
     assert table.loc["DWA", "collision_rate"] == 1.0
     # What is missing is said, with the command to run.
-    assert any(n.startswith("missing row PD SAC: run cbfsac eval --controller pd --cbf sac") for n in result.notes)
+    assert any(n.startswith("missing row PD SAC: run cbfsac collect --controller pd && "
+                                  "cbfsac eval --controller pd --cbf sac") for n in result.notes)
     assert not any(n.startswith("no SAC rows") for n in result.notes)
 
 
@@ -198,9 +199,10 @@ def test_partial_store_says_what_is_missing(tmp_path: Path) -> None:
     add(engine, run, "mpc", "none", 4, "collision")
     result = build_report(engine, None, tmp_path / "out", "all")
     assert list(result.table1["label"]) == ["MPC no ZCBF"]
-    assert result.notes[0] == "no SAC rows: run cbfsac eval --controller mpc --cbf sac --worlds test --trials 5"
+    assert result.notes[0] == ("no SAC rows: run cbfsac collect --controller mpc && "
+                               "cbfsac eval --controller mpc --cbf sac --worlds test --trials 5")
     html = result.html.read_text(encoding="utf-8")
-    assert "no SAC rows: run cbfsac eval --controller mpc --cbf sac" in html
+    assert "no SAC rows: run cbfsac collect --controller mpc &amp;&amp; cbfsac eval --controller mpc --cbf sac" in html
     assert "Fig. 4(e) needs a SAC row and a const-alpha row" in html
     assert set(result.figures) == {"timings"}  # no SAC/const episode: no alpha plots
     assert pd.read_csv(result.csvs["success_diff"]).empty

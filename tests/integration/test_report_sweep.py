@@ -102,4 +102,5 @@ def test_without_sweep_the_report_names_the_command(tmp_path: Path) -> None:
     assert hint in result.markdown.read_text(encoding="utf-8")
     cli = CliRunner().invoke(app, ["--db", str(engine.url), "report", "--out", str(tmp_path / "cli")])
     assert cli.exit_code == 0, cli.output
-    assert "cbfsac sweep --controller mpc" in " ".join(cli.output.split())  # rich wraps long notes
+    # the hint carries the --db given, so it works as printed (rich wraps long notes)
+    assert f"cbfsac--db{engine.url}sweep--controllermpc" in "".join(cli.output.split())

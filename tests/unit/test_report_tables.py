@@ -89,7 +89,8 @@ def test_missing_rows_name_the_command_that_fills_them() -> None:
     table = tables.table_one(episodes([("mpc", "const", 0, "success", 0.3)]))
     hints = dict(tables.missing_rows(table))
     assert "MPC const alpha" not in hints
-    assert hints["MPC SAC"].startswith("cbfsac eval --controller mpc --cbf sac")
+    # a SAC row needs a policy first: the hint runs the command that trains one, then the eval
+    assert hints["MPC SAC"].startswith("cbfsac collect --controller mpc && cbfsac eval --controller mpc --cbf sac")
     assert hints["DWA"].startswith("cbfsac eval --controller dwa --worlds")
     assert "--robot spot" in hints["MPC SAC (spot)"]
 

@@ -26,6 +26,8 @@ from cbfsac_cli.worldset import parse_world_spec, select_worlds
         ("all", ("own", "all")),
         ("12", ("own", [12])),
         ("5-5", ("own", [5])),
+        ("barn", ("barn", "all")),  # a bare set name is the whole set
+        (" own ", ("own", "all")),
     ],
 )
 def test_valid_specs(spec: str, expected: tuple[str, object]) -> None:
@@ -33,7 +35,7 @@ def test_valid_specs(spec: str, expected: tuple[str, object]) -> None:
 
 
 @pytest.mark.parametrize(
-    "spec", ["", "barn:", "barn:x", "barn:3-", "barn:-3", "barn:5-2", "barn:1,,2", "barn", ":train", "a b:1", "1.5"]
+    "spec", ["", "barn:", "barn:x", "barn:3-", "barn:-3", "barn:5-2", "barn:1,,2", "tset", ":train", "a b:1", "1.5"]
 )
 def test_bad_specs_name_spec_and_forms(spec: str) -> None:
     with pytest.raises(UsageError) as info:

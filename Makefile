@@ -4,7 +4,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/pip
 # torch is pinned to the CPU wheel through constraints.txt; edit it (or install torch yourself) for another build.
-PIP_INSTALL := $(PIP) install --disable-pip-version-check -c constraints.txt
+# TORCH_INDEX: PyTorch's CPU wheel index, for a machine that installs from the public index, where the pin alone
+# resolves the CUDA build and ~17 nvidia packages: make test TORCH_INDEX=https://download.pytorch.org/whl/cpu
+# (an extra index: the other packages still come from pip's own, and 2.13.0+cpu outranks 2.13.0 for the pin).
+# Empty by default: pip uses only its configured index, as on machines that install offline.
+TORCH_INDEX ?=
+PIP_INSTALL := $(PIP) install --disable-pip-version-check -c constraints.txt$(if $(TORCH_INDEX), --extra-index-url $(TORCH_INDEX))
 DEMO_DIR ?= demo-out
 
 .PHONY: install demo test lint bench bench-pendulum clean

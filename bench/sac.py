@@ -1,5 +1,5 @@
 """SAC cost on this CPU: ms per update (batch 512 and 256, 2x256 networks) at 1 and 2 torch threads, and the
-actor's cost for one state (agent.act and the exported TorchScript module) in microseconds.
+actor's cost for one state (agent.act and the exported torch.export module) in microseconds.
 
 Run: .venv/bin/python bench/sac.py [--repeats 30]. Prints a table, then exactly one JSON line.
 Figures are medians; on a shared machine they are noisy (rerun and compare).
@@ -18,7 +18,7 @@ import torch
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.rl.sac import Batch, SACAgent
-from cbfsac_cli.rl.serialize import export_actor_torchscript, load_actor_torchscript
+from cbfsac_cli.rl.serialize import export_actor, load_actor
 from cbfsac_cli.runtime import params
 
 # The shipped defaults (configs/default.toml): 2x256, lr 3e-4, MPC alpha bounds.
@@ -55,17 +55,17 @@ def forward_us(repeats: int) -> dict[str, float]:
     torch.set_num_threads(1)
     agent = SACAgent(9, 1, PARAMS, 0, normalisation=NORM, alpha_bounds=BOUNDS)
     state = np.random.default_rng(1).normal(size=9)
-    module, _ = load_actor_torchscript(export_actor_torchscript(agent))
-    x = torch.as_tensor(state, dtype=torch.float32)
+    module, _ = load_actor(export_actor(agent))
+    x = torch.as_tensor(state[None, :], dtype=torch.float32)  # the exported actor takes (B, 9)
 
-    def scripted() -> torch.Tensor:
+    def exported() -> torch.Tensor:
         with torch.no_grad():
             return module(x)
 
     return {
         "act_deterministic_us": 1e6 * median_seconds(lambda: agent.act(state, True), repeats, warmup=50),
         "act_stochastic_us": 1e6 * median_seconds(lambda: agent.act(state, False), repeats, warmup=50),
-        "torchscript_us": 1e6 * median_seconds(scripted, repeats, warmup=50),
+        "exported_us": 1e6 * median_seconds(exported, repeats, warmup=50),
     }
 
 

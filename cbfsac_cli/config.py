@@ -12,12 +12,13 @@ import json
 import math
 import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+# The file locations live in a module without pydantic (the CLI's help reads them); re-exported here.
+from cbfsac_cli.config_paths import available_robots, default_config_path, robot_overlay_path
 from cbfsac_cli.errors import ConfigError
 
 Pos = Annotated[float, Field(gt=0)]
@@ -317,32 +318,6 @@ class Config(_Section):
 
 
 # --------------------------------------------------------------------------------------------- loading
-
-
-def _configs_dir() -> Path:
-    """The shipped configs/ directory (package data in a wheel, the checkout's configs/ in development)."""
-    try:
-        path = Path(str(resources.files("cbfsac_cli.resources.configs")))
-        if (path / "default.toml").is_file():
-            return path
-    except ModuleNotFoundError:
-        pass
-    return Path(__file__).resolve().parents[1] / "configs"
-
-
-def default_config_path() -> Path:
-    return _configs_dir() / "default.toml"
-
-
-def robot_overlay_path(robot: str) -> Path | None:
-    """configs/robots/<robot>.toml, or None for the default profile."""
-    path = _configs_dir() / "robots" / f"{robot}.toml"
-    return path if path.is_file() else None
-
-
-def available_robots() -> list[str]:
-    names = {p.stem for p in (_configs_dir() / "robots").glob("*.toml")}
-    return sorted(names | {"jackal"})
 
 
 @dataclass(frozen=True)

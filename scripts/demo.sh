@@ -31,6 +31,6 @@ step "sweep: constant alpha from alpha_min to alpha_max (3 values) on the same 3
 $cbfsac "${quick[@]}" sweep --controller mpc --steps 3 --worlds own:2,14,21 --trials 1 --workers 2
 step "report"
 $cbfsac report --out "$out/report"
-$cbfsac policy export latest --out "$out/alpha_policy.pt"
+$cbfsac policy export latest --out "$out/alpha_policy.pt2"
 echo
 echo "demo finished: report $out/report/report.html"

@@ -13,7 +13,6 @@ from rich.table import Table
 from rich.text import Text
 
 from cbfsac_cli.cli.state import AppState
-from cbfsac_cli.config import config_origins, default_config_path
 
 app = typer.Typer(help="Inspect the resolved configuration (default.toml <- --config files <- --set).",
                   no_args_is_help=True)
@@ -109,6 +108,8 @@ def show(ctx: typer.Context,
     """Print the resolved config: every key with its value, unit and source (the paper section, BARN,
     Clearpath or ours, as configs/default.toml cites it; for a value changed by --config or --set, that file
     or option)."""
+    from cbfsac_cli.config import config_origins, default_config_path  # pydantic: not at `--help`
+
     state: AppState = ctx.obj
     data = state.config.model_dump()
     if as_json:

@@ -2,23 +2,30 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import typer
 from rich.console import Console
 from rich.table import Table
-from sqlalchemy import Engine
 
-from cbfsac_cli import worldset
 from cbfsac_cli.cli.state import hint
 from cbfsac_cli.errors import CbfsacError, SchemaError, UsageError
-from cbfsac_cli.store import StoreStats, make_engine, store_stats, upgrade
-from cbfsac_cli.store.engine import display_url, sqlite_file, user_errors
-from cbfsac_cli.store.schema import head_revision, open_store, stamp
+
+# The store (SQLAlchemy, Alembic) and the world set (numpy, scipy) are imported inside the functions:
+# `cbfsac --help` stays fast.
+if TYPE_CHECKING:
+    from sqlalchemy import Engine
+
+    from cbfsac_cli.store import StoreStats
 
 app = typer.Typer(help="Create, migrate and inspect the experience store (--db URL).", no_args_is_help=True)
 
 
 def run_upgrade(url: str) -> tuple[str | None, str | None]:
     """Migrate the store at `url` to head (creating it when new); (revision before, revision after)."""
+    from cbfsac_cli.store import make_engine, upgrade
+    from cbfsac_cli.store.engine import user_errors
+
     with user_errors(url):
         engine = make_engine(url)
         try:
@@ -29,6 +36,8 @@ def run_upgrade(url: str) -> tuple[str | None, str | None]:
 
 def upgrade_message(url: str, before: str | None, after: str | None) -> str:
     """One line saying what `db upgrade` did."""
+    from cbfsac_cli.store.engine import display_url
+
     where = display_url(url)
     if before == after:
         return f"store {where} is already at revision {after}"
@@ -37,6 +46,9 @@ def upgrade_message(url: str, before: str | None, after: str | None) -> str:
 
 def collect_stats(url: str) -> StoreStats:
     """Stats of the store at `url`; raises SchemaError (naming `cbfsac db upgrade`) unless it is at head."""
+    from cbfsac_cli.store import store_stats
+    from cbfsac_cli.store.schema import open_store
+
     engine = open_store(url)  # raises SchemaError for a missing, empty or old store
     try:
         return store_stats(engine)
@@ -57,6 +69,8 @@ def _policy_line(stats: StoreStats) -> str:
 
 def stats_tables(stats: StoreStats) -> list[Table]:
     """The rich tables `db stats` prints: store summary, row counts, world sets."""
+    from cbfsac_cli import worldset
+
     own = _own_world_count()
     imported = sum(count for _, count in stats.world_sets)
     summary = Table(title=f"store {stats.url}", show_header=False)
@@ -84,6 +98,8 @@ def stats_tables(stats: StoreStats) -> list[Table]:
 
 def _own_world_count() -> int | None:
     """Worlds of the project's own set; None when its files are missing (the store is still worth showing)."""
+    from cbfsac_cli import worldset
+
     try:
         return worldset.project_world_count()
     except CbfsacError:
@@ -109,6 +125,9 @@ def stamp_command(
 
     `cbfsac db stats` or any other command names the revision to stamp when a store needs this.
     """
+    from cbfsac_cli.store.engine import display_url, user_errors
+    from cbfsac_cli.store.schema import head_revision, stamp
+
     url: str = ctx.obj.db_url
     engine = _open_unchecked(url)
     try:
@@ -123,6 +142,9 @@ def stamp_command(
 
 def _open_unchecked(url: str) -> Engine:
     """An engine on an existing store whatever its revision (stamp repairs the revision itself)."""
+    from cbfsac_cli.store import make_engine
+    from cbfsac_cli.store.engine import display_url, sqlite_file
+
     engine = make_engine(url)
     path = sqlite_file(url)
     if path is not None and not path.exists():
@@ -147,6 +169,7 @@ def prune_command(
       cbfsac db prune --keep-policies 5 --keep-transitions 100000
     """
     from cbfsac_cli.store.prune import prune
+    from cbfsac_cli.store.schema import open_store
 
     if keep_policies is None and keep_transitions is None:
         raise UsageError("say what to prune: --keep-policies N and/or --keep-transitions N")

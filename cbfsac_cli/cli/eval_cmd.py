@@ -12,15 +12,12 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from cbfsac_cli.cli.progress import EpisodeProgress
 from cbfsac_cli.cli.state import AppState, check_workers, command_line, hint
-from cbfsac_cli.config import available_robots
+from cbfsac_cli.config_paths import available_robots
 from cbfsac_cli.errors import PolicyBlobError, UsageError
-from cbfsac_cli.runtime import worlds as world_runtime
-from cbfsac_cli.store import episodes as episode_store
-from cbfsac_cli.store import policies, schema
 
-# The episode machinery (PyBullet, torch) is imported inside the commands: `cbfsac --help` stays fast.
+# The store (SQLAlchemy, pandas), the worlds (scipy) and the episode machinery (PyBullet, torch) are imported
+# inside the commands: `cbfsac --help` and `cbfsac eval --help` stay fast.
 
 
 class ControllerName(StrEnum):
@@ -38,6 +35,8 @@ class CbfMode(StrEnum):
 
 def resolve_policy(engine, spec: str | None, controller: str) -> tuple[int, bytes]:  # noqa: ANN001 - an Engine
     """`latest` (for `controller`) or a version number -> (version, weights); UsageError when there is none."""
+    from cbfsac_cli.store import policies
+
     if spec is None or spec == "latest":
         if not any(m.controller == controller for m in policies.list_policies(engine)):
             raise UsageError(f"the store holds no {controller} policy yet: train one with "
@@ -100,6 +99,9 @@ def eval_command(
         raise UsageError("--policy goes with --cbf sac")
     if controller is ControllerName.dwa and cbf is not CbfMode.none:
         raise UsageError("--controller dwa has no ZCBF: use --cbf none (or leave --cbf out)")
+    from cbfsac_cli.runtime import worlds as world_runtime
+    from cbfsac_cli.store import schema
+
     cfg = state.with_robot(robot)
     engine = schema.open_store(state.db_url, create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
@@ -119,6 +121,8 @@ def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, workers:
                as_json: bool, gui: bool) -> None:
     """Table I: all rows on the same worlds and seeds, one eval run, one progress display."""
     from cbfsac_cli.runtime import evaluate
+    from cbfsac_cli.runtime import worlds as world_runtime
+    from cbfsac_cli.store import schema
 
     state: AppState = ctx.obj
     engine = schema.open_store(state.db_url, create=True)
@@ -145,7 +149,9 @@ def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, workers:
 def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, workers: int,  # noqa: ANN001
              resume: bool, as_json: bool, gui: bool, blobs: dict[int, bytes], config_json: str) -> None:
     """Plan, run (with progress) and summarise an eval over `rows` (one row, or the whole matrix)."""
+    from cbfsac_cli.cli.progress import EpisodeProgress
     from cbfsac_cli.runtime import evaluate
+    from cbfsac_cli.store import episodes as episode_store
 
     jobs = evaluate.plan_jobs(rows, world_list, trials, seed)
     sig = evaluate.signature(rows, world_list, trials, seed)
@@ -172,6 +178,8 @@ def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, 
 
 
 def _done_before(engine, run_id: int, labels) -> dict[str, tuple[int, int]]:  # noqa: ANN001
+    from cbfsac_cli.store import episodes as episode_store
+
     frame = episode_store.episodes_frame(engine, [run_id])
     out: dict[str, tuple[int, int]] = {}
     for (ctrl, mode, robot), group in frame.groupby(["controller", "cbf_mode", "robot"]):

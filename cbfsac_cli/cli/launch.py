@@ -1,8 +1,9 @@
 """The `cbfsac` console script: starts the episode workers' fork server before the CLI imports itself.
 
 A command that will run several workers (`--workers N`, N > 1) has its workers' imports (torch, PyBullet, the
-episode code: about 2.5 s) run on the other core while this process imports the CLI (about 2.8 s), instead of
-after it. The real parsing is Typer's; this only peeks at argv, and a malformed value is left to Typer.
+episode code: about 2.5 s) run on the other core while this process imports what the command needs (the CLI
+itself takes about 0.2 s; the store, worlds and report code follow inside the command), instead of after it.
+The real parsing is Typer's; this only peeks at argv, and a malformed value is left to Typer.
 """
 
 from __future__ import annotations

@@ -12,13 +12,12 @@ from rich.table import Table
 
 from cbfsac_cli import __version__
 from cbfsac_cli.cli.eval_cmd import ControllerName
-from cbfsac_cli.cli.progress import EpisodeProgress
 from cbfsac_cli.cli.state import AppState, check_workers, command_line
-from cbfsac_cli.config import available_robots
+from cbfsac_cli.config_paths import available_robots
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.runtime import worlds as world_runtime
-from cbfsac_cli.store import policies, runs, schema
-from cbfsac_cli.store.engine import display_url
+
+# The store (SQLAlchemy), the worlds (scipy), torch and the episode machinery are imported inside the commands:
+# `cbfsac --help` stays fast.
 
 policy_app = typer.Typer(help="Inspect and export SAC policy versions.", no_args_is_help=True)
 
@@ -62,9 +61,12 @@ def collect_command(
     The paper's loop: 40 train worlds x 5 episodes, 500 SAC updates after each terminal state, a new policy
     version each time. Ctrl-C keeps every finished episode and every published version.
     """
+    from cbfsac_cli.cli.progress import EpisodeProgress
+    from cbfsac_cli.runtime import worlds as world_runtime
     from cbfsac_cli.runtime.collect import CollectPlan, collect
     from cbfsac_cli.runtime.learner import limit_threads
     from cbfsac_cli.runtime.pool import WorkerSetup
+    from cbfsac_cli.store import runs, schema
 
     limit_threads(threads)
 
@@ -135,6 +137,8 @@ def train_command(
     from cbfsac_cli.runtime.learner import limit_threads
     from cbfsac_cli.runtime.train import train_once
     from cbfsac_cli.runtime.train import watch as watch_loop
+    from cbfsac_cli.store import policies, runs, schema
+    from cbfsac_cli.store.engine import display_url
 
     limit_threads(threads)
 
@@ -186,6 +190,8 @@ def _print_round(console: Console, published) -> None:  # noqa: ANN001 - runtime
 def policy_list(ctx: typer.Context,
                 as_json: bool = typer.Option(False, "--json", help="One JSON object per version.")) -> None:
     """Every stored policy version with its lineage and training metrics."""
+    from cbfsac_cli.store import policies, runs, schema
+
     engine = schema.open_store(ctx.obj.db_url)
     runs.reap_crashed(engine)  # a version's run shows as crashed when its process died
     status = {r.id: r.status for r in runs.list_runs(engine)}
@@ -211,15 +217,21 @@ def policy_list(ctx: typer.Context,
 def policy_export(
     ctx: typer.Context,
     version: str = typer.Argument(..., metavar="VERSION|latest", help="The policy version to export."),
-    out: Path = typer.Option(..., "--out", metavar="FILE", help="Where to write the TorchScript actor (.pt)."),
+    out: Path = typer.Option(..., "--out", metavar="FILE.pt2",
+                             help="Where to write the exported actor (a torch.export archive, ending in .pt2)."),
 ) -> None:
-    """Write a TorchScript actor that maps the raw 9-dim state s_t to alpha_dot (torch.jit.load, no cbfsac)."""
-    from cbfsac_cli.rl.serialize import export_actor_torchscript
+    """Write the deterministic actor as a torch.export program (.pt2) mapping raw states s_t, a (B, 9) float32
+    batch, to alpha_dot (B, 1); it loads with torch alone: torch.export.load(FILE).module()."""
+    from cbfsac_cli.rl.serialize import export_actor
     from cbfsac_cli.runtime.learner import load_agent
+    from cbfsac_cli.store import schema
 
     engine = schema.open_store(ctx.obj.db_url)
-    number, agent, meta = load_agent(engine, version)
+    number, agent, meta = load_agent(engine, version)  # a store or version problem is named first
+    if out.suffix != ".pt2":  # torch.export.load warns on any other name (and means to refuse it)
+        raise UsageError(f"--out {out}: the exported actor is a torch.export archive, name it FILE.pt2")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_bytes(export_actor_torchscript(agent))
+    out.write_bytes(export_actor(agent))
     Console().print(f"wrote policy v{number} ({meta.controller}) to {out}: input s = [theta, v, a, omega, d_o, "
-                    "gamma_d, rho, alpha, h] (raw units), output alpha_dot (deterministic)", markup=False)
+                    "gamma_d, rho, alpha, h] (raw units, shape (B, 9)), output alpha_dot (B, 1) (deterministic)",
+                    markup=False)

@@ -8,14 +8,15 @@ from pathlib import Path
 from typing import NoReturn
 
 import typer
-from sqlalchemy.exc import DBAPIError
 from typer.core import TyperGroup
 
 from cbfsac_cli import __version__
 from cbfsac_cli.cli import config_cmd, eval_cmd, learn, report, sweep_cmd
 from cbfsac_cli.cli.state import AppState, carry_db, given_db
 from cbfsac_cli.errors import CbfsacError
-from cbfsac_cli.store.engine import store_error
+
+# Every command module imports its heavy parts (SQLAlchemy, pandas, torch, PyBullet...) inside its functions, so
+# `cbfsac --help` answers at once; tests/cli/test_cli_startup.py holds them to it.
 
 HELP = """\
 cbfsac: safe, not timid, robot navigation.
@@ -46,17 +47,32 @@ class _Group(TyperGroup):
             return super().invoke(ctx)
         except CbfsacError as exc:
             _fail(ctx, exc)
+        except KeyboardInterrupt:
+            # Typer turns it into a silent exit 130; say what happened (commands that keep work say more).
+            typer.echo("interrupted", err=True)
+            raise typer.Exit(130) from None
         except typer.BadParameter as exc:
             # A value out of range or of the wrong type (`--trials 0`): one line in the same style as the
             # project's own checks (`--workers 0` answered so, `--trials 0` with four lines of usage).
             where = exc.ctx.command_path if exc.ctx is not None else "cbfsac"
             typer.echo(f"error: {exc.format_message()} (see `{where} --help`)", err=True)
             raise typer.Exit(2) from None
-        except DBAPIError as exc:  # the store failing mid-command (server gone, damaged file): one line too
-            error = store_error(exc, ctx.obj.db_url) if isinstance(ctx.obj, AppState) else None
+        except Exception as exc:  # the store failing mid-command (server gone, damaged file): one line too
+            error = _store_failure(ctx, exc)
             if error is None:
                 raise
             _fail(ctx, error)
+
+
+def _store_failure(ctx: typer.Context, exc: Exception) -> CbfsacError | None:
+    """The one-line error for SQLAlchemy's DBAPIError on the user's store, None for anything else. SQLAlchemy is
+    only looked up, never imported: an exception of its can only come from a command that has loaded it."""
+    sqlalchemy_exc = sys.modules.get("sqlalchemy.exc")
+    if sqlalchemy_exc is None or not isinstance(exc, sqlalchemy_exc.DBAPIError) or not isinstance(ctx.obj, AppState):
+        return None
+    from cbfsac_cli.store.engine import store_error
+
+    return store_error(exc, ctx.obj.db_url)
 
 
 def _fail(ctx: typer.Context, exc: CbfsacError) -> NoReturn:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich import box
@@ -11,9 +12,11 @@ from rich.table import Table
 from rich.text import Text
 
 from cbfsac_cli.cli.state import AppState, hint
-from cbfsac_cli.report import build
-from cbfsac_cli.report.render import format_cell
-from cbfsac_cli.store import schema
+
+# The report (pandas, matplotlib) and the store (SQLAlchemy) are imported inside the command: `cbfsac --help`
+# stays fast.
+if TYPE_CHECKING:
+    from cbfsac_cli.report.build import ReportResult
 
 
 def report_command(
@@ -27,6 +30,9 @@ def report_command(
     """Build Table I (success rates with 95% Wilson intervals beside the paper's), the alpha sweep (rates
     against constant alpha from `cbfsac sweep` runs, beside the SAC / schedule rows), Fig. 4(e), alpha(t)/h(t),
     trajectory and timing figures, as HTML and/or markdown plus CSV files of every table."""
+    from cbfsac_cli.report import build
+    from cbfsac_cli.store import schema
+
     state: AppState = ctx.obj
     build.check_format(fmt)  # before opening the store: a typo should not wait for it
     engine = schema.open_store(state.db_url)
@@ -42,8 +48,11 @@ def report_command(
     console.print("wrote " + ", ".join(str(p) for p in written), highlight=False)
 
 
-def table_one_rich(result: build.ReportResult) -> Table:
+def table_one_rich(result: ReportResult) -> Table:
     """Table I as a rich table, the paper's figure in the last column."""
+    from cbfsac_cli.report import build
+    from cbfsac_cli.report.render import format_cell
+
     # Light borders and short headers: the table should fit an 80-column terminal without wrapping a row.
     # Two decimals (as the paper prints them; the files keep full precision) and short headers.
     title = f"Table I (eval runs {', '.join(map(str, result.run_ids))})"
@@ -62,8 +71,10 @@ def table_one_rich(result: build.ReportResult) -> Table:
     return table
 
 
-def sweep_rich(result: build.ReportResult) -> Table:
+def sweep_rich(result: ReportResult) -> Table:
     """The alpha sweep as a rich table: a row per (controller, alpha)."""
+    from cbfsac_cli.report.render import format_cell
+
     table = Table(title="Alpha sweep (constant-alpha ZCBF)", box=box.SIMPLE_HEAD, collapse_padding=True,
                   pad_edge=False)
     for name in ("Ctrl", "alpha", "N", "Success", "95% CI", "Coll", "Tout", "Runs"):

@@ -13,9 +13,9 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from cbfsac_cli.config import Config, load_config
-
+# Heavy modules (pydantic through the config, the store, the runtime) are imported where used: `--help` stays fast.
 if TYPE_CHECKING:
+    from cbfsac_cli.config import Config
     from cbfsac_cli.runtime.pool import WorkerSetup
 
 
@@ -30,12 +30,16 @@ class AppState:
 
     @cached_property
     def config(self) -> Config:
+        from cbfsac_cli.config import load_config
+
         return load_config(self.config_files, self.overrides, robot=self.robot)
 
     def with_robot(self, robot: str | None) -> Config:
         """The config for a command's own `--robot` choice (None keeps the global one)."""
         if robot is None or robot == self.robot:
             return self.config
+        from cbfsac_cli.config import load_config
+
         return load_config(self.config_files, self.overrides, robot=robot)
 
     def worker_setup(self, robots: Iterable[str], policies: Mapping[int, bytes] | None = None,

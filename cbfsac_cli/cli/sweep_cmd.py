@@ -11,15 +11,11 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from cbfsac_cli.cli.progress import EpisodeProgress
 from cbfsac_cli.cli.state import AppState, check_workers, command_line
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.report import tables
-from cbfsac_cli.runtime import worlds as world_runtime
-from cbfsac_cli.store import episodes as episode_store
-from cbfsac_cli.store import schema
 
-# The episode machinery (PyBullet, torch) is imported inside the command: `cbfsac --help` stays fast.
+# The store (SQLAlchemy, pandas), the worlds (scipy), the report tables and the episode machinery (PyBullet,
+# torch) are imported inside the command: `cbfsac --help` stays fast.
 
 #: Controllers with a ZCBF, hence an alpha to sweep.
 SWEEP_CONTROLLERS: tuple[str, ...] = ("mpc", "pd")
@@ -91,6 +87,8 @@ class _AlphaPlan:
 def _plan_alpha(engine, evaluate, controller: str, alpha: float, label: str, world_list, trials: int,  # noqa: ANN001
                 seed: int, resume: bool) -> _AlphaPlan:
     """Jobs and signature of one alpha; with `resume`, the newest eval run of the same sweep signature."""
+    from cbfsac_cli.store import episodes as episode_store
+
     row = evaluate.EvalRow(controller, "const", robot=ROBOT, alpha=alpha)
     jobs = evaluate.plan_jobs([row], world_list, trials, seed)
     # "sweep" in the signature: a sweep resumes only a sweep's run of this alpha (whose notes carry the mark).
@@ -151,6 +149,9 @@ def sweep_command(
         raise UsageError("give exactly one of --alphas A,B,... (the alphas) or --steps N (N alphas from "
                          "alpha_min to alpha_max on a log scale)")
     check_workers(workers)
+    from cbfsac_cli.runtime import worlds as world_runtime
+    from cbfsac_cli.store import schema
+
     cfg = state.with_robot(ROBOT)
     if alphas is not None:
         values = parse_alphas(alphas)
@@ -166,7 +167,10 @@ def sweep_command(
 def run_sweep(state: AppState, engine, controller: str, alphas: list[float], world_list, trials: int,  # noqa: ANN001
               seed: int, workers: int, resume: bool, as_json: bool, config_json: str) -> None:
     """Run every alpha's eval run in turn under one progress display (a bar per alpha), then summarise."""
+    from cbfsac_cli.cli.progress import EpisodeProgress
+    from cbfsac_cli.report import tables
     from cbfsac_cli.runtime import evaluate
+    from cbfsac_cli.store import episodes as episode_store
 
     console = Console(stderr=as_json)
     labels = alpha_labels(controller, alphas)

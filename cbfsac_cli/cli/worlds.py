@@ -6,21 +6,22 @@ import json
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 from rich.table import Table
-from sqlalchemy import Engine
 
-from cbfsac_cli import __version__, worldset
+from cbfsac_cli import __version__
 from cbfsac_cli.cli.state import AppState, command_line
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.geometry import barn
-from cbfsac_cli.geometry.world import METRIC_NAMES, World
-from cbfsac_cli.runtime import worlds as world_runtime
-from cbfsac_cli.store import runs, schema
-from cbfsac_cli.store import worlds as world_store
-from cbfsac_cli.store.engine import check_sqlite_directory, display_url, sqlite_file
+
+# The world code (numpy, scipy) and the store (SQLAlchemy) are imported inside the commands: `cbfsac --help`
+# stays fast.
+if TYPE_CHECKING:
+    from sqlalchemy import Engine
+
+    from cbfsac_cli.geometry.world import World
 
 app = typer.Typer(
     help="World sets: the project's own 300 generated worlds (train/test split) and imported BARN sets.\n\n"
@@ -37,6 +38,10 @@ def _engine_factory(state: AppState, spec: str) -> Callable[[], Engine]:
     """Opens the store when `spec` names a stored set; a store file that does not exist holds no set, so the error
     names the command that imports one (it creates the store) rather than `db upgrade`."""
     def open_engine() -> Engine:
+        from cbfsac_cli import worldset
+        from cbfsac_cli.store import schema
+        from cbfsac_cli.store.engine import check_sqlite_directory, display_url, sqlite_file
+
         check_sqlite_directory(state.db_url)  # a mistyped folder first: importing would not help there
         path = sqlite_file(state.db_url)
         if path is not None and not path.exists():
@@ -58,6 +63,9 @@ def _split_of(worlds: list[World], splits: dict[str, list[int]] | None) -> dict[
 
 
 def _record(world: World, split: str | None) -> dict[str, object]:
+    from cbfsac_cli.geometry import barn
+    from cbfsac_cli.geometry.world import METRIC_NAMES
+
     ot = barn.optimal_time(barn.challenge_path_m(world.path))
     metrics = {name: (None if math.isnan(v) else round(float(v), 6)) for name, v in zip(METRIC_NAMES, world.metrics,
                                                                                        strict=True)}
@@ -72,6 +80,11 @@ def list_worlds(
     as_json: bool = typer.Option(False, "--json", help="Print a JSON array, one object per world."),
 ) -> None:
     """List worlds with their split and the five BARN difficulty metrics (cell units)."""
+    from cbfsac_cli import worldset
+    from cbfsac_cli.geometry.world import METRIC_NAMES
+    from cbfsac_cli.runtime import worlds as world_runtime
+    from cbfsac_cli.store import schema
+
     state: AppState = ctx.obj
     worlds = world_runtime.resolve(spec, _engine_factory(state, spec))
     set_name = worlds[0].set_name
@@ -99,7 +112,9 @@ def show(
                                     help="Also write a PNG with obstacles, start, goal and the A* path."),
 ) -> None:
     """Draw one world in the terminal (travel upward) and optionally as a PNG."""
+    from cbfsac_cli.geometry.world import METRIC_NAMES
     from cbfsac_cli.report.world_plot import world_png, world_text
+    from cbfsac_cli.runtime import worlds as world_runtime
 
     state: AppState = ctx.obj
     worlds = world_runtime.resolve(world_id, _engine_factory(state, world_id))
@@ -116,6 +131,8 @@ def show(
 
 
 def _ids_option(text: str | None, what: str) -> list[int]:
+    from cbfsac_cli import worldset
+
     if not text:
         return []
     _, selector = worldset.parse_world_spec(text)
@@ -138,6 +155,10 @@ def import_barn(
     Each world keeps its BARN file index as id (grid_42.npy is world 42). Every file is checked first; a bad
     file stops the import with its name and nothing is stored.
     """
+    from cbfsac_cli import worldset
+    from cbfsac_cli.store import runs, schema
+    from cbfsac_cli.store import worlds as world_store
+
     state: AppState = ctx.obj
     if name == worldset.OWN_SET:
         raise UsageError(f"--name {name!r} is the project's own set; choose another name")

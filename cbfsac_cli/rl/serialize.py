@@ -1,10 +1,12 @@
-"""Policy bytes: the full training checkpoint, and a TorchScript actor for deployment. Bytes only, no files.
+"""Policy bytes: the full training checkpoint, and the exported actor for deployment. Bytes only, no files.
 
 * `checkpoint_to_bytes` / `checkpoint_from_bytes`: torch.save of a plain dict (tensors, numbers, strings),
   loaded with weights_only=True so a blob from the store can never run code.
-* `export_actor_torchscript`: raw 9-dim state (physical units) -> alpha_dot (physical units), deterministic
-  tanh(mean), normalisation and rescaling baked in. A robot needs only torch: `torch.jit.load(io.BytesIO(b))`.
-  The archive also holds `extra/meta.json` (state fields, normalisation, alpha bounds, format).
+* `export_actor`: raw states (B, 9) float32 in physical units -> alpha_dot (B, 1) in physical units,
+  deterministic tanh(mean), normalisation and rescaling baked in, as a torch.export program (a .pt2 archive:
+  torch deprecates TorchScript, torch.jit, for it). A robot needs only torch:
+  `torch.export.load("actor.pt2").module()(states)`. The archive also holds the extra file `meta.json` (state
+  fields, normalisation, alpha bounds, format).
 """
 
 from __future__ import annotations
@@ -12,9 +14,6 @@ from __future__ import annotations
 import copy
 import io
 import json
-import warnings
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -28,17 +27,11 @@ if TYPE_CHECKING:
     from cbfsac_cli.rl.sac import SACAgent
 
 CHECKPOINT_FORMAT: str = "cbfsac-sac-checkpoint/1"
-ACTOR_FORMAT: str = "cbfsac-alpha-actor/1"
+#: /2: a torch.export program (.pt2) taking (B, 9); /1 was a TorchScript module.
+ACTOR_FORMAT: str = "cbfsac-alpha-actor/2"
 META_FILE: str = "meta.json"
-
-
-@contextmanager
-def _torchscript_is_what_we_ship() -> Iterator[None]:
-    """Silence torch 2.13's DeprecationWarning for torch.jit (scoped): TorchScript is still what a robot
-    loads with torch alone; torch.export (.pt2) would be the replacement if the robot side moves."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", r".*torch\.jit\..* is deprecated", DeprecationWarning)
-        yield
+#: Batch size of the example input the actor is traced with; any batch size runs (the dimension is dynamic).
+_EXAMPLE_BATCH: int = 2
 
 
 def checkpoint_to_bytes(ckpt: dict[str, Any]) -> bytes:
@@ -74,7 +67,7 @@ def check_policy_blob(blob: bytes, version: int) -> None:
 
 
 class DeployedAlphaPolicy(nn.Module):
-    """alpha_dot = scale * tanh(mean(normalise(s))) + offset, for s raw (9,) or (B, 9)."""
+    """alpha_dot = scale * tanh(mean(normalise(s))) + offset, for raw states s (B, 9) (in process also (9,))."""
 
     def __init__(self, normaliser: StateNormaliser, trunk: nn.Sequential, mean_head: nn.Linear,
                  scale: float, offset: float) -> None:
@@ -87,14 +80,20 @@ class DeployedAlphaPolicy(nn.Module):
         return unit_action * self.scale + self.offset
 
 
-def export_actor_torchscript(agent: SACAgent, bounds: AlphaBounds | None = None) -> bytes:
-    """TorchScript bytes of the agent's deterministic actor mapping raw state -> alpha_dot [unit/s].
+def _export_bounds(agent: SACAgent, bounds: AlphaBounds | None) -> AlphaBounds:
+    """`bounds`, else the agent's own alpha_bounds; ValueError when neither is given."""
+    resolved = bounds if bounds is not None else agent.alpha_bounds
+    if resolved is None:
+        raise ValueError("export needs AlphaBounds: give `bounds` or build the agent with alpha_bounds")
+    return resolved
+
+
+def deployed_actor(agent: SACAgent, bounds: AlphaBounds | None = None) -> DeployedAlphaPolicy:
+    """A detached copy of the agent's deterministic actor mapping raw state -> alpha_dot [unit/s].
 
     bounds: the alpha_dot range to rescale to; defaults to the agent's own alpha_bounds.
     """
-    bounds = bounds if bounds is not None else agent.alpha_bounds
-    if bounds is None:
-        raise ValueError("export needs AlphaBounds: give `bounds` or build the agent with alpha_bounds")
+    bounds = _export_bounds(agent, bounds)
     scale, offset = action_scale_offset(bounds.alpha_dot_min, bounds.alpha_dot_max)
     module = DeployedAlphaPolicy(
         copy.deepcopy(agent.normaliser), copy.deepcopy(agent.actor.trunk),
@@ -102,22 +101,37 @@ def export_actor_torchscript(agent: SACAgent, bounds: AlphaBounds | None = None)
     ).eval()
     for p in module.parameters():
         p.requires_grad_(False)  # inference only: no autograd graph on the robot
+    return module
+
+
+def export_actor(agent: SACAgent, bounds: AlphaBounds | None = None) -> bytes:
+    """The bytes of a .pt2 archive: the deterministic actor as a torch.export program, raw states (B, 9) ->
+    alpha_dot (B, 1) [unit/s] for any batch size B, with META_FILE beside it.
+
+    bounds: the alpha_dot range to rescale to; defaults to the agent's own alpha_bounds.
+    """
+    bounds = _export_bounds(agent, bounds)
+    module = deployed_actor(agent, bounds)
     meta = {
         "format": ACTOR_FORMAT,
         "state_fields": list(STATE_FIELDS) if agent.obs_dim == len(STATE_FIELDS) else None,
         "normalisation": None if agent.normalisation is None else agent.normalisation.to_dict(),
         "alpha_bounds": bounds.to_dict(),
         "n_updates": agent.n_updates,
+        "input": f"float32 (B, {agent.obs_dim}), raw units",
+        "output": "alpha_dot float32 (B, 1)",
     }
+    example = torch.zeros(_EXAMPLE_BATCH, agent.obs_dim)
+    # The batch dimension is symbolic, so one program serves a single state (1, 9) and a batch alike.
+    program = torch.export.export(module, (example,), dynamic_shapes={"state": {0: torch.export.Dim("batch")}})
     buffer = io.BytesIO()
-    with _torchscript_is_what_we_ship():
-        torch.jit.save(torch.jit.script(module), buffer, _extra_files={META_FILE: json.dumps(meta)})
+    torch.export.save(program, buffer, extra_files={META_FILE: json.dumps(meta)})
     return buffer.getvalue()
 
 
-def load_actor_torchscript(blob: bytes) -> tuple[torch.jit.ScriptModule, dict[str, Any]]:
-    """The exported module and its meta dict (what a robot would do, plus reading the metadata)."""
+def load_actor(blob: bytes) -> tuple[nn.Module, dict[str, Any]]:
+    """The exported actor as a callable module and its meta dict (what a robot would do, plus the metadata).
+    torch.export.load unpickles: only for archives this project wrote, never for bytes of unknown origin."""
     extra = {META_FILE: ""}
-    with _torchscript_is_what_we_ship():
-        module = torch.jit.load(io.BytesIO(blob), map_location="cpu", _extra_files=extra)
-    return module, json.loads(extra[META_FILE])
+    program = torch.export.load(io.BytesIO(blob), extra_files=extra)
+    return program.module(), json.loads(extra[META_FILE])

@@ -10,6 +10,7 @@ from __future__ import annotations
 import signal
 
 _previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held by worker_start while this server started
 try:
     import torch  # noqa: F401 - imported for the workers
 

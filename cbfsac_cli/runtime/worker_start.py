@@ -10,6 +10,7 @@ in the background, so its imports overlap the command's own.
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 from multiprocessing.context import BaseContext
 
 #: What the fork server imports once for every worker (torch and runtime.pool, Ctrl-C held off meanwhile).
@@ -29,6 +30,15 @@ def prepare_workers() -> None:
     """Start the fork server now (idempotent); it imports PRELOAD while the caller goes on."""
     if "forkserver" in mp.get_all_start_methods():
         worker_context()
-        from multiprocessing import forkserver
+        from multiprocessing import forkserver, resource_tracker
 
-        forkserver.ensure_running()
+        # Ctrl-C is held (blocked, not lost) while the server starts: it inherits the mask through exec, so a
+        # Ctrl-C cannot land in its interpreter's own start-up (a traceback from inside its imports, traced at
+        # 0.3 s); its preload unblocks SIGINT once it ignores it. Here the held Ctrl-C arrives right after. The
+        # resource tracker first: starting it unblocks SIGINT in this process, which would undo the hold.
+        resource_tracker.ensure_running()
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            forkserver.ensure_running()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)

@@ -47,12 +47,15 @@ def test_collect_train_eval_export_on_two_worlds(tmp_path: Path) -> None:
         versions = conn.execute(select(Episode.policy_version).where(Episode.cbf_mode == "sac",
                                                                      Episode.run_id == summary["eval_run_id"]))
         assert {v for (v,) in versions} == {newest["version"]}
-    out = tmp_path / "actor.pt"
+    refused = runner.invoke(app, [*base, "policy", "export", "latest", "--out", str(tmp_path / "actor.pt")])
+    assert refused.exit_code == 2 and "FILE.pt2" in refused.stderr  # torch.export.load wants the suffix
+    out = tmp_path / "actor.pt2"
     exported = runner.invoke(app, [*base, "policy", "export", "latest", "--out", str(out)])
     assert exported.exit_code == 0, exported.output
-    actor = torch.jit.load(str(out))
-    alpha_dot = actor(torch.zeros(1, 9)).item()
-    assert -4.0 <= alpha_dot <= 4.0  # PD alpha_dot bounds
+    actor = torch.export.load(str(out)).module()
+    alpha_dot = actor(torch.zeros(1, 9))
+    assert alpha_dot.shape == (1, 1)
+    assert -4.0 <= alpha_dot.item() <= 4.0  # PD alpha_dot bounds
 
 
 def test_train_without_enough_data_says_what_to_do(tmp_path: Path) -> None:
@@ -64,8 +67,12 @@ def test_train_without_enough_data_says_what_to_do(tmp_path: Path) -> None:
 
 def _cli(tmp_path: Path, *args: str) -> subprocess.Popen[str]:
     cmd = [sys.executable, "-m", "cbfsac_cli.cli.main", "--db", _url(tmp_path), *FAST, *args]
+    # SIGINT as a terminal leaves it: a test runner started in the background (nohup, CI) ignores SIGINT, its
+    # children inherit SIG_IGN, and a watcher sent SIGINT never stops (the likely cause of two watcher timeouts
+    # seen once on a clean clone run in the background).
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 @pytest.mark.timeout(420)

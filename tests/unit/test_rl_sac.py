@@ -1,12 +1,16 @@
-"""SAC networks, update, checkpoint bytes and TorchScript export (rl/networks.py, sac.py, serialize.py)."""
+"""SAC networks, update, checkpoint bytes and the torch.export actor (rl/networks.py, sac.py, serialize.py)."""
 
 from __future__ import annotations
 
+import json
+import logging
 import math
 import subprocess
 import sys
 import textwrap
+import warnings
 from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +21,7 @@ from torch.distributions.transforms import TanhTransform
 from cbfsac_cli.rl.alpha_update import AlphaBounds, alpha_dot_from_action
 from cbfsac_cli.rl.networks import LOG_STD_MAX, Actor
 from cbfsac_cli.rl.sac import Batch, SACAgent, SACParams, polyak_update
-from cbfsac_cli.rl.serialize import export_actor_torchscript, load_actor_torchscript
+from cbfsac_cli.rl.serialize import ACTOR_FORMAT, export_actor, load_actor
 from cbfsac_cli.rl.state import StateNormalisation
 
 # small networks keep the suite fast; the class is the same one the trainer uses at (256, 256)
@@ -173,37 +177,60 @@ def test_from_bytes_rejects_foreign_bytes() -> None:
         SACAgent.from_bytes(b"not a checkpoint")
 
 
-def test_torchscript_export_matches_agent_in_physical_units() -> None:
+def test_exported_actor_matches_agent_in_physical_units() -> None:
     agent, rng = make_agent(), np.random.default_rng(6)
     agent.update(make_batch(rng, 32))
-    module, meta = load_actor_torchscript(export_actor_torchscript(agent))
+    module, meta = load_actor(export_actor(agent))
     s = raw_states(rng, 50)
     s[0, 4], s[1, 8] = 40.0, -3.0  # outside the normalisation ranges: clipping / tanh must match too
     expected = alpha_dot_from_action(agent.act(s, True), BOUNDS)
     got = module(torch.as_tensor(s, dtype=torch.float32)).numpy()
+    assert got.shape == (50, 1)
     np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-7)
     assert np.all(np.abs(got) <= 0.3 + 1e-6)
-    assert module(torch.as_tensor(s[0], dtype=torch.float32)).shape == (1,)
+    one = module(torch.as_tensor(s[:1], dtype=torch.float32))  # a single state is a batch of one
+    assert one.shape == (1, 1)
+    np.testing.assert_allclose(one.numpy(), expected[:1], rtol=1e-5, atol=1e-7)
     assert meta["alpha_bounds"] == BOUNDS.to_dict() and meta["normalisation"] == NORM.to_dict()
+    assert meta["format"] == ACTOR_FORMAT
 
 
-def test_torchscript_export_needs_bounds() -> None:
+def test_export_needs_bounds() -> None:
     with pytest.raises(ValueError, match="AlphaBounds"):
-        export_actor_torchscript(SACAgent(9, 1, PARAMS, 0, normalisation=NORM))
+        export_actor(SACAgent(9, 1, PARAMS, 0, normalisation=NORM))
 
 
-def test_torchscript_loads_without_this_package(tmp_path: pytest.TempPathFactory) -> None:
+def test_export_and_load_warn_of_nothing(caplog: pytest.LogCaptureFixture) -> None:
+    """torch.jit printed its deprecation warning on every export; torch.export is what torch recommends."""
     agent = make_agent()
-    blob_path = tmp_path / "actor.pt"  # type: ignore[operator]
-    blob_path.write_bytes(export_actor_torchscript(agent))
-    state = raw_states(np.random.default_rng(7), 1)[0]
-    expected = float(alpha_dot_from_action(agent.act(state, True), BOUNDS)[0])
+    with warnings.catch_warnings(record=True) as caught, caplog.at_level(logging.WARNING):
+        warnings.simplefilter("always")  # a warning shown once per process elsewhere is counted here too
+        module, _ = load_actor(export_actor(agent))
+        module(torch.zeros(3, 9))
+    assert [str(w.message) for w in caught] == []
+    assert [r.getMessage() for r in caplog.records] == []  # torch.export logs its complaints, e.g. a file name
+
+
+def test_exported_actor_runs_with_torch_alone(tmp_path: Path) -> None:
+    """What a robot does: load the .pt2 file with torch only (cbfsac unimportable), run a batch and one state."""
+    agent = make_agent()
+    blob_path = tmp_path / "actor.pt2"
+    blob_path.write_bytes(export_actor(agent))
+    states = raw_states(np.random.default_rng(7), 4)
+    expected = alpha_dot_from_action(agent.act(states, True), BOUNDS)
     script = textwrap.dedent(f"""
-        import sys
+        import json, sys
         sys.modules["cbfsac_cli"] = None  # any import of the package would now fail
         import torch
-        module = torch.jit.load({str(blob_path)!r})
-        print(float(module(torch.tensor({state.tolist()!r}, dtype=torch.float32))[0]))
+        actor = torch.export.load({str(blob_path)!r}).module()
+        states = torch.tensor({states.tolist()!r}, dtype=torch.float32)
+        batch, single = actor(states), actor(states[:1])
+        print(json.dumps({{"shape": list(batch.shape), "single_shape": list(single.shape),
+                           "values": batch.tolist(), "single": single.tolist()}}))
     """)
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
-    assert float(out.stdout.strip()) == pytest.approx(expected, rel=1e-5, abs=1e-7)
+    out = subprocess.run([sys.executable, "-W", "always", "-c", script], capture_output=True, text=True, check=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["shape"] == [4, 1] and result["single_shape"] == [1, 1]
+    np.testing.assert_allclose(result["values"], expected, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(result["single"], expected[:1], rtol=1e-5, atol=1e-7)
+    assert "warn" not in out.stderr.lower() and "deprecat" not in out.stderr.lower(), out.stderr

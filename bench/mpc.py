@@ -23,6 +23,8 @@ from cbfsac_cli.control.barrier import Barrier, BrakingBarrier, PaperBarrier, Po
 from cbfsac_cli.control.mpc import MPCParams, TrackingMPC
 from cbfsac_cli.control.mpc_qp import ClarabelQP
 from cbfsac_cli.control.mpc_reference import sample_reference
+from cbfsac_cli.control.one_step import OneStepCertificate
+from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds
 from cbfsac_cli.control.unicycle import InputBounds, predict_step, step
 from cbfsac_cli.geometry.field import FieldSample
 from cbfsac_cli.runtime import params as runtime_params
@@ -151,16 +153,24 @@ class Wave:
         return float((vel[0] * acc[1] - vel[1] * acc[0]) / (vel @ vel))
 
 
-def episode(mpc: TrackingMPC, traj, field, alpha: float | None, seconds: float, x0: np.ndarray) -> dict:
-    """Closed loop on the ideal unicycle; per-cycle timings and safety/tracking figures."""
+def episode(mpc: TrackingMPC, traj, field, alpha: float | None, seconds: float, x0: np.ndarray,
+            certificate: OneStepCertificate | None = None) -> dict:
+    """Closed loop on the ideal unicycle; per-cycle timings and safety/tracking figures. With `certificate`, the
+    first input passes the one-step certificate as `cbfsac eval` does (mpc.certify_first_input), inside the cycle
+    time."""
     x = x0.copy()
     solve_ms, cycle_ms, iters, err, clearance, mismatch = [], [], [], [], [], []
-    violations, fallbacks, pred_unsafe, qp_iters, reasons = 0, 0, 0, [], {}
+    violations, fallbacks, pred_unsafe, qp_iters, reasons, certified = 0, 0, 0, [], {}, 0
     dt = mpc.params.dt
     for i in range(round(seconds / dt)):
         t0 = time.perf_counter()
         ref = sample_reference(traj, i * dt, dt, mpc.params.horizon)
         u, info = mpc.solve(x, ref, field, alpha, clock=time.perf_counter)
+        if certificate is not None and alpha is not None:
+            h_now = float(SHIPPED.linearise(x[None], field)[0][0])
+            box = tightened_bounds(BOUNDS, float(x[3]), dt)
+            u, cert = certificate.certify(x, h_now, field, u, alpha, box)
+            certified += int(cert.intervened)
         cycle_ms.append((time.perf_counter() - t0) * 1e3)
         solve_ms.append(info.solve_time_ms)
         iters.append(info.sqp_iterations)
@@ -193,6 +203,7 @@ def episode(mpc: TrackingMPC, traj, field, alpha: float | None, seconds: float, 
         "fallbacks": fallbacks,
         "predicted_h_negative_cycles": pred_unsafe,
         "linearisation_mismatch_max_m": float(np.max(mismatch)),
+        "certificate_interventions": certified,
     }
 
 
@@ -239,6 +250,11 @@ def main() -> None:
         mpc = TrackingMPC(make_params("discrete", sqp, tol, BRAKING))
         results[f"episode_discs_discrete_braking_sqp{sqp}_alpha{alpha:g}"] = episode(
             mpc, wave, discs, alpha, args.seconds, start)
+    certified_name = f"{main_name}_certified"
+    if CFG.mpc.certify_first_input:  # the shipped cycle: the plan's first input certified on the model
+        mpc = TrackingMPC(make_params(cfg_mpc.barrier_form, sqp, tol))
+        certificate = OneStepCertificate(SHIPPED, QPFilter(runtime_params.filter_params(CFG)), CFG.rates.control_dt)
+        results[certified_name] = episode(mpc, wave, discs, alpha, args.seconds, start, certificate)
     mpc = TrackingMPC(make_params("discrete", sqp, tol))
     results[f"episode_discs_nocbf_sqp{sqp}"] = episode(mpc, wave, discs, None, args.seconds, start)
     for form in FORMS:
@@ -267,6 +283,10 @@ def main() -> None:
         "sqp_iterations": main_case["sqp_iterations_mean"],
         "violations": main_case["violations"],
         "fallbacks": main_case["fallbacks"],
+        "certified_cycle_ms_median": round(results[certified_name]["cycle_ms_median"], 3)
+        if certified_name in results else None,
+        "certified_cycle_ms_p99": round(results[certified_name]["cycle_ms_p99"], 3)
+        if certified_name in results else None,
         "qp_update_ms_median": round(results["qp_update_ms_median"], 3),
         "qp_rebuild_ms_median": round(results["qp_rebuild_ms_median"], 3),
         "cases": {k: v for k, v in results.items() if isinstance(v, dict)},

@@ -52,12 +52,11 @@ class AppState:
 
 
 def check_workers(workers: int, gui: bool = False) -> None:
-    """Refuse a worker count the pool cannot honour; for several, start the workers' fork server now, so its
-    imports overlap the command's own set-up (store, worlds, policies) instead of following it."""
+    """Refuse what the pool cannot honour (--workers itself is >= 1 by its option's range); for several workers,
+    start their fork server now, so its imports overlap the command's own set-up (store, worlds, policies)
+    instead of following it."""
     from cbfsac_cli.errors import UsageError
 
-    if workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {workers}")
     if gui and workers != 1:
         raise UsageError("--gui needs --workers 1 (one window, in this process)")
     if gui:

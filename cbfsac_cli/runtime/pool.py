@@ -26,7 +26,7 @@ from cbfsac_cli.runtime import params
 from cbfsac_cli.runtime.alpha_sources import AlphaSchedule, FixedAlpha, SacAlpha
 from cbfsac_cli.runtime.controllers import make_controller
 from cbfsac_cli.runtime.episode import EpisodeResult, EpisodeRunner, EpisodeSpec
-from cbfsac_cli.runtime.worker_start import prepare_workers, worker_context
+from cbfsac_cli.runtime.worker_start import prepare_workers, sigint_ignored, worker_context
 
 
 @dataclass(frozen=True)
@@ -168,15 +168,12 @@ def _init_worker(setup: WorkerSetup, parent: int) -> None:
     global _WORKER
     die_with_parent(parent)
     # A Ctrl-C during set-up is the command's to report (the executor logged each worker's traceback); the
-    # worker then ends with the command (die_with_parent). Running episodes stop on Ctrl-C as before.
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
+    # worker then ends with the command (die_with_parent).
+    with sigint_ignored():
         import torch
 
         torch.set_num_threads(1)  # one core per worker: the pool is the parallelism
         _WORKER = EpisodeWorker(setup)
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
 def _run_in_worker(job: Job) -> EpisodeResult:

@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import signal
 
-_previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held by worker_start while this server started
-try:
+from cbfsac_cli.runtime.worker_start import sigint_ignored
+
+with sigint_ignored():
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held by worker_start while this server started
     import torch  # noqa: F401 - imported for the workers
 
     import cbfsac_cli.runtime.pool  # noqa: F401
-finally:
-    signal.signal(signal.SIGINT, _previous)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import signal
+from collections.abc import Iterator
+from contextlib import contextmanager
 from multiprocessing.context import BaseContext
 
 #: What the fork server imports once for every worker (torch and runtime.pool, Ctrl-C held off meanwhile).
@@ -24,6 +26,18 @@ def worker_context() -> BaseContext:
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(PRELOAD)
     return ctx
+
+
+@contextmanager
+def sigint_ignored() -> Iterator[None]:
+    """Ctrl-C ignored while the block runs, then the previous handler again: for the set-up of the fork server and
+    of each worker, which share the terminal's process group; the command reports the interrupt, and a process
+    interrupted in an import printed its own traceback beside it. Running episodes stop on Ctrl-C as before."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def prepare_workers() -> None:

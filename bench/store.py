@@ -1,11 +1,15 @@
-"""Experience-store figures: insert rate and mini-batch sampling latency on a temporary SQLite file.
+"""Experience-store figures: insert rate and mini-batch sampling latency, on SQLite and on PostgreSQL.
 
 Fills a store with `--rows` transitions through `record_episode` (one transaction per episode of
 `--episode-len` tuples, the collector's pattern), then times `sample_batch` of `--batch` tuples from the
-newest N_d = `--capacity` and from the whole table. Prints a few lines, then exactly one JSON line.
+newest N_d = `--capacity` and from the whole table. SQLite: a temporary file (WAL, synchronous=NORMAL).
+PostgreSQL: a throwaway server on 127.0.0.1 (cbfsac_cli.local_services; its default durability, fsync and
+synchronous_commit on), inserts by binary COPY, skipped with the reason where no server binaries are
+installed. Prints a few lines, then exactly one JSON line (PostgreSQL's figures prefixed `postgresql_`).
 
-    .venv/bin/python bench/store.py                 # 1,000,000 rows, ~20-40 s on 2 cores
-    .venv/bin/python bench/store.py --rows 100000   # quicker
+    .venv/bin/python bench/store.py                  # 1,000,000 rows per backend, ~1-2 min on 2 cores
+    .venv/bin/python bench/store.py --rows 100000    # quicker
+    .venv/bin/python bench/store.py --backends sqlite
 """
 
 from __future__ import annotations
@@ -19,7 +23,9 @@ from pathlib import Path
 import numpy as np
 from sqlalchemy import Engine
 
+from cbfsac_cli.local_services import postgres, postgres_unavailable
 from cbfsac_cli.store import open_store, record_episode, sample_batch, start_run
+from cbfsac_cli.store.replay import load_recent
 
 
 def _episode(rng: np.random.Generator, length: int) -> dict[str, np.ndarray]:
@@ -67,6 +73,17 @@ def sample_times(
     return times
 
 
+def window_seconds(engine: Engine, capacity: int, repeats: int = 5) -> float:
+    """Median wall time [s] of `load_recent` of the newest `capacity` tuples of one controller: the one query a
+    training round makes (it then draws its mini-batches in memory)."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        load_recent(engine, capacity, controller="mpc")
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
 def _summary(name: str, times: np.ndarray) -> dict[str, float]:
     """Median and p95 of wall time, median of CPU time [ms]."""
     return {
@@ -74,6 +91,31 @@ def _summary(name: str, times: np.ndarray) -> dict[str, float]:
         f"{name}_ms_p95": round(float(np.percentile(times[0], 95)), 3),
         f"{name}_cpu_ms_median": round(float(np.median(times[1])), 3),
     }
+
+
+def measure(url: str, args: argparse.Namespace) -> dict[str, float]:
+    """Fill the store at `url` and time its sampling; the figures of one backend."""
+    rng = np.random.default_rng(0)
+    engine = open_store(url, create=True)
+    try:
+        rate, cpu_rate = fill(engine, args.rows, args.episode_len, rng)
+        newest = sample_times(engine, args.batch, args.capacity, args.samples, rng)
+        whole = sample_times(engine, args.batch, args.rows, args.samples, rng)
+        window = window_seconds(engine, args.capacity)
+    finally:
+        engine.dispose()
+    figures = {"insert_rows_per_s": round(rate), "insert_rows_per_cpu_s": round(cpu_rate),
+               "replay_window_s": round(window, 3)}
+    return figures | _summary("sample_512", newest) | _summary("sample_512_all_rows", whole)
+
+
+def report(name: str, figures: dict[str, float], args: argparse.Namespace) -> None:
+    print(f"{name}: insert {figures['insert_rows_per_s']:,} rows/s, {figures['insert_rows_per_cpu_s']:,} per CPU s "
+          f"of this process ({args.episode_len} per transaction)")
+    print(f"{name}: sample {args.batch} of newest {args.capacity:,}: median {figures['sample_512_ms_median']} ms "
+          f"(CPU {figures['sample_512_cpu_ms_median']} ms), p95 {figures['sample_512_ms_p95']} ms; of all "
+          f"{args.rows:,}: median {figures['sample_512_all_rows_ms_median']} ms; a training round's window of "
+          f"{args.capacity:,}: {figures['replay_window_s']} s")
 
 
 def main() -> None:
@@ -84,23 +126,25 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=512, help="mini-batch size B")
     parser.add_argument("--capacity", type=int, default=50_000, help="replay capacity N_d sampled from")
     parser.add_argument("--samples", type=int, default=200, help="timed sample_batch calls")
+    parser.add_argument("--backends", default="sqlite,postgresql", help="comma-separated: sqlite, postgresql")
     args = parser.parse_args()
-    rng = np.random.default_rng(0)
-    with tempfile.TemporaryDirectory(prefix="cbfsac-bench-") as tmp:
-        engine = open_store(f"sqlite:///{Path(tmp) / 'bench.db'}", create=True)
-        rate, cpu_rate = fill(engine, args.rows, args.episode_len, rng)
-        newest = sample_times(engine, args.batch, args.capacity, args.samples, rng)
-        whole = sample_times(engine, args.batch, args.rows, args.samples, rng)
-        engine.dispose()
-    figures = {"rows": args.rows, "episode_len": args.episode_len, "insert_rows_per_s": round(rate)}
-    figures["insert_rows_per_cpu_s"] = round(cpu_rate)
-    figures |= _summary("sample_512", newest) | _summary("sample_512_all_rows", whole)
-    print(f"insert: {figures['insert_rows_per_s']:,} rows/s", end="")
-    print(f", {figures['insert_rows_per_cpu_s']:,} per CPU s ({args.episode_len} per transaction)")
-    print(f"sample {args.batch} of newest {args.capacity:,}: ", end="")
-    print(f"median {figures['sample_512_ms_median']} ms", end="")
-    print(f" (CPU {figures['sample_512_cpu_ms_median']} ms), p95 {figures['sample_512_ms_p95']} ms")
-    print(f"sample {args.batch} of all {args.rows:,}: median {figures['sample_512_all_rows_ms_median']} ms")
+    backends = args.backends.split(",")
+    figures: dict[str, object] = {"rows": args.rows, "episode_len": args.episode_len}
+    if "sqlite" in backends:
+        with tempfile.TemporaryDirectory(prefix="cbfsac-bench-") as tmp:
+            sqlite = measure(f"sqlite:///{Path(tmp) / 'bench.db'}", args)
+        report("sqlite", sqlite, args)
+        figures |= sqlite
+    if "postgresql" in backends:
+        reason = postgres_unavailable()
+        if reason is None:
+            with postgres() as server:
+                pg = measure(server.url(), args)
+            report("postgresql", pg, args)
+            figures |= {f"postgresql_{key}": value for key, value in pg.items()}
+        else:
+            print(f"postgresql: skipped ({reason})")
+            figures["postgresql_skipped"] = reason
     print(json.dumps(figures))
 
 

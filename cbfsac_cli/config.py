@@ -107,7 +107,9 @@ class AlphaBounds(_Section):
     alpha_init: Pos
     schedule_alpha_near: Pos = Field(description="1/s, the hand schedule's alpha at time to contact 0")
     schedule_alpha_far: Pos = Field(description="1/s, its alpha once the time to contact >= schedule_time_far")
-    schedule_time_far: Pos = Field(description="s")
+    schedule_time_far: Pos = Field(description="s, time to contact of alpha_far (schedule_on = contact_time)")
+    schedule_on: Literal["h", "contact_time"] = Field(description="what the hand schedule reads: h or time to contact")
+    schedule_h_far: Pos = Field(description="m, h of alpha_far (schedule_on = h)")
 
     @model_validator(mode="after")
     def _order(self) -> AlphaBounds:
@@ -140,6 +142,9 @@ class ZCBF(_Section):
     reaction_time: Annotated[float, Field(ge=0, le=2, description="s, drive latency of the stopping and braking forms")]
     recovery_rate: NonNeg = Field(description="1/s, least slope of the class-K function below h = 0")
     sensing_margin: Annotated[float, Field(ge=0, le=0.2, description="m, added to r_v inside h(x)")]
+    footprint: Literal["capsule", "circle"] = Field(
+        description="shape h(x) keeps off the obstacles: capsule (stopping form) or the r_v circle")
+    capsule_radius: Pos = Field(description="m, radius of the capsule footprint, from robot.width / 2 to robot.r_v")
     mpc: AlphaBounds
     pd: AlphaBounds
 
@@ -172,20 +177,54 @@ class PD(_Section):
 
 
 class DWA(_Section):
-    """Dynamic Window Approach baseline (Fox et al. 1997)."""
+    """The BARN organisers' DWA baseline: move_base, navfn and base_local_planner's TrajectoryPlannerROS."""
 
-    predict_time: Pos
-    rollout_dt: Pos
-    v_samples: Annotated[int, Field(ge=2, le=200)]
-    omega_samples: Annotated[int, Field(ge=2, le=400)]
-    heading_weight: NonNeg
-    clearance_weight: NonNeg
-    velocity_weight: NonNeg
-    path_weight: NonNeg
-    clearance_max: Pos
-    clearance_margin: NonNeg
-    lookahead: Pos
-    goal_tolerance: Pos
+    controller_frequency: Annotated[float, Field(gt=0, le=100, description="Hz, the DWA's control rate")]
+    acc_lim_x: Pos
+    acc_lim_theta: Pos
+    max_vel_x: Pos
+    min_vel_x: NonNeg
+    max_vel_theta: Pos
+    min_vel_theta: Annotated[float, Field(lt=0)]
+    min_in_place_vel_theta: Pos
+    escape_vel: Annotated[float, Field(lt=0, description="m/s, back-up speed")]
+    sim_time: Pos
+    sim_granularity: Pos
+    angular_sim_granularity: Pos
+    vx_samples: Annotated[int, Field(ge=2, le=200)]
+    vtheta_samples: Annotated[int, Field(ge=2, le=400)]
+    meter_scoring: bool
+    scale_occdist: bool
+    pdist_scale: NonNeg
+    gdist_scale: NonNeg
+    occdist_scale: NonNeg
+    heading_lookahead: NonNeg
+    oscillation_reset_dist: NonNeg
+    escape_reset_dist: NonNeg
+    escape_reset_theta: NonNeg
+    footprint_length: Pos
+    footprint_width: Pos
+    footprint_padding: NonNeg
+    inflation_radius: NonNeg
+    cost_scaling_factor: NonNeg
+    obstacle_range: Pos
+    local_costmap_size: Pos
+    planner_frequency: Pos
+    controller_patience: NonNeg
+    planner_patience: NonNeg
+    recovery_behaviors: list[Literal["conservative_reset", "aggressive_reset", "rotate_recovery"]]
+    conservative_reset_distance: Pos
+    prune_distance: Pos
+    rotate_granularity: Pos
+    rotate_tolerance: Pos
+
+    @model_validator(mode="after")
+    def _speeds(self) -> DWA:
+        if self.min_vel_x >= self.max_vel_x:
+            raise ValueError(f"min_vel_x ({self.min_vel_x}) must be below max_vel_x ({self.max_vel_x})")
+        if self.min_in_place_vel_theta > self.max_vel_theta:
+            raise ValueError("min_in_place_vel_theta must not exceed max_vel_theta")
+        return self
 
 
 class PlannerProfile(_Section):
@@ -297,6 +336,10 @@ class Config(_Section):
         if self.zcbf.form in ("stopping", "braking") and self.zcbf.a_brake >= self.robot.a_max:
             raise ValueError(f"zcbf.a_brake ({self.zcbf.a_brake}) must be below robot.a_max ({self.robot.a_max}): "
                              "braking must keep authority to spare")
+        if self.zcbf.footprint == "capsule" and not (
+                0.5 * self.robot.width < self.zcbf.capsule_radius <= self.robot.r_v):
+            raise ValueError(f"zcbf.capsule_radius ({self.zcbf.capsule_radius}) must lie in (robot.width / 2, "
+                             f"robot.r_v] = ({0.5 * self.robot.width:.3g}, {self.robot.r_v:.3g}] to cover the chassis")
         if self.zcbf.form == "paper" and self.robot.v_max * self.zcbf.d1 >= 1.0:
             raise ValueError(
                 f"zcbf.d1 * robot.v_max = {self.zcbf.d1 * self.robot.v_max:.3g} must be < 1 (paper: v d1 in (0, 1))"
@@ -304,8 +347,20 @@ class Config(_Section):
         return self
 
     @property
+    def capsule(self) -> bool:
+        """h(x) keeps a capsule off the obstacles: zcbf.footprint = "capsule" with the stopping form (the point
+        forms read the field at the centre only, a disc)."""
+        return self.zcbf.footprint == "capsule" and self.zcbf.form == "stopping"
+
+    @property
     def barrier_radius(self) -> float:
-        """m, the radius inside h(x): the circumscribing r_v plus the sensing margin."""
+        """m, the radius inside h(x), the sensing margin included: the capsule's (zcbf.capsule_radius) or the
+        circumscribing r_v."""
+        return (self.zcbf.capsule_radius if self.capsule else self.robot.r_v) + self.zcbf.sensing_margin
+
+    @property
+    def circle_radius(self) -> float:
+        """m, the circumscribing r_v plus the sensing margin: the disc that covers the chassis at any heading."""
         return self.robot.r_v + self.zcbf.sensing_margin
 
     def alpha_bounds(self, controller: Literal["mpc", "pd"]) -> AlphaBounds:

@@ -37,3 +37,9 @@ class SchemaError(StoreError):
 class PolicyBlobError(StoreError, ValueError):
     """A policy version's stored weights do not decode. A ValueError too: callers that caught the old
     `ValueError("not a SAC checkpoint")` still do."""
+
+
+class ClusterError(CbfsacError):
+    """The Ray cluster cannot be used as it is: unreachable, refusing this machine, a node without cbfsac. Exit 3."""
+
+    exit_code = 3

@@ -3,11 +3,11 @@ every obstacle surface can get from the start to the goal (the route's bottlenec
 
     .venv/bin/python scripts/route_width.py [--worlds test] [--resolution 0.02] [--set key=value ...]
 
-A world whose bottleneck is below the barrier's radius (r_v + zcbf.sensing_margin) has no route inside the safe
-set C at all: a ZCBF-filtered robot is held there at every alpha (a deadlock no adaptation removes), however the
-footprint itself would fit. Rasterises the distance to the cylinders and walls at --resolution (the answer is
-within one cell of the true one), then bisects c on the connectivity of {distance >= c}. Prints one line per
-world, a summary, then ONE line of JSON.
+A world whose bottleneck is below the barrier's lateral radius (the capsule's or the disc's, plus
+zcbf.sensing_margin) has no route inside the safe set C at all: a ZCBF-filtered robot is held there at every alpha
+(a deadlock no adaptation removes), however the footprint itself would fit. Rasterises the distance to the
+cylinders and walls at --resolution (the answer is within one cell of the true one), then bisects c on the
+connectivity of {distance >= c}. Prints one line per world, a summary, then ONE line of JSON.
 """
 
 from __future__ import annotations

@@ -12,7 +12,16 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from cbfsac_cli.cli.state import AppState, check_workers, command_line, hint
+from cbfsac_cli.cli.state import (
+    AppState,
+    ExecutorName,
+    command_line,
+    executor_option,
+    executor_spec,
+    hint,
+    ray_address_option,
+    workers_option,
+)
 from cbfsac_cli.config_paths import available_robots
 from cbfsac_cli.errors import PolicyBlobError, UsageError
 
@@ -67,7 +76,9 @@ def eval_command(
                                       help="Policy for --cbf sac (default latest)."),
     worlds: str = typer.Option("test", "--worlds", metavar="SPEC", help="World spec: test, own:0-49, barn:all ..."),
     trials: int = typer.Option(1, "--trials", min=1, help="Episodes per world."),
-    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes (each its own PyBullet client)."),
+    workers: int | None = workers_option(),
+    executor: ExecutorName = executor_option(),
+    ray_address: str | None = ray_address_option(),
     seed: int = typer.Option(0, "--seed", help="Base seed; each (world, trial) derives its own."),
     robot: str = typer.Option("jackal", "--robot", help=f"Robot profile: {', '.join(available_robots())}."),
     resume: bool = typer.Option(False, "--resume", help="Continue the newest identical eval run, skipping "
@@ -81,11 +92,11 @@ def eval_command(
     Ctrl-C keeps every finished episode; the same command with --resume runs only the missing ones.
     """
     state: AppState = ctx.obj
-    check_workers(workers, gui)
+    spec = executor_spec(executor, workers, ray_address, gui)
     if matrix:
         if controller is not None or cbf is not None or alpha is not None or policy is not None or robot != "jackal":
             raise UsageError("--matrix runs every row itself: drop --controller, --cbf, --alpha, --policy, --robot")
-        run_matrix(ctx, worlds, trials, seed, workers, resume, as_json, gui)
+        run_matrix(ctx, worlds, trials, seed, spec, resume, as_json, gui)
         return
     controller = controller or ControllerName.mpc
     cbf = cbf or (CbfMode.none if controller is ControllerName.dwa else CbfMode.const)
@@ -114,10 +125,10 @@ def eval_command(
 
     row = evaluate.EvalRow(controller=controller.value, cbf=cbf.value, robot=robot, alpha=alpha,
                            policy_version=version)
-    run_rows(state, engine, [row], world_list, trials, seed, workers, resume, as_json, gui, blobs, cfg.to_json())
+    run_rows(state, engine, [row], world_list, trials, seed, spec, resume, as_json, gui, blobs, cfg.to_json())
 
 
-def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, workers: int, resume: bool,
+def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, spec, resume: bool,  # noqa: ANN001
                as_json: bool, gui: bool) -> None:
     """Table I: all rows on the same worlds and seeds, one eval run, one progress display."""
     from cbfsac_cli.runtime import evaluate
@@ -142,30 +153,44 @@ def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, workers:
         if ctrl == "mpc":
             rows.append(evaluate.EvalRow("mpc", "sac", robot="spot", policy_version=version))
     rows.append(evaluate.EvalRow("dwa", "none"))
-    run_rows(state, engine, rows, world_list, trials, seed, workers, resume, as_json, gui, blobs,
+    run_rows(state, engine, rows, world_list, trials, seed, spec, resume, as_json, gui, blobs,
              state.config.to_json())
 
 
-def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, workers: int,  # noqa: ANN001
+def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, spec,  # noqa: ANN001
              resume: bool, as_json: bool, gui: bool, blobs: dict[int, bytes], config_json: str) -> None:
-    """Plan, run (with progress) and summarise an eval over `rows` (one row, or the whole matrix)."""
-    from cbfsac_cli.cli.progress import EpisodeProgress
+    """Plan, run (with progress, on the executor `spec` names) and summarise an eval over `rows` (one row, or
+    the whole matrix)."""
     from cbfsac_cli.runtime import evaluate
+    from cbfsac_cli.runtime.executor import open_executor
     from cbfsac_cli.store import episodes as episode_store
 
     jobs = evaluate.plan_jobs(rows, world_list, trials, seed)
     sig = evaluate.signature(rows, world_list, trials, seed)
-    plan = evaluate.open_eval_run(engine, jobs, sig, command_line(), config_json, resume)
     console = Console(stderr=as_json)
     labels = {(r.controller, r.cbf, r.robot): r.label for r in rows}
     totals = {r.label: len(world_list) * trials for r in rows}
-    before = _done_before(engine, plan.run_id, labels)
     setup = state.worker_setup({r.robot for r in rows}, blobs, gui)
-    if plan.done_before:
-        console.print(f"resuming eval run {plan.run_id}: {plan.done_before} of {plan.total} episodes already done")
+    # The executor first: a cluster that cannot be reached leaves no run behind.
+    with open_executor(spec, setup, engine, state.db_url) as executor:
+        plan = evaluate.open_eval_run(engine, jobs, sig, command_line(), config_json, resume)
+        before = _done_before(engine, plan.run_id, labels)
+        if plan.done_before:
+            console.print(f"resuming eval run {plan.run_id}: {plan.done_before} of {plan.total} episodes already "
+                          "done")
+        run_plan(engine, plan, executor, console, labels, totals, before)
+    frame = episode_store.episodes_frame(engine, [plan.run_id])
+    report_summary(console, frame, rows, plan.run_id, as_json)
+
+
+def run_plan(engine, plan, executor, console: Console, labels, totals, before) -> None:  # noqa: ANN001
+    """The plan's episodes under one progress display; Ctrl-C says how to finish the run."""
+    from cbfsac_cli.cli.progress import EpisodeProgress
+    from cbfsac_cli.runtime import evaluate
+
     with EpisodeProgress(console, totals, before) as progress:
         try:
-            evaluate.execute(engine, plan, setup, workers,
+            evaluate.execute(engine, plan, executor,
                              lambda job, meta: progress.advance(labels[(job.controller, job.cbf, job.robot)],
                                                                 meta["outcome"] == "success"))
         except KeyboardInterrupt:
@@ -173,8 +198,6 @@ def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, 
             console.print(f"interrupted: finished episodes are kept in eval run {plan.run_id}; "
                           "rerun the same command with --resume to finish it")
             raise typer.Exit(130) from None
-    frame = episode_store.episodes_frame(engine, [plan.run_id])
-    report_summary(console, frame, rows, plan.run_id, as_json)
 
 
 def _done_before(engine, run_id: int, labels) -> dict[str, tuple[int, int]]:  # noqa: ANN001

@@ -12,7 +12,14 @@ from rich.table import Table
 
 from cbfsac_cli import __version__
 from cbfsac_cli.cli.eval_cmd import ControllerName
-from cbfsac_cli.cli.state import AppState, check_workers, command_line
+from cbfsac_cli.cli.state import (
+    AppState,
+    ExecutorName,
+    command_line,
+    executor_option,
+    executor_spec,
+    ray_address_option,
+)
 from cbfsac_cli.config_paths import available_robots
 from cbfsac_cli.errors import UsageError
 
@@ -48,9 +55,12 @@ def collect_command(
     updates: int | None = typer.Option(None, "--updates-per-episode", min=0,
                                        help="SAC updates after each terminal state (default sac.updates_per_episode, "
                                        "500); 0 only collects."),
-    workers: int = typer.Option(1, "--workers", min=1,
-                                help="Worker processes, each its own PyBullet client (while training, episodes "
-                                "run in waves of this many, all with the newest policy)."),
+    workers: int | None = typer.Option(None, "--workers", min=1,
+                                       help="Worker processes, each its own PyBullet client (local: default 1), "
+                                       "or episodes in flight on Ray (default: the cluster's CPUs); while "
+                                       "training, episodes run in waves of this many, all with the newest policy."),
+    executor: ExecutorName = executor_option(),
+    ray_address: str | None = ray_address_option(),
     seed: int = typer.Option(0, "--seed", help="Base seed of episodes and training."),
     robot: str = typer.Option("jackal", "--robot", help=f"Robot profile: {', '.join(available_robots())}."),
     gui: bool = typer.Option(False, "--gui", help="Open the PyBullet window (needs --workers 1)."),
@@ -61,27 +71,38 @@ def collect_command(
     The paper's loop: 40 train worlds x 5 episodes, 500 SAC updates after each terminal state, a new policy
     version each time. Ctrl-C keeps every finished episode and every published version.
     """
-    from cbfsac_cli.cli.progress import EpisodeProgress
     from cbfsac_cli.runtime import worlds as world_runtime
-    from cbfsac_cli.runtime.collect import CollectPlan, collect
+    from cbfsac_cli.runtime.collect import CollectPlan
+    from cbfsac_cli.runtime.executor import open_executor
     from cbfsac_cli.runtime.learner import limit_threads
     from cbfsac_cli.runtime.pool import WorkerSetup
-    from cbfsac_cli.store import runs, schema
+    from cbfsac_cli.store import schema
 
     limit_threads(threads)
 
     state: AppState = ctx.obj
-    check_workers(workers, gui)
+    spec = executor_spec(executor, workers, ray_address, gui)
     name = _controller(controller)
     cfg = state.with_robot(robot)
     engine = schema.open_store(state.db_url, create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
-    plan = CollectPlan(controller=name, worlds=world_list,
-                       episodes_per_world=episodes_per_world or cfg.train.episodes_per_world,
-                       policy=_policy_option(policy),
-                       updates=cfg.sac.updates_per_episode if updates is None else updates, workers=workers,
-                       seed=seed, robot=robot)
     setup = WorkerSetup.of(cfg, gui=gui)
+    with open_executor(spec, setup, engine, state.db_url) as pool:  # before the run: a dead cluster leaves none
+        plan = CollectPlan(controller=name, worlds=world_list,
+                           episodes_per_world=episodes_per_world or cfg.train.episodes_per_world,
+                           policy=_policy_option(policy),
+                           updates=cfg.sac.updates_per_episode if updates is None else updates,
+                           workers=pool.workers, seed=seed, robot=robot)
+        _collect_run(engine, cfg, setup, plan, pool, name)
+
+
+def _collect_run(engine, cfg, setup, plan, pool, name: str) -> None:  # noqa: ANN001
+    """One collect run on the executor `pool`, with its progress display and closing summary."""
+    from cbfsac_cli.cli.progress import EpisodeProgress
+    from cbfsac_cli.runtime.collect import collect
+    from cbfsac_cli.store import runs
+
+    world_list = plan.worlds
     if plan.updates > 0:  # this collector is the learner: one per controller and store
         run_id = runs.start_learner_run(engine, "collect", command_line(), cfg.to_json(), __version__, name)
     else:
@@ -92,7 +113,7 @@ def collect_command(
     status, reason = "interrupted", None
     with EpisodeProgress(console, {label: total}) as progress:
         try:
-            final = collect(engine, cfg, setup, plan, run_id,
+            final = collect(engine, cfg, setup, plan, run_id, executor=pool,
                             on_episode=lambda job, meta: progress.advance(label, meta["outcome"] == "success"),
                             on_round=lambda version, result: progress.progress.console.print(
                                 f"policy v{version}: {result.updates} updates on {result.window} tuples, "

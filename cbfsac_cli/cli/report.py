@@ -59,13 +59,16 @@ def table_one_rich(result: ReportResult) -> Table:
     few = not build.few_rows(result.table1).empty
     # The caption says what a marked N and the BARN column mean: 1.00 beside the paper's 0.71 at N = 3 is noise.
     caption = (f"* fewer than {build.FEW_EPISODES} episodes: too few to compare with the paper\n" if few else "")
-    table = Table(title=title, box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False,
-                  caption=caption + "BARN score: at most 0.5 (a success within 2 OT)")
-    for name in ("Row", "N", "Success", "95% CI", "Coll", "Tout", "BARN", "Paper", "Runs"):
+    # one space between columns: the two BARN columns and the runs fit 80 columns with the longest row label
+    table = Table(title=title, box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False, padding=(0, 0),
+                  caption=caption + "BARN score: at most 0.5 (a success within 2 OT); 4 OT: the 2022-2023 "
+                  "score, T clipped at 4 OT, at most 0.25")
+    for name in ("Row", "N", "Success", "95% CI", "Coll", "Tout", "BARN", "4 OT", "Paper", "Runs"):
         table.add_column(name, justify="left" if name in ("Row", "Runs") else "right", no_wrap=name != "Runs")
     for row in result.table1.itertuples(index=False):
         cells = [format_cell(v, 2) for v in (row.success_rate, row.ci_low, row.ci_high, row.collision_rate,
-                                             row.timeout_rate, row.mean_barn_score, row.paper_success_rate)]
+                                             row.timeout_rate, row.mean_barn_score, row.mean_barn_score_4ot,
+                                             row.paper_success_rate)]
         n = f"{row.episodes}*" if row.episodes < build.FEW_EPISODES else str(row.episodes)
         table.add_row(row.label, n, cells[0], f"[{cells[1]}, {cells[2]}]", *cells[3:], row.runs)
     return table

@@ -2,20 +2,23 @@
 
 from __future__ import annotations
 
+import os
 import re
 import shlex
 import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from enum import StrEnum
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 # Heavy modules (pydantic through the config, the store, the runtime) are imported where used: `--help` stays fast.
 if TYPE_CHECKING:
     from cbfsac_cli.config import Config
+    from cbfsac_cli.runtime.executor import ExecutorSpec
     from cbfsac_cli.runtime.pool import WorkerSetup
 
 
@@ -69,6 +72,51 @@ def check_workers(workers: int, gui: bool = False) -> None:
         from cbfsac_cli.runtime.worker_start import prepare_workers
 
         prepare_workers()
+
+
+class ExecutorName(StrEnum):
+    local = "local"
+    ray = "ray"
+
+
+def workers_option() -> Any:  # noqa: ANN401 - a Typer OptionInfo
+    return typer.Option(None, "--workers", min=1, help="Worker processes, each its own PyBullet client (local: "
+                        "default 1), or episodes in flight on Ray (default: the cluster's CPUs).")
+
+
+def executor_option() -> Any:  # noqa: ANN401
+    return typer.Option(ExecutorName.local, "--executor", help="Where episodes run: local worker processes, or "
+                        "a Ray cluster (README: Many machines).")
+
+
+def ray_address_option() -> Any:  # noqa: ANN401
+    return typer.Option(None, "--ray-address", metavar="HOST:PORT|auto",
+                        help="The Ray head for --executor ray [default: RAY_ADDRESS; neither: a private Ray "
+                        "instance on this machine for the command].")
+
+
+def executor_spec(executor: ExecutorName, workers: int | None, ray_address: str | None,
+                  gui: bool = False) -> ExecutorSpec:
+    """What --executor, --workers and --ray-address ask for, checked; for local workers, their fork server is
+    started now (check_workers). RAY_ADDRESS is read only for --executor ray, as ray.init reads it."""
+    from cbfsac_cli.errors import UsageError
+
+    if executor is ExecutorName.local:
+        if ray_address is not None:
+            raise UsageError("--ray-address goes with --executor ray")
+        check_workers(workers or 1, gui)  # first: the fork server's imports overlap everything after
+    from cbfsac_cli.runtime.executor import ExecutorSpec
+
+    if executor is ExecutorName.local:
+        return ExecutorSpec("local", workers, None)
+    if gui:
+        raise UsageError("--gui opens a window in this process: use --executor local --workers 1")
+    address = ray_address or os.environ.get("RAY_ADDRESS") or None
+    if address is not None:
+        from cbfsac_cli.runtime.ray_executor import check_address_form
+
+        check_address_form(address)
+    return ExecutorSpec("ray", workers, address)
 
 
 def command_line() -> str:

@@ -11,7 +11,15 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from cbfsac_cli.cli.state import AppState, check_workers, command_line
+from cbfsac_cli.cli.state import (
+    AppState,
+    ExecutorName,
+    command_line,
+    executor_option,
+    executor_spec,
+    ray_address_option,
+    workers_option,
+)
 from cbfsac_cli.errors import UsageError
 
 # The store (SQLAlchemy, pandas), the worlds (scipy), the report tables and the episode machinery (PyBullet,
@@ -115,7 +123,9 @@ def sweep_command(
                                      "significant digits)."),
     worlds: str = typer.Option("test", "--worlds", metavar="SPEC", help="World spec: test, own:0-49, barn:all ..."),
     trials: int = typer.Option(1, "--trials", min=1, help="Episodes per world and alpha."),
-    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes (each its own PyBullet client)."),
+    workers: int | None = workers_option(),
+    executor: ExecutorName = executor_option(),
+    ray_address: str | None = ray_address_option(),
     seed: int = typer.Option(0, "--seed", help="Base seed; each (world, trial) derives its own, the same for "
                              "every alpha."),
     resume: bool = typer.Option(False, "--resume", help="Continue the newest eval run of each alpha of an "
@@ -148,7 +158,7 @@ def sweep_command(
     if (alphas is None) == (steps is None):
         raise UsageError("give exactly one of --alphas A,B,... (the alphas) or --steps N (N alphas from "
                          "alpha_min to alpha_max on a log scale)")
-    check_workers(workers)
+    spec = executor_spec(executor, workers, ray_address)
     from cbfsac_cli.runtime import worlds as world_runtime
     from cbfsac_cli.store import schema
 
@@ -160,13 +170,22 @@ def sweep_command(
         values = geometric_alphas(bounds.alpha_min, bounds.alpha_max, int(steps))  # type: ignore[arg-type]
     engine = schema.open_store(state.db_url, create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
-    run_sweep(state, engine, controller, values, world_list, trials, seed, workers, resume, as_json,
+    run_sweep(state, engine, controller, values, world_list, trials, seed, spec, resume, as_json,
               cfg.to_json())
 
 
 def run_sweep(state: AppState, engine, controller: str, alphas: list[float], world_list, trials: int,  # noqa: ANN001
-              seed: int, workers: int, resume: bool, as_json: bool, config_json: str) -> None:
-    """Run every alpha's eval run in turn under one progress display (a bar per alpha), then summarise."""
+              seed: int, spec, resume: bool, as_json: bool, config_json: str) -> None:  # noqa: ANN001
+    """Run every alpha's eval run in turn under one progress display (a bar per alpha), on one executor (the
+    one `spec` names, kept for the whole sweep), then summarise."""
+    from cbfsac_cli.runtime.executor import open_executor
+
+    with open_executor(spec, state.worker_setup([ROBOT]), engine, state.db_url) as executor:
+        _run_alphas(engine, controller, alphas, world_list, trials, seed, executor, resume, as_json, config_json)
+
+
+def _run_alphas(engine, controller: str, alphas: list[float], world_list, trials: int,  # noqa: ANN001
+                seed: int, executor, resume: bool, as_json: bool, config_json: str) -> None:  # noqa: ANN001
     from cbfsac_cli.cli.progress import EpisodeProgress
     from cbfsac_cli.report import tables
     from cbfsac_cli.runtime import evaluate
@@ -181,7 +200,6 @@ def run_sweep(state: AppState, engine, controller: str, alphas: list[float], wor
     if resumed:
         console.print("resuming eval runs " + ", ".join(f"{p.run_id} ({p.label}: {p.before[1]} of {len(p.jobs)})"
                                                         for p in resumed))
-    setup = state.worker_setup([ROBOT])
     run_ids: dict[float, int] = {}
     with EpisodeProgress(console, {p.label: len(p.jobs) for p in plans}, {p.label: p.before for p in plans}) as bars:
         # The alphas run one after another: each bar's clock (elapsed, eta) starts with its own alpha.
@@ -193,7 +211,7 @@ def run_sweep(state: AppState, engine, controller: str, alphas: list[float], wor
                                                resume=plan.run_id is not None, notes={"sweep": note[plan.alpha]})
             run_ids[plan.alpha] = eval_plan.run_id
             try:
-                evaluate.execute(engine, eval_plan, setup, workers,
+                evaluate.execute(engine, eval_plan, executor,
                                  lambda job, meta, label=plan.label: bars.advance(label, meta["outcome"] == "success"))
             except KeyboardInterrupt:
                 bars.progress.stop()

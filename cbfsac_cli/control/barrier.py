@@ -26,7 +26,8 @@ queries the ESDF once; they also give the continuous-time rows. Three forms:
   it reacts and brakes. d_o is continuous, so h is too, whatever obstacle is nearest; full braking shrinks the
   stopping path into a part of itself (L(v) falls faster than v dt moves its start when a_max > a_b), so it
   never lowers the least clearance along it: the condition stays satisfiable at every alpha >= 0. At rest
-  h = d_o - r_v. Its gradient needs only grad d_o at the K points (no Hessian).
+  h = d_o - r_v. Its gradient needs only grad d_o at the K points (no Hessian). With a capsule footprint
+  (half_length l > 0) the points run from -l to l + L(v) along the heading and r_v is the capsule's radius.
 
 Pure: numpy only.
 """
@@ -314,21 +315,35 @@ STOPPING_POINTS = 5
 SOFTMIN_SCALE = 0.02
 
 
+#: Points the capsule footprint reads d_o at: its segment (2 l) is added to the stopping path, so more points keep
+#: their spacing near the circle's (at 2 m/s and l = 0.126 m: 0.24 m, a lateral clearance overstated by < 0.03 m).
+CAPSULE_POINTS = 7
+
+
 class StoppingBarrier(Barrier):
-    """h = softmin_i d_o(p + s_i L(v) e_theta) - r_v, L(v) = v t_r + v^2 / (2 a_b) for v > 0 (0 at rest): the least
-    clearance of the stopping path (see the module docstring); t_r [s], a_b [m/s^2]."""
+    """h = softmin_i d_o(p + t_i e_theta) - r_v over points t_i from -l to l + L(v) [m] along the heading, L(v) = v
+    t_r + v^2 / (2 a_b) for v > 0 (0 at rest): the least clearance of the region the footprint sweeps while the
+    robot reacts and brakes (see the module docstring); t_r [s], a_b [m/s^2].
+
+    half_length l [m]: 0 reads the centre's path, a disc of radius r_v (the paper's circumscribing circle); l > 0
+    a capsule, the segment [-l, l] of the heading widened by r_v, which covers an oblong chassis with a smaller
+    r_v (the Jackal's 0.508 x 0.430 m: r_v = 0.25 m at l = 0.126 m against the disc's 0.333 m), so it fits
+    corridors the disc does not. h then depends on the heading at rest too: a turn that swings an end of the
+    capsule toward an obstacle lowers h, which the discrete-time condition sees on the predicted state."""
 
     name = "stopping"
 
     def __init__(self, r_v: float, a_brake: float, reaction_time: float = 0.0, recovery_rate: float = 0.0,
-                 points: int = STOPPING_POINTS, softmin_scale: float = SOFTMIN_SCALE) -> None:
+                 points: int | None = None, softmin_scale: float = SOFTMIN_SCALE, half_length: float = 0.0) -> None:
         super().__init__(r_v, recovery_rate)
-        if a_brake <= 0.0 or reaction_time < 0.0 or points < 2 or softmin_scale <= 0.0:
-            raise ValueError(f"need a_brake > 0, reaction_time >= 0, points >= 2 and softmin_scale > 0, got "
-                             f"{a_brake}, {reaction_time}, {points}, {softmin_scale}")
+        points = (CAPSULE_POINTS if half_length > 0.0 else STOPPING_POINTS) if points is None else points
+        if a_brake <= 0.0 or reaction_time < 0.0 or points < 2 or softmin_scale <= 0.0 or half_length < 0.0:
+            raise ValueError(f"need a_brake > 0, reaction_time >= 0, points >= 2, softmin_scale > 0 and half_length "
+                             f">= 0, got {a_brake}, {reaction_time}, {points}, {softmin_scale}, {half_length}")
         self.a_brake, self.reaction_time = float(a_brake), float(reaction_time)
         self.s = np.linspace(0.0, 1.0, int(points))
         self.tau = float(softmin_scale)
+        self.half_length = float(half_length)
 
     def stopping_distance(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(L(v) [m], dL/dv [s]) for speeds v (n,) [m/s]; a robot at rest or backing has none ahead."""
@@ -341,7 +356,11 @@ class StoppingBarrier(Barrier):
         n, k = x.shape[0], self.s.size
         cos_t, sin_t = np.cos(x[:, 2]), np.sin(x[:, 2])
         length, dlength = self.stopping_distance(x[:, 3])
-        reach = self.s[None, :] * length[:, None]  # (n, K) distance of each point ahead of the centre [m]
+        # (n, K) signed distance of each point ahead of the centre [m]: from the capsule's rear end to its front
+        # end at the stop (with l = 0, s_i L(v) exactly)
+        half = self.half_length
+        reach = (self.s[None, :] * (length[:, None] + 2.0 * half) - half if half > 0.0
+                 else self.s[None, :] * length[:, None])
         points = np.stack([x[:, :1] + reach * cos_t[:, None], x[:, 1:2] + reach * sin_t[:, None]], axis=2)
         d, grad, _ = field_samples(field, points.reshape(n * k, 2))
         d, gx, gy = d.reshape(n, k), grad[:, 0].reshape(n, k), grad[:, 1].reshape(n, k)
@@ -352,16 +371,26 @@ class StoppingBarrier(Barrier):
         along = gx * cos_t[:, None] + gy * sin_t[:, None]  # grad d_o . e_theta at each point
         across = gy * cos_t[:, None] - gx * sin_t[:, None]  # grad d_o . e_perp
         s = self.s[None, :]
-        grad_h = np.stack([(w * gx).sum(1), (w * gy).sum(1), length * (w * s * across).sum(1),
+        grad_h = np.stack([(w * gx).sum(1), (w * gy).sum(1), (w * reach * across).sum(1),
                            dlength * (w * s * along).sum(1)], axis=1)
         return h, grad_h, least
 
 
+def capsule_half_length(length: float, width: float, radius: float) -> float:
+    """l [m] of the shortest capsule of radius `radius` [m] around the heading that covers a length x width [m]
+    chassis centred on the robot: its corners (L/2, W/2) lie on the end caps, l = L/2 - sqrt(r^2 - (W/2)^2);
+    0 where the radius circumscribes the chassis (a disc)."""
+    if radius < 0.5 * width:
+        raise ValueError(f"a capsule of radius {radius} m cannot cover a chassis {width} m wide")
+    return max(0.0, 0.5 * length - math.sqrt(radius * radius - 0.25 * width * width))
+
+
 def make_barrier(form: str, r_v: float, d1: float, a_brake: float, reaction_time: float = 0.0,
-                 recovery_rate: float = 0.0) -> Barrier:
-    """The barrier of `zcbf.form`: "stopping" (default), "braking" or "paper" (eq:h_func_def)."""
+                 recovery_rate: float = 0.0, half_length: float = 0.0) -> Barrier:
+    """The barrier of `zcbf.form`: "stopping" (default), "braking" or "paper" (eq:h_func_def). half_length [m]:
+    the capsule footprint's (stopping form only; the point forms read the centre, a disc of radius r_v)."""
     if form == "stopping":
-        return StoppingBarrier(r_v, a_brake, reaction_time, recovery_rate)
+        return StoppingBarrier(r_v, a_brake, reaction_time, recovery_rate, half_length=half_length)
     if form == "braking":
         return BrakingBarrier(r_v, a_brake, reaction_time, recovery_rate)
     if form == "paper":

@@ -1,184 +1,354 @@
-"""Dynamic Window Approach baseline (Fox, Burgard & Thrun 1997) on the sensed distance field.
+"""The DWA baseline: base_local_planner's TrajectoryPlanner with dwa = true (the BARN organisers' DWA).
 
-Steps each control cycle:
- 1. dynamic_window: the (v, omega) reachable within one control period dt under a_max and omega_accel_max,
-    intersected with the robot's limits;
- 2. rollouts: every sampled (v, omega) held for predict_time [s] from the current pose (vectorised);
- 3. dist (Fox's clearance): the free length of each sample's ARC (its curvature omega / v, traced for up to
-    clearance_max metres whatever the speed), so stopping in front of an obstacle does not score as safe;
- 4. admissible: the rollout keeps d_o - r_v > 0 and v <= sqrt(2 |a_min| dist) (it can still brake in time);
- 5. objective: heading (toward a look-ahead target on the planner's path, or the goal) + dist + velocity
-    + path (progress toward that target), each scaled to [0, 1] and weighted;
- 6. command u = [a, omega] with a = (v_des - v) / dt clipped to the bounds (same convention as the other Lambda).
-No admissible sample: brake as hard as allowed and turn toward the target (recovery), flagged.
+Each control cycle (findBestPath / createTrajectories):
+ 1. the window: vx in [max(min_vel_x, vx - acc_lim_x T), max(min(max_vel_x', vx + acc_lim_x T), min_vel_x)],
+    vtheta in [vtheta -/+ acc_lim_theta T] within +-max_vel_theta, T = sim_period (one control period) and
+    max_vel_x' = min(max_vel_x, goal distance / sim_time);
+ 2. rollouts: each sample (vx_samples speeds x (0, then vtheta_samples - 1 turn rates), then vtheta_samples
+    rotations in place at |vtheta| >= min_in_place_vel_theta) simulated for sim_time from the current pose and
+    velocity, ramping to the sample at the acceleration limits, one point per sim_granularity [m] or
+    angular_sim_granularity [rad] of motion, the current pose first;
+ 3. scoring: a rollout is illegal (-1) when a point leaves the local costmap or the footprint's outline touches a
+    LETHAL cell, and has no path (-2) when a point's path or goal distance is unreachable; otherwise its cost is
+    pdist_scale * path distance + gdist_scale * goal distance (both at its last point, in cells) +
+    occdist_scale * the largest cell cost (0-254) under its centre and outline; meter_scoring multiplies the two
+    distance scales by the resolution, so distances count in metres, and leaves occdist_scale as it is (ROS
+    Melodic's TrajectoryPlanner::reconfigure, the version BARN runs; ros-planning/navigation PR #1000;
+    scale_occdist scales it too, as earlier releases did);
+ 4. choice: the cheapest legal forward rollout; a rotation in place replaces it when it costs no more (or no
+    forward one is legal) and looks, heading_lookahead ahead of its end, closest to the goal (goal distance),
+    skipping a direction barred by the oscillation flags; with none legal it backs up at escape_vel (escaping:
+    no forward samples until the robot has moved escape_reset_dist or turned escape_reset_theta). A back-up
+    that fails only on the footprint is still taken (cost 1), as in base_local_planner.
+Oscillation flags: choosing a rotation twice in one direction bars the other direction until the robot has moved
+oscillation_reset_dist from where it last rotated.
 
-Pure: numpy only.
+Pure: numpy only. Poses are (x, y, theta) [m, m, rad]; velocities (vx, vtheta) [m/s, rad/s].
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from cbfsac_cli.control.unicycle import InputBounds, wrap_angle
-from cbfsac_cli.geometry.field import DistanceField
+from cbfsac_cli.control.unicycle import wrap_angle
+
+LETHAL = 254
+#: Cell value beyond the local costmap (worldToMap fails there).
+OFF_MAP = 255
+#: Result codes of an illegal rollout: the footprint hits something / no path to the goal.
+ILLEGAL, NO_PATH = -1.0, -2.0
 
 
 @dataclass(frozen=True)
 class DWAParams:
-    """DWA settings.
+    """TrajectoryPlannerROS settings (its parameter names; BARN's values in configs/default.toml [dwa]).
 
-    dt: control period [s]; predict_time: rollout length [s]; rollout_dt: rollout step [s].
-    v_samples, omega_samples: grid of the dynamic window [-]. omega_accel_max: turn-rate change limit [rad/s^2].
-    heading_weight, clearance_weight, velocity_weight, path_weight: objective weights [-].
-    clearance_max: arc length traced for dist; a free arc this long scores full [m]. r_v: robot radius [m].
-    clearance_margin: least d_o - r_v a rollout must keep to be admissible [m] (covers the rollout step).
-    lookahead: distance along the path ahead of its closest point used as heading target [m].
-    goal_tolerance: distance to the goal at which the robot stops [m].
+    acc_lim_x [m/s^2], acc_lim_theta [rad/s^2]; max_vel_x, min_vel_x [m/s]; max_vel_theta, min_vel_theta,
+    min_in_place_vel_theta [rad/s]; escape_vel: back-up speed (< 0) [m/s]; sim_time: rollout length [s];
+    sim_granularity [m], angular_sim_granularity [rad]: rollout point spacing; vx_samples, vtheta_samples [-];
+    pdist_scale, gdist_scale, occdist_scale: cost weights as configured [-]; meter_scoring: multiply the two
+    distance weights by the resolution; scale_occdist: occdist_scale too; heading_lookahead [m];
+    oscillation_reset_dist, escape_reset_dist [m]; escape_reset_theta [rad]; sim_period: one control period [s];
+    footprint: (k, 2) padded polygon in the robot frame [m].
     """
 
-    dt: float
-    predict_time: float
-    rollout_dt: float
-    v_samples: int
-    omega_samples: int
-    omega_accel_max: float
-    heading_weight: float
-    clearance_weight: float
-    velocity_weight: float
-    path_weight: float
-    clearance_max: float
-    clearance_margin: float
-    r_v: float
-    lookahead: float
-    goal_tolerance: float
+    acc_lim_x: float
+    acc_lim_theta: float
+    max_vel_x: float
+    min_vel_x: float
+    max_vel_theta: float
+    min_vel_theta: float
+    min_in_place_vel_theta: float
+    escape_vel: float
+    sim_time: float
+    sim_granularity: float
+    angular_sim_granularity: float
+    vx_samples: int
+    vtheta_samples: int
+    pdist_scale: float
+    gdist_scale: float
+    occdist_scale: float
+    meter_scoring: bool
+    scale_occdist: bool
+    heading_lookahead: float
+    oscillation_reset_dist: float
+    escape_reset_dist: float
+    escape_reset_theta: float
+    sim_period: float
+    footprint: np.ndarray
 
 
 @dataclass(frozen=True)
-class DWAInfo:
-    """v_des [m/s], omega [rad/s] chosen; admissible: count of admissible samples; recovery: none was."""
+class LocalMap:
+    """The rolling local costmap and its MapGrids.
 
-    v_des: float
-    omega: float
-    admissible: int
-    recovery: bool
+    cost: (nx, ny) uint8 cell costs; path_dist, goal_dist: (nx, ny) distances [cells] to the plan / the local
+    goal (inf: unreachable); origin: (2,) world corner of cell (0, 0) [m]; resolution [m]; impossible: any
+    distance at least this is unreachable (the cell count, base_local_planner's obstacleCosts)."""
 
+    cost: np.ndarray
+    path_dist: np.ndarray
+    goal_dist: np.ndarray
+    origin: np.ndarray
+    resolution: float
 
-def dynamic_window(v: float, omega: float, params: DWAParams, bounds: InputBounds) -> tuple[np.ndarray, np.ndarray]:
-    """Sampled speeds (nv,) [m/s] and turn rates (nw,) [rad/s] reachable within dt."""
-    v_lo = max(bounds.v_min, v + bounds.a_min * params.dt)
-    v_hi = min(bounds.v_max, v + bounds.a_max * params.dt)
-    w_lo = max(-bounds.omega_max, omega - params.omega_accel_max * params.dt)
-    w_hi = min(bounds.omega_max, omega + params.omega_accel_max * params.dt)
-    vs = np.linspace(v_lo, max(v_lo, v_hi), params.v_samples)
-    return vs, np.linspace(w_lo, max(w_lo, w_hi), params.omega_samples)
-
-
-def rollouts(x: np.ndarray, v: np.ndarray, omega: np.ndarray, params: DWAParams) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (k, m, 2) [m] and final headings (k,) [rad] of k constant-(v, omega) rollouts of m steps."""
-    steps = max(1, int(round(params.predict_time / params.rollout_dt)))
-    t = params.rollout_dt * np.arange(1, steps + 1)
-    theta = x[2] + omega[:, None] * t[None, :]
-    mid = theta - 0.5 * omega[:, None] * params.rollout_dt  # midpoint heading of each step
-    dx = np.cumsum(v[:, None] * np.cos(mid) * params.rollout_dt, axis=1)
-    dy = np.cumsum(v[:, None] * np.sin(mid) * params.rollout_dt, axis=1)
-    return np.stack([x[0] + dx, x[1] + dy], axis=-1), theta[:, -1]
+    @property
+    def impossible(self) -> float:
+        return float(self.cost.size)
 
 
-def target_point(x: np.ndarray, goal: np.ndarray, path: np.ndarray | None, lookahead: float) -> np.ndarray:
-    """The heading target: `lookahead` [m] along `path` (m, 2) past its point closest to the robot, else goal."""
-    if path is None or len(path) < 2:
-        return np.asarray(goal, dtype=float)
-    k = int(np.argmin(np.linalg.norm(path - x[:2], axis=1)))
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[k:], axis=0), axis=1))])
-    j = min(int(np.searchsorted(s, lookahead)), s.size - 1)
-    return path[k + j]
+@dataclass(frozen=True)
+class Rollouts:
+    """k simulated trajectories: poses (k, m, 3) [m, m, rad], count (k,) of valid points, samples vx, vtheta."""
+
+    poses: np.ndarray
+    count: np.ndarray
+    vx: np.ndarray
+    vtheta: np.ndarray
 
 
-def arc_free_length(
-    x: np.ndarray, v: np.ndarray, omega: np.ndarray, field: DistanceField, params: DWAParams, bounds: InputBounds
-) -> np.ndarray:
-    """Free length (k,) [m] of each sample's arc, up to clearance_max: where d_o - r_v first drops to 0.
+@dataclass(frozen=True)
+class Choice:
+    """The command (vx [m/s], vtheta [rad/s]), its rollout's cost (< 0: no legal trajectory) and its kind:
+    forward | rotate | escape."""
 
-    The curvature of a sample is omega / v; a sample at v ~ 0 takes the curvature it would have at the slowest
-    speed one period of acceleration reaches (a_max dt), so turning on the spot still traces a meaningful arc.
-    """
-    step = 0.5 * params.rollout_dt * bounds.v_max  # same spatial resolution as a full-speed rollout
-    length = step * np.arange(1, int(np.ceil(params.clearance_max / step)) + 1)
-    kappa = omega / np.maximum(v, bounds.a_max * params.dt)
-    theta = x[2] + kappa[:, None] * length[None, :]
-    mid = theta - 0.5 * kappa[:, None] * step
-    pts = np.stack([x[0] + np.cumsum(np.cos(mid) * step, axis=1), x[1] + np.cumsum(np.sin(mid) * step, axis=1)], -1)
-    free = field.distance(pts.reshape(-1, 2)).reshape(pts.shape[:2]) - params.r_v > 0.0
-    first_hit = np.where(free.all(axis=1), length.size, np.argmin(free, axis=1))
-    return np.minimum(np.concatenate([[0.0], length])[first_hit], params.clearance_max)
+    vx: float
+    vtheta: float
+    cost: float
+    kind: str
+
+    @property
+    def valid(self) -> bool:
+        return self.cost >= 0.0
 
 
-def dwa_control(
-    x: np.ndarray,
-    omega_prev: float,
-    goal: np.ndarray,
-    field: DistanceField,
-    params: DWAParams,
-    bounds: InputBounds,
-    path: np.ndarray | None = None,
-) -> tuple[np.ndarray, DWAInfo]:
-    """u = [a, omega] [m/s^2, rad/s] from state x = [x, y, theta, v] and the last commanded omega_prev."""
-    v = float(x[3])
-    goal = np.asarray(goal, dtype=float)
-    if np.linalg.norm(goal - x[:2]) < params.goal_tolerance:
-        return _command(v, 0.0, v + bounds.a_min * params.dt, params, bounds, 0, False)
-    vs, ws = dynamic_window(v, omega_prev, params, bounds)
-    v_all, w_all = (grid.ravel() for grid in np.meshgrid(vs, ws, indexing="ij"))
-    points, theta_end = rollouts(x, v_all, w_all, params)
-    clearance = field.distance(points.reshape(-1, 2)).reshape(points.shape[:2]).min(axis=1) - params.r_v
-    dist = arc_free_length(x, v_all, w_all, field, params, bounds)
-    # Fox et al.: admissible if the robot can still stop within the free distance ahead.
-    admissible = (clearance > params.clearance_margin) & (v_all <= np.sqrt(2.0 * -bounds.a_min * dist) + 1e-9)
-    target = target_point(x, goal, path, params.lookahead)
-    if not admissible.any():
-        bearing = math.atan2(target[1] - x[1], target[0] - x[0])
-        omega = float(np.clip(wrap_angle(bearing - x[2]) / params.dt, ws[0], ws[-1]))
-        return _command(v, omega, vs[0], params, bounds, 0, True)
-    score = _objective(points, theta_end, v_all, dist, target, x, params, bounds)
-    best = int(np.argmax(np.where(admissible, score, -np.inf)))
-    return _command(v, float(w_all[best]), float(v_all[best]), params, bounds, int(admissible.sum()), False)
+def _ramp(v0: float, target: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """v0 moved toward `target` by at most `step` (computeNewVelocity after a given number of updates)."""
+    gap = target - v0
+    return np.where(np.abs(gap) <= step, target, v0 + np.sign(gap) * step)
 
 
-def _objective(
-    points: np.ndarray,
-    theta_end: np.ndarray,
-    v_all: np.ndarray,
-    dist: np.ndarray,
-    target: np.ndarray,
-    x: np.ndarray,
-    params: DWAParams,
-    bounds: InputBounds,
-) -> np.ndarray:
-    """Weighted sum of the four terms, each in [0, 1] (higher is better)."""
-    end = points[:, -1, :]
-    bearing = np.arctan2(target[1] - end[:, 1], target[0] - end[:, 0])
-    heading = 1.0 - np.abs(wrap_angle(bearing - theta_end)) / math.pi
-    clear = dist / params.clearance_max
-    velocity = v_all / bounds.v_max
-    # Progress toward the target (a point on the planner's path, or the goal), not distance to the path itself:
-    # rewarding closeness to the path would pin the robot on it in front of a newly seen obstacle.
-    reach = bounds.v_max * params.predict_time
-    gain = np.linalg.norm(target - x[:2]) - np.linalg.norm(target - end, axis=1)
-    track = np.clip(0.5 + 0.5 * gain / reach, 0.0, 1.0)
-    return (
-        params.heading_weight * heading
-        + params.clearance_weight * clear
-        + params.velocity_weight * velocity
-        + params.path_weight * track
-    )
+def rollouts(pose: np.ndarray, vel: np.ndarray, vx: np.ndarray, vtheta: np.ndarray, p: DWAParams) -> Rollouts:
+    """generateTrajectory's points for samples (vx, vtheta) (k,) from pose (3,) at velocity vel (2,)."""
+    vx, vtheta = np.asarray(vx, dtype=float), np.asarray(vtheta, dtype=float)
+    steps = np.maximum(1, (np.maximum(np.abs(vx) * p.sim_time / p.sim_granularity,
+                                      np.abs(vtheta) / p.angular_sim_granularity) + 0.5).astype(int))
+    dt = p.sim_time / steps
+    j = np.arange(1, int(steps.max()))[None, :]  # updates before point j
+    v_j = _ramp(float(vel[0]), vx[:, None], p.acc_lim_x * dt[:, None] * j)
+    w_j = _ramp(float(vel[1]), vtheta[:, None], p.acc_lim_theta * dt[:, None] * j)
+    zero = np.zeros((vx.size, 1))
+    theta = pose[2] + np.concatenate([zero, np.cumsum(w_j * dt[:, None], axis=1)], axis=1)
+    x = pose[0] + np.concatenate([zero, np.cumsum(v_j * np.cos(theta[:, :-1]) * dt[:, None], axis=1)], axis=1)
+    y = pose[1] + np.concatenate([zero, np.cumsum(v_j * np.sin(theta[:, :-1]) * dt[:, None], axis=1)], axis=1)
+    return Rollouts(poses=np.stack([x, y, theta], axis=-1), count=steps, vx=vx, vtheta=vtheta)
 
 
-def _command(
-    v: float, omega: float, v_des: float, params: DWAParams, bounds: InputBounds, admissible: int, recovery: bool
-) -> tuple[np.ndarray, DWAInfo]:
-    a = float(np.clip((v_des - v) / params.dt, bounds.a_min, bounds.a_max))
-    omega = float(np.clip(omega, -bounds.omega_max, bounds.omega_max))
-    return np.array([a, omega]), DWAInfo(v_des=v_des, omega=omega, admissible=admissible, recovery=recovery)
+def outline_points(footprint: np.ndarray, spacing: float) -> np.ndarray:
+    """Points (n, 2) along the closed polygon's edges, at most `spacing` [m] apart, corners included."""
+    parts = []
+    for a, b in zip(footprint, np.roll(footprint, -1, axis=0), strict=True):
+        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / spacing))
+        parts.append(a + np.linspace(0.0, 1.0, n, endpoint=False)[:, None] * (b - a))
+    return np.vstack(parts)
+
+
+def _padded(grid: np.ndarray, fill: float, dtype: type, border: int = 1) -> np.ndarray:
+    """`grid` with a border `border` cells wide of `fill` (what lies beyond the local costmap)."""
+    out = np.full((grid.shape[0] + 2 * border, grid.shape[1] + 2 * border), fill, dtype=dtype)
+    out[border:-border, border:-border] = grid
+    return out
+
+
+def _lookup(padded: np.ndarray, xy: np.ndarray, local: LocalMap) -> np.ndarray:
+    """Values of a grid padded by one cell at world points xy (..., 2); off the grid reads the border."""
+    ij = np.floor((xy - local.origin) / local.resolution).astype(np.int64) + 1
+    i = np.clip(ij[..., 0], 0, padded.shape[0] - 1)
+    j = np.clip(ij[..., 1], 0, padded.shape[1] - 1)
+    return padded[i, j]
+
+
+def outline_cost(poses: np.ndarray, local: LocalMap, footprint: np.ndarray) -> np.ndarray:
+    """(n,) the largest cell cost under the footprint's outline (sampled once per cell, like the Bresenham
+    lines of CostmapModel::footprintCost) at poses (n, 3): >= LETHAL where it touches an obstacle or leaves
+    the local costmap (footprintCost < 0)."""
+    ring = (outline_points(footprint, local.resolution) / local.resolution).astype(np.float32)
+    border = int(np.ceil(np.abs(ring).max())) + 2
+    grid = _padded(local.cost, OFF_MAP, np.uint8, border)
+    nx, ny = grid.shape
+    # Centres in cells of the padded grid, held inside it: a centre off the costmap is illegal anyway, and its
+    # outline then reads the border.
+    cx = np.clip((poses[:, 0] - local.origin[0]) / local.resolution + border, border - 1, nx - border)
+    cy = np.clip((poses[:, 1] - local.origin[1]) / local.resolution + border, border - 1, ny - border)
+    c, s = np.cos(poses[:, 2]).astype(np.float32)[:, None], np.sin(poses[:, 2]).astype(np.float32)[:, None]
+    ix = (cx.astype(np.float32)[:, None] + c * ring[:, 0] - s * ring[:, 1]).astype(np.int32)  # floor: all > 0
+    iy = (cy.astype(np.float32)[:, None] + s * ring[:, 0] + c * ring[:, 1]).astype(np.int32)
+    return grid.ravel()[ix * ny + iy].max(axis=1)
+
+
+def scale_weights(p: DWAParams, resolution: float) -> tuple[float, float, float]:
+    """(pdist, gdist, occdist) weights as the planner applies them: meter_scoring multiplies the two distance
+    weights by the resolution (TrajectoryPlanner::reconfigure), and occdist_scale too only with scale_occdist
+    (the pre-Melodic reconfigure)."""
+    k = resolution if p.meter_scoring else 1.0
+    return p.pdist_scale * k, p.gdist_scale * k, p.occdist_scale * (k if p.scale_occdist else 1.0)
+
+
+def score(r: Rollouts, local: LocalMap, p: DWAParams) -> np.ndarray:
+    """Cost (k,) of each rollout, ILLEGAL or NO_PATH where it fails (module doc, step 3)."""
+    k, m, _ = r.poses.shape
+    valid = np.arange(m)[None, :] < r.count[:, None]
+    centre_xy = r.poses[..., :2]
+    centre = _lookup(_padded(local.cost, OFF_MAP, np.uint8), centre_xy, local)
+    outline = np.zeros((k, m), dtype=np.uint8)
+    outline[valid] = outline_cost(r.poses[valid], local, p.footprint)
+    path = _lookup(_padded(local.path_dist, np.inf, float), centre_xy, local)
+    goal = _lookup(_padded(local.goal_dist, np.inf, float), centre_xy, local)
+    hit = valid & ((centre == OFF_MAP) | (outline >= LETHAL))
+    lost = valid & ((path >= local.impossible) | (goal >= local.impossible))
+    first_hit = np.where(hit.any(axis=1), hit.argmax(axis=1), m)
+    first_lost = np.where(lost.any(axis=1), lost.argmax(axis=1), m)
+    last = r.count - 1
+    rows = np.arange(k)
+    occ = np.where(valid, np.maximum(outline, centre), 0).max(axis=1).astype(float)
+    pdist, gdist, occdist = scale_weights(p, local.resolution)
+    with np.errstate(invalid="ignore"):
+        cost = pdist * path[rows, last] + gdist * goal[rows, last] + occdist * occ
+    cost = np.where(first_lost < m, NO_PATH, cost)
+    return np.where((first_hit < m) & (first_hit <= first_lost), ILLEGAL, cost)
+
+
+def velocity_window(vel: np.ndarray, goal_distance: float, p: DWAParams) -> tuple[float, float, float, float]:
+    """(min_vx, max_vx, min_vtheta, max_vtheta) of the dynamic window (module doc, step 1)."""
+    vx, vtheta = float(vel[0]), float(vel[1])
+    cap = min(p.max_vel_x, goal_distance / p.sim_time)
+    max_vx = max(min(cap, vx + p.acc_lim_x * p.sim_period), p.min_vel_x)
+    min_vx = max(p.min_vel_x, vx - p.acc_lim_x * p.sim_period)
+    max_w = min(p.max_vel_theta, vtheta + p.acc_lim_theta * p.sim_period)
+    min_w = max(p.min_vel_theta, vtheta - p.acc_lim_theta * p.sim_period)
+    return min_vx, max_vx, min_w, max_w
+
+
+def forward_samples(window: tuple[float, float, float, float], p: DWAParams) -> tuple[np.ndarray, np.ndarray]:
+    """(vx, vtheta) samples in createTrajectories' order: per speed, straight first, then the turn rates."""
+    min_vx, max_vx, min_w, max_w = window
+    dvx = (max_vx - min_vx) / max(p.vx_samples - 1, 1)
+    dw = (max_w - min_w) / max(p.vtheta_samples - 1, 1)
+    turns = np.concatenate([[0.0], min_w + dw * np.arange(p.vtheta_samples - 1)])
+    speeds = min_vx + dvx * np.arange(p.vx_samples)
+    return np.repeat(speeds, turns.size), np.tile(turns, speeds.size)
+
+
+def rotation_samples(window: tuple[float, float, float, float], p: DWAParams) -> tuple[np.ndarray, np.ndarray]:
+    """(vtheta as sampled, vtheta held to at least min_in_place_vel_theta) of the rotations in place."""
+    _, _, min_w, max_w = window
+    dw = (max_w - min_w) / max(p.vtheta_samples - 1, 1)
+    raw = min_w + dw * np.arange(p.vtheta_samples)
+    limited = np.where(raw > 0, np.maximum(raw, p.min_in_place_vel_theta), np.minimum(raw, -p.min_in_place_vel_theta))
+    return raw, limited
+
+
+@dataclass
+class OscillationState:
+    """createTrajectories' flags: rotating / stuck per direction (left: vtheta > 0), where the robot last rotated,
+    and the escape (back-up) mode with the pose it started from."""
+
+    rotating_left: bool = False
+    rotating_right: bool = False
+    stuck_left: bool = False
+    stuck_right: bool = False
+    prev_xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    escaping: bool = False
+    escape_pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+class TrajectoryPlanner:
+    """base_local_planner's TrajectoryPlanner (module doc); `find_best` once per control cycle."""
+
+    def __init__(self, params: DWAParams) -> None:
+        self.params = params
+        self.state = OscillationState()
+
+    def reset(self) -> None:
+        self.state = OscillationState()
+
+    def find_best(self, pose: np.ndarray, vel: np.ndarray, local: LocalMap, goal_distance: float) -> Choice:
+        """The command for this cycle from pose (3,), velocity vel (2,), the local maps and the distance to
+        the local plan's end [m]."""
+        p, st = self.params, self.state
+        window = velocity_window(vel, goal_distance, p)
+        best = Choice(0.0, 0.0, ILLEGAL, "forward")
+        if not st.escaping:
+            vx, vtheta = forward_samples(window, p)
+            costs = score(rollouts(pose, vel, vx, vtheta, p), local, p)
+            legal = costs >= 0.0
+            if legal.any():
+                i = int(np.argmin(np.where(legal, costs, np.inf)))  # the first of equal costs, as the loop keeps
+                best = Choice(float(vx[i]), float(vtheta[i]), float(costs[i]), "forward")
+        best = self._rotation(pose, vel, local, window, best)
+        if best.valid:
+            self._after_legal(pose, best)
+            return best
+        return self._escape(pose, vel, local)
+
+    def _rotation(self, pose: np.ndarray, vel: np.ndarray, local: LocalMap, window: tuple[float, float, float, float],
+                  best: Choice) -> Choice:
+        """The rotation in place that replaces `best` (step 4), or `best`."""
+        p, st = self.params, self.state
+        raw, limited = rotation_samples(window, p)
+        r = rollouts(pose, vel, np.zeros_like(limited), limited, p)
+        costs = score(r, local, p)
+        dw = (window[3] - window[2]) / max(p.vtheta_samples - 1, 1)
+        goal_pad = _padded(local.goal_dist, np.inf, float)
+        heading_dist = math.inf
+        for i in range(raw.size):
+            if not (costs[i] >= 0.0 and (costs[i] <= best.cost or not best.valid) and abs(raw[i]) > dw):
+                continue
+            end = r.poses[i, r.count[i] - 1]
+            ahead = end[:2] + p.heading_lookahead * np.array([math.cos(end[2]), math.sin(end[2])])
+            if not _on_map(ahead, local):
+                continue
+            ahead_dist = float(_lookup(goal_pad, ahead, local))
+            allowed = (raw[i] < 0 and not st.stuck_left) or (raw[i] > 0 and not st.stuck_right)
+            if ahead_dist < heading_dist and allowed:
+                best, heading_dist = Choice(0.0, float(limited[i]), float(costs[i]), "rotate"), ahead_dist
+        return best
+
+    def _after_legal(self, pose: np.ndarray, best: Choice) -> None:
+        """Oscillation and escape bookkeeping after a legal choice."""
+        st = self.state
+        if not best.vx > 0.0:
+            if best.vtheta < 0.0:
+                st.stuck_right = st.stuck_right or st.rotating_right
+                st.rotating_right = True
+            elif best.vtheta > 0.0:
+                st.stuck_left = st.stuck_left or st.rotating_left
+                st.rotating_left = True
+            st.prev_xy = pose[:2].copy()
+        self._reset_flags(pose)
+
+    def _reset_flags(self, pose: np.ndarray) -> None:
+        p, st = self.params, self.state
+        if np.linalg.norm(pose[:2] - st.prev_xy) > p.oscillation_reset_dist:
+            st.rotating_left = st.rotating_right = st.stuck_left = st.stuck_right = False
+        moved = np.linalg.norm(pose[:2] - st.escape_pose[:2]) > p.escape_reset_dist
+        turned = abs(float(wrap_angle(pose[2] - st.escape_pose[2]))) > p.escape_reset_theta
+        if moved or turned:
+            st.escaping = False
+
+    def _escape(self, pose: np.ndarray, vel: np.ndarray, local: LocalMap) -> Choice:
+        """No legal rollout: back up at escape_vel (taken even where its footprint hits something)."""
+        p, st = self.params, self.state
+        cost = float(score(rollouts(pose, vel, np.array([p.escape_vel]), np.zeros(1), p), local, p)[0])
+        if not st.escaping and cost > NO_PATH:  # only with a way to the goal
+            st.escaping, st.escape_pose = True, np.asarray(pose, dtype=float).copy()
+        self._reset_flags(pose)
+        return Choice(p.escape_vel, 0.0, 1.0 if cost == ILLEGAL else cost, "escape")
+
+
+def _on_map(xy: np.ndarray, local: LocalMap) -> bool:
+    ij = np.floor((xy - local.origin) / local.resolution)
+    return bool(0 <= ij[0] < local.cost.shape[0] and 0 <= ij[1] < local.cost.shape[1])

@@ -100,8 +100,21 @@ def optimal_time(path_m: np.ndarray, v: float = OPTIMAL_SPEED) -> float:
     return path_length(path_m) / v
 
 
-def barn_score(success: bool, t: float, ot: float) -> float:
-    """BARN Challenge score of one run: success * OT / clip(T, 2 OT, 8 OT) [-], in 0.125 .. 0.5 on success."""
+#: Lower clip of T in the BARN score [OT]: today's Challenge (2 OT, score at most 0.5) and the 2022-2023 one
+#: (4 OT, at most 0.25, the metric the organisers' published baselines use).
+FASTEST_OT: float = 2.0
+FASTEST_OT_2022: float = 4.0
+
+
+def barn_score(success: bool, t: float, ot: float, fastest: float = FASTEST_OT) -> float:
+    """BARN Challenge score of one run: success * OT / clip(T, fastest OT, 8 OT) [-], in 0.125 .. 1 / fastest
+    on success."""
     if not success:
         return 0.0
-    return float(ot / np.clip(t, 2.0 * ot, 8.0 * ot))
+    return float(ot / np.clip(t, fastest * ot, 8.0 * ot))
+
+
+def rescore(score: np.ndarray | float, fastest: float = FASTEST_OT_2022) -> np.ndarray | float:
+    """The score a run with today's BARN score `score` gets with the lower clip at `fastest` >= 2 OT: the same
+    below 1 / fastest, 1 / fastest above (T < fastest OT), so it needs neither T nor OT."""
+    return np.minimum(score, 1.0 / fastest)

@@ -178,7 +178,9 @@ FEW_MARK: str = "few episodes"
 BARN_SCORE_NOTE: str = (
     "BARN score: success x OT / clip(T, 2 OT, 8 OT) per episode (T the time to goal, OT the time BARN's reference "
     "path takes at 2 m/s), averaged per world first, then across worlds: 0 for a failure, 0.125 to 0.5 for a "
-    "success, so its maximum is 0.5 (every episode a success within 2 OT), not 1.")
+    "success, so its maximum is 0.5 (every episode a success within 2 OT), not 1. \"BARN 4 OT\" is the 2022-2023 "
+    "Challenge's score, clip(T, 4 OT, 8 OT), at most 0.25: the metric of the organisers' published baselines "
+    "(their DWA: 0.16-0.17).")
 
 
 def few_rows(table: pd.DataFrame) -> pd.DataFrame:
@@ -216,6 +218,7 @@ def _table_one_display(table: pd.DataFrame) -> pd.DataFrame:
         "Sample": [FEW_MARK if n < FEW_EPISODES else "" for n in table["episodes"]],
         "Collision": [pct(v) for v in table["collision_rate"]], "Timeout": [pct(v) for v in table["timeout_rate"]],
         "BARN (max 0.5)": [pct(v) for v in table["mean_barn_score"]],
+        "BARN 4 OT (max 0.25)": [pct(v) for v in table["mean_barn_score_4ot"]],
         "Paper": [pct(v) for v in table["paper_success_rate"]], "Runs": table["runs"],
     })
 
@@ -236,6 +239,7 @@ def _per_world_display(worlds: pd.DataFrame) -> pd.DataFrame:
         "Row": worlds["label"], "World": _world_names(worlds), "Episodes": worlds["episodes"],
         "Successes": worlds["successes"], "Success": worlds["success_rate"], "Collision": worlds["collision_rate"],
         "Timeout": worlds["timeout_rate"], "BARN score": worlds["mean_barn_score"],
+        "BARN 4 OT": worlds["mean_barn_score_4ot"],
         "Min clearance [m]": worlds["min_clearance"],
     })
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from cbfsac_cli.geometry import barn
+
 #: Two-sided 95 % standard-normal quantile.
 Z_95: float = 1.959963984540054
 
@@ -91,9 +93,13 @@ def _order(keys: list[tuple[str, str, str]]) -> list[tuple[str, str, str]]:
     return known + sorted(key for key in keys if key not in TABLE_ONE_ROWS)
 
 
-def barn_mean(frame: pd.DataFrame) -> float:
-    """Mean BARN score as BARN computes it: per world first, then across worlds (NaN scores ignored)."""
-    per_world = frame.groupby(WORLD_KEY)["barn_score"].mean()
+def barn_mean(frame: pd.DataFrame, fastest: float = barn.FASTEST_OT) -> float:
+    """Mean BARN score as BARN computes it: per world first, then across worlds (NaN scores ignored); with T
+    clipped below at `fastest` OT (2: today's score, 4: the 2022-2023 Challenge's, geometry.barn.rescore)."""
+    scores = pd.to_numeric(frame["barn_score"], errors="coerce")
+    if fastest != barn.FASTEST_OT:
+        scores = scores.clip(upper=1.0 / fastest)
+    per_world = scores.groupby([frame[key] for key in WORLD_KEY]).mean()
     return float(per_world.mean()) if per_world.notna().any() else math.nan
 
 
@@ -113,13 +119,14 @@ def _row_stats(group: pd.DataFrame) -> dict[str, object]:
         "collision_rate": float((outcome == "collision").mean()),
         "timeout_rate": float((outcome == "timeout").mean()),
         "mean_barn_score": barn_mean(group),
+        "mean_barn_score_4ot": barn_mean(group, barn.FASTEST_OT_2022),
         "runs": ", ".join(str(r) for r in sorted(group["run_id"].astype(int).unique())),
     }
 
 
 TABLE_ONE_COLUMNS: list[str] = [
     "label", *ROW_KEY, "episodes", "worlds", "successes", "success_rate", "ci_low", "ci_high", "collision_rate",
-    "timeout_rate", "mean_barn_score", "paper_success_rate", "runs",
+    "timeout_rate", "mean_barn_score", "mean_barn_score_4ot", "paper_success_rate", "runs",
 ]
 
 
@@ -155,7 +162,7 @@ def missing_rows(table: pd.DataFrame) -> list[tuple[str, str]]:
 
 PER_WORLD_COLUMNS: list[str] = [
     "label", *ROW_KEY, *WORLD_KEY, "episodes", "successes", "success_rate", "collision_rate", "timeout_rate",
-    "mean_barn_score", "min_clearance",
+    "mean_barn_score", "mean_barn_score_4ot", "min_clearance",
 ]
 
 
@@ -167,11 +174,13 @@ def per_world(episodes: pd.DataFrame) -> pd.DataFrame:
     frame["is_timeout"] = frame["outcome"] == "timeout"
     frame["min_clearance"] = pd.to_numeric(frame["min_clearance"], errors="coerce")
     frame["barn_score"] = pd.to_numeric(frame["barn_score"], errors="coerce")
+    frame["barn_score_4ot"] = frame["barn_score"].clip(upper=1.0 / barn.FASTEST_OT_2022)
     grouped = frame.groupby(["label", *ROW_KEY, *WORLD_KEY], sort=False)
     stats = grouped.agg(
         episodes=("outcome", "size"), successes=("is_success", "sum"), success_rate=("is_success", "mean"),
         collision_rate=("is_collision", "mean"), timeout_rate=("is_timeout", "mean"),
-        mean_barn_score=("barn_score", "mean"), min_clearance=("min_clearance", "min"),
+        mean_barn_score=("barn_score", "mean"), mean_barn_score_4ot=("barn_score_4ot", "mean"),
+        min_clearance=("min_clearance", "min"),
     ).reset_index()
     order = {key: i for i, key in enumerate(_order(list(set(stats[ROW_KEY].itertuples(index=False, name=None)))))}
     stats["_row"] = [order[key] for key in stats[ROW_KEY].itertuples(index=False, name=None)]

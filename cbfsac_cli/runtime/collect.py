@@ -9,6 +9,7 @@ collects (for `cbfsac train --watch`, the asynchronous mode).
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,8 +20,8 @@ from cbfsac_cli.errors import UsageError
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.rl.sac import SACAgent
 from cbfsac_cli.runtime import learner
-from cbfsac_cli.runtime.pool import Job, WorkerPool, WorkerSetup, episode_seed
-from cbfsac_cli.store import episodes as episode_store
+from cbfsac_cli.runtime.executor import EpisodeExecutor, LocalExecutor
+from cbfsac_cli.runtime.pool import Job, WorkerSetup, episode_seed
 from cbfsac_cli.store import policies
 from cbfsac_cli.store.replay import count_transitions
 
@@ -115,20 +116,22 @@ def _batches(engine: Engine, plan: CollectPlan, state: CollectState, order: Sequ
 def collect(engine: Engine, cfg: Config, setup: WorkerSetup, plan: CollectPlan, run_id: int,
             on_episode: Callable[[Job, dict[str, object]], None] | None = None,
             on_round: Callable[[int, learner.RoundResult], None] | None = None,
-            on_policy: Callable[[int], None] | None = None) -> CollectState:
+            on_policy: Callable[[int], None] | None = None,
+            executor: EpisodeExecutor | None = None) -> CollectState:
     """Run the plan's episodes (world order, episodes_per_world each), training after each wave as configured.
-    on_policy(version): a collector following `latest` switched to a newer version."""
+    on_policy(version): a collector following `latest` switched to a newer version. executor: where the
+    episodes run (the command's; it stays open), default local worker processes (plan.workers)."""
     state = _start(engine, cfg, plan, run_id)
     rng = np.random.default_rng(plan.seed)
     order = [(w, e) for w in plan.worlds for e in range(plan.episodes_per_world)]  # the paper: 5 per world
-    with WorkerPool(setup, plan.workers) as pool:  # one pool for the command, not one per wave
+    # One executor for the command, not one per wave.
+    with nullcontext(executor) if executor is not None else LocalExecutor(setup, plan.workers, engine) as pool:
         for batch in _batches(engine, plan, state, order, on_policy):
             finished = 0
-            # In job order, whichever worker finishes first: the store's order (and so the replay window the
-            # updates sample) is the same with any number of workers.
-            for job, result in pool.run(batch, ordered=True):
+            # In job order, whichever worker finishes first, recorded here: the store's order (and so the
+            # replay window the updates sample) is the same with any number of workers, on any executor.
+            for job, result in pool.run(batch, ordered=True, record_into=run_id):
                 meta = dict(result.meta)
-                episode_store.record_episode(engine, run_id, meta, result.transitions, result.trace)
                 state.episodes += 1
                 state.transitions += 0 if result.transitions is None else len(result.transitions["r"])
                 state.outcomes[str(meta["outcome"])] = state.outcomes.get(str(meta["outcome"]), 0) + 1

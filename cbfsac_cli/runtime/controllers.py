@@ -20,6 +20,7 @@ from cbfsac_cli.control.mpc_reference import sample_reference
 from cbfsac_cli.control.one_step import OneStepCertificate
 from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds
 from cbfsac_cli.geometry.field import DistanceField
+from cbfsac_cli.planning.costmap import SensedMap
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime import params
 
@@ -31,7 +32,7 @@ _CONSTRAINT_TOL = 1e-9
 class Perception:
     """What the loop knows this cycle. x: [x, y, theta, v] measured; field: ESDF of the sensed map;
     d_o, grad (2,), h: ZCBF inputs at x; lf, lg (2,): Lie derivatives of h; traj: the planner's r(t; t0);
-    t: simulated time [s]; goal: (2,) [m]."""
+    t: simulated time [s]; goal: (2,) [m]; sensed: the sensed occupancy the DWA's costmaps are built from."""
 
     x: np.ndarray
     field: DistanceField
@@ -43,6 +44,7 @@ class Perception:
     traj: Trajectory
     t: float
     goal: np.ndarray
+    sensed: SensedMap | None = None
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,6 @@
-"""DWA (Fox et al. 1997) as a Controller for the episode loop: the baseline row of Table I, no ZCBF."""
+"""The DWA baseline as a Controller for the episode loop: move_base + navfn + base_local_planner's DWA on the
+sensed map (control.move_base), the row of Table I with no ZCBF. It plans its own global path; the loop's
+receding-horizon reference is not used."""
 
 from __future__ import annotations
 
@@ -7,34 +9,46 @@ import time
 import numpy as np
 
 from cbfsac_cli.config import Config
-from cbfsac_cli.control.dwa import dwa_control
+from cbfsac_cli.control.move_base import MoveBase
 from cbfsac_cli.runtime import params
 from cbfsac_cli.runtime.controllers import ControlStep, Perception
 
 
 class DWAController:
-    """Samples the dynamic window on the sensed distance field, heading for the planner's path."""
+    """Velocity commands (vx, vtheta) of move_base turned into u = [a, omega] for one control period."""
 
     name = "dwa"
 
     def __init__(self, cfg: Config) -> None:
-        self.params = params.dwa_params(cfg)
-        self.bounds = params.input_bounds(cfg)
-        self._omega_prev = 0.0
+        self.move_base = MoveBase(params.move_base_params(cfg), params.dwa_params(cfg))
+        self.dt = 1.0 / params.control_hz(cfg, "dwa")
+        self.a_max, self.omega_max = cfg.robot.a_max, cfg.robot.omega_max
+        self._vtheta = 0.0  # the last commanded turn rate: the drive reaches it within ~0.07 s (odometry's)
         self._last: tuple[np.ndarray, float] | None = None
 
     def reset(self) -> None:
-        self._omega_prev = 0.0
+        self.move_base.reset()
+        self._vtheta = 0.0
         self._last = None
 
     def nominal(self, p: Perception) -> np.ndarray:
+        if p.sensed is None:
+            raise ValueError("the DWA needs the sensed map (Perception.sensed)")
         start = time.perf_counter()
-        u, _ = dwa_control(p.x, self._omega_prev, p.goal, p.field, self.params, self.bounds,
-                           path=p.traj.positions)
+        v = float(p.x[3])
+        cmd = self.move_base.step(p.x[:3], np.array([v, self._vtheta]), p.sensed, p.goal, p.t)
+        a = float(np.clip((cmd.vx - v) / self.dt, -self.a_max, self.a_max))
+        u = np.array([a, float(np.clip(cmd.vtheta, -self.omega_max, self.omega_max))])
         self._last = (u, (time.perf_counter() - start) * 1e3)
         return u
 
     def act(self, p: Perception, u_nominal: np.ndarray, alpha: float | None) -> ControlStep:
         solve_ms = self._last[1] if self._last is not None else float("nan")
-        self._omega_prev = float(u_nominal[1])
+        self._vtheta = float(u_nominal[1])
         return ControlStep(u=u_nominal, solve_ms=solve_ms)
+
+    def diagnostics(self) -> dict[str, object]:
+        """Counts of the episode: cycles per command kind, recoveries, global-plan failures, aborted."""
+        c = self.move_base.counters
+        return {"dwa_kinds": dict(c.kinds), "dwa_recoveries": c.recoveries, "dwa_plan_failures": c.plan_failures,
+                "dwa_aborted": c.aborted}

@@ -24,6 +24,7 @@ from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.esdf import IncrementalEsdf
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.world import World, WorldGeometry
+from cbfsac_cli.planning.costmap import SensedMap
 from cbfsac_cli.planning.planner import GridView, Planner
 from cbfsac_cli.planning.progress import progress
 from cbfsac_cli.rl.reward import compute_reward
@@ -77,7 +78,7 @@ class EpisodeRunner:
         self.cfg = cfg
         self.gui = gui
         self.dt = cfg.rates.control_dt
-        self._sim: tuple[tuple[str, int, int], JackalSim] | None = None
+        self._sim: tuple[tuple[object, ...], JackalSim] | None = None
         self.barrier = params.barrier(cfg)
 
     def close(self) -> None:
@@ -95,15 +96,17 @@ class EpisodeRunner:
             self._sim = None
         sim.close()
 
-    def _simulator(self, world: World, geometry: WorldGeometry) -> JackalSim:
-        """The kept simulator when `world` is the one it was built for, else a new one (kept unless gui)."""
-        key = (world.set_name, world.world_id, zlib.crc32(np.ascontiguousarray(world.grid).tobytes()))
+    def _simulator(self, world: World, geometry: WorldGeometry, controller: str) -> JackalSim:
+        """The kept simulator when `world` and the controller's limits and rate are the ones it was built for,
+        else a new one (kept unless gui)."""
+        cfg = self.cfg
+        profile, rates = params.robot_profile(cfg, controller), params.sim_params(cfg, controller)
+        key = (world.set_name, world.world_id, zlib.crc32(np.ascontiguousarray(world.grid).tobytes()), profile,
+               rates)
         if self._sim is not None and self._sim[0] == key:
             return self._sim[1]
         self.close()
-        cfg = self.cfg
-        sim = JackalSim(geometry, params.robot_profile(cfg), params.lidar_params(cfg), params.sim_params(cfg),
-                        gui=self.gui)
+        sim = JackalSim(geometry, profile, params.lidar_params(cfg), rates, gui=self.gui)
         if not self.gui:
             self._sim = (key, sim)
         return sim
@@ -130,7 +133,8 @@ class EpisodeRunner:
         sample = field.sample(st.x, st.y)
         h, lf, lg = self.barrier.evaluate(x, field, sample)
         return Perception(x=x, field=field, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=traj, t=t,
-                          goal=np.asarray(obs.goal, dtype=float))
+                          goal=np.asarray(obs.goal, dtype=float),
+                          sensed=SensedMap(occupied, outside, grid.origin, grid.resolution))
 
     def _state(self, p: Perception, u_nom: np.ndarray, alpha: float | None, alpha_bounds_max: float) -> np.ndarray:
         rho = progress(p.traj, p.x[:2])
@@ -158,7 +162,8 @@ class EpisodeRunner:
         r_list: list[float] = []
         steps: list[ControlStep] = []
         reward_sums: dict[str, float] = {}
-        sim = self._simulator(spec.world, geometry)
+        sim = self._simulator(spec.world, geometry, spec.controller)
+        dt = 1.0 / params.control_hz(cfg, spec.controller)
         try:
             obs = sim.reset(spec.seed)
             p = self._perceive(obs, grid, planner, 0.0, outside, esdf)
@@ -166,7 +171,7 @@ class EpisodeRunner:
             s = self._state(p, u_nom, alpha, bounds.alpha_max)
             path_length, min_clearance, last_xy = 0.0, obs.clearance, p.x[:2].copy()
             while True:
-                decision = alpha_source.decide(s, self.dt) if alpha is not None or learns else None
+                decision = alpha_source.decide(s, dt) if alpha is not None or learns else None
                 alpha_now = decision.alpha if decision is not None else None
                 step = controller.act(p, u_nom, alpha_now)
                 steps.append(step)
@@ -181,7 +186,7 @@ class EpisodeRunner:
                 if learns and decision is not None:
                     reward, terms = compute_reward(
                         d_o=p.d_o, rho=float(s_next[6]), alpha_dot=decision.alpha_dot,
-                        alpha_unclipped=float(decision.alpha_unclipped or 0.0), bounds=bounds, dt=self.dt,
+                        alpha_unclipped=float(decision.alpha_unclipped or 0.0), bounds=bounds, dt=dt,
                         cbf_constraint=step.cbf_constraint if math.isfinite(step.cbf_constraint) else 0.0,
                         h=p.h, collided=obs.status is Status.COLLISION, weights=weights)
                     for key, value in terms.items():
@@ -204,6 +209,9 @@ class EpisodeRunner:
         outcome = obs.status.value
         meta = self._meta(spec, outcome, obs.time, path_length, min_clearance, steps, planner,
                           time.perf_counter() - wall_start)
+        diagnostics = getattr(controller, "diagnostics", None)
+        if diagnostics is not None:  # the controller's own counts (the DWA's recoveries, escapes, ...)
+            meta["extra"].update(diagnostics())  # type: ignore[union-attr]
         arrays = {k: np.asarray(v, dtype=np.float64) for k, v in trace.items()}
         arrays.update(final_map)
         transitions = None

@@ -10,8 +10,10 @@ import pandas as pd
 from sqlalchemy.engine import Engine
 
 from cbfsac_cli import __version__
+from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.world import World
-from cbfsac_cli.runtime.pool import Job, WorkerSetup, episode_seed, run_jobs
+from cbfsac_cli.runtime.executor import EpisodeExecutor
+from cbfsac_cli.runtime.pool import Job, episode_seed
 from cbfsac_cli.store import episodes as episode_store
 from cbfsac_cli.store import runs
 
@@ -88,14 +90,13 @@ def open_eval_run(engine: Engine, jobs: Sequence[Job], sig: dict[str, object], c
     return EvalPlan(run_id=run_id, todo=todo, done_before=len(jobs) - len(todo), total=len(jobs))
 
 
-def execute(engine: Engine, plan: EvalPlan, setup: WorkerSetup, workers: int,
+def execute(engine: Engine, plan: EvalPlan, executor: EpisodeExecutor,
             on_episode: Callable[[Job, dict[str, object]], None] | None = None) -> None:
-    """Run the plan's jobs, recording each episode as it finishes; the run is marked done, interrupted (Ctrl-C,
-    SIGTERM) or failed with the reason."""
+    """Run the plan's jobs on `executor`, each episode recorded as it finishes (where the executor runs it, or
+    here); the run is marked done, interrupted (Ctrl-C, SIGTERM) or failed with the reason."""
     status, reason = "interrupted", None
     try:
-        for job, result in run_jobs(plan.todo, setup, workers):
-            episode_store.record_episode(engine, plan.run_id, result.meta, result.transitions, result.trace)
+        for job, result in executor.run(plan.todo, record_into=plan.run_id):
             if on_episode is not None:
                 on_episode(job, result.meta)
         status = "done"
@@ -111,10 +112,12 @@ def summarise(frame: pd.DataFrame) -> dict[str, object]:
     n = int(len(frame))
     if n == 0:
         return {"episodes": 0, "success_rate": None, "collision_rate": None, "timeout_rate": None,
-                "mean_barn_score": None, "mean_sim_time_success": None, "mean_wall_time": None}
+                "mean_barn_score": None, "mean_barn_score_4ot": None, "mean_sim_time_success": None,
+                "mean_wall_time": None}
     outcome = frame["outcome"]
     # BARN averages the score per world first, then across worlds.
     per_world = frame.groupby(["world_set", "world_id"])["barn_score"].mean()
+    per_world_4ot = barn.rescore(frame["barn_score"]).groupby([frame["world_set"], frame["world_id"]]).mean()
     success = frame[outcome == "success"]
     return {
         "episodes": n,
@@ -122,6 +125,7 @@ def summarise(frame: pd.DataFrame) -> dict[str, object]:
         "collision_rate": float((outcome == "collision").mean()),
         "timeout_rate": float((outcome == "timeout").mean()),
         "mean_barn_score": float(per_world.mean()),
+        "mean_barn_score_4ot": float(per_world_4ot.mean()),  # the 2022-2023 clip at 4 OT: at most 0.25
         "mean_sim_time_success": float(success["sim_time"].mean()) if len(success) else None,
         "mean_wall_time": float(frame["wall_time"].mean()),
     }

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from cbfsac_cli.config import Config
 from cbfsac_cli.control.alpha import ContactTimeSchedule
-from cbfsac_cli.control.barrier import Barrier, make_barrier
+from cbfsac_cli.control.barrier import Barrier, capsule_half_length, make_barrier
 from cbfsac_cli.control.dwa import DWAParams
+from cbfsac_cli.control.move_base import MoveBaseParams
 from cbfsac_cli.control.mpc import MPCParams
 from cbfsac_cli.control.pd import PDGains
 from cbfsac_cli.control.qp_filter import FilterParams
 from cbfsac_cli.control.unicycle import InputBounds
 from cbfsac_cli.geometry.occupancy import MapParams
+from cbfsac_cli.planning.costmap import CostmapParams, padded_footprint
 from cbfsac_cli.planning.planner import PlannerParams
 from cbfsac_cli.rl.alpha_update import AlphaBounds
 from cbfsac_cli.rl.reward import RewardWeights
@@ -21,11 +25,13 @@ from cbfsac_cli.sim.lidar import LidarParams
 from cbfsac_cli.sim.robot import RobotProfile
 
 
-def robot_profile(cfg: Config) -> RobotProfile:
+def robot_profile(cfg: Config, controller: str = "mpc") -> RobotProfile:
+    """The simulated body and its limits; the DWA alone may reverse, down to dwa.escape_vel."""
     r = cfg.robot
+    v_min = min(r.v_min, cfg.dwa.escape_vel) if controller == "dwa" else r.v_min
     return RobotProfile(
         name=r.name, length=r.length, width=r.width, height=r.height, ground_clearance=r.ground_clearance,
-        mass=r.mass, wheel_radius=r.wheel_radius, track=r.track, wheelbase=r.wheelbase, v_min=r.v_min,
+        mass=r.mass, wheel_radius=r.wheel_radius, track=r.track, wheelbase=r.wheelbase, v_min=v_min,
         v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, wheel_torque_limit=r.wheel_torque_limit,
         effective_track_factor=r.effective_track_factor, omega_accel_max=r.omega_accel_max,
     )
@@ -37,8 +43,13 @@ def lidar_params(cfg: Config) -> LidarParams:
                        noise_std=s.noise_std, mount_x=s.mount_x, mount_z=s.mount_z)
 
 
-def sim_params(cfg: Config) -> SimParams:
-    return SimParams(control_hz=cfg.rates.control_hz, physics_hz=cfg.rates.physics_hz,
+def control_hz(cfg: Config, controller: str = "mpc") -> float:
+    """Control rate [Hz] of an episode: rates.control_hz, the DWA's own dwa.controller_frequency."""
+    return cfg.dwa.controller_frequency if controller == "dwa" else cfg.rates.control_hz
+
+
+def sim_params(cfg: Config, controller: str = "mpc") -> SimParams:
+    return SimParams(control_hz=control_hz(cfg, controller), physics_hz=cfg.rates.physics_hz,
                      solver_iterations=cfg.rates.solver_iterations,
                      timeout_s=cfg.episode.timeout_s, success_radius=cfg.episode.success_radius)
 
@@ -54,9 +65,9 @@ def input_bounds(cfg: Config) -> InputBounds:
 
 
 def planner_params(cfg: Config, controller: str = "mpc") -> PlannerParams:
-    """The planner of the profile in force (planner.profile), capped by the robot's limits. The DWA baseline
-    keeps the cautious profile whatever planner.profile says: it is a local planner of its own that follows the
-    global path at a clearance margin, and the agile path (0.22 m off obstacles) leaves it no admissible motion."""
+    """The planner of the profile in force (planner.profile), capped by the robot's limits. The DWA baseline plans
+    its own path (control.move_base); beside it the loop's planner runs in the cautious profile whatever
+    planner.profile says, for the logged progress rho only."""
     p = cfg.planner.cautious if controller == "dwa" else cfg.planner.active
     return PlannerParams(
         horizon_s=p.horizon_s, replan_hz=p.replan_hz, inflation=p.inflation,
@@ -71,7 +82,8 @@ def planner_params(cfg: Config, controller: str = "mpc") -> PlannerParams:
 def barrier(cfg: Config) -> Barrier:
     """The ZCBF of zcbf.form, built once per episode runner / controller."""
     z = cfg.zcbf
-    return make_barrier(z.form, cfg.barrier_radius, z.d1, z.a_brake, z.reaction_time, z.recovery_rate)
+    half_length = capsule_half_length(cfg.robot.length, cfg.robot.width, z.capsule_radius) if cfg.capsule else 0.0
+    return make_barrier(z.form, cfg.barrier_radius, z.d1, z.a_brake, z.reaction_time, z.recovery_rate, half_length)
 
 
 def pd_gains(cfg: Config) -> PDGains:
@@ -102,7 +114,8 @@ def alpha_bounds(cfg: Config, controller: str) -> AlphaBounds:
 def contact_time_schedule(cfg: Config, controller: str) -> ContactTimeSchedule:
     """The hand schedule of `controller` (zcbf.<controller>.schedule_*)."""
     b = cfg.alpha_bounds("mpc" if controller == "mpc" else "pd")
-    return ContactTimeSchedule(b.schedule_alpha_near, b.schedule_alpha_far, b.schedule_time_far, cfg.barrier_radius)
+    return ContactTimeSchedule(b.schedule_alpha_near, b.schedule_alpha_far, b.schedule_time_far, cfg.barrier_radius,
+                               b.schedule_on, b.schedule_h_far)
 
 
 def state_normalisation(cfg: Config, controller: str) -> StateNormalisation:
@@ -124,12 +137,35 @@ def reward_weights(cfg: Config) -> RewardWeights:
                          collision_reward=w.collision)
 
 
+def dwa_footprint(cfg: Config) -> np.ndarray:
+    """BARN's padded Jackal footprint (4, 2) [m]."""
+    d = cfg.dwa
+    return padded_footprint(d.footprint_length, d.footprint_width, d.footprint_padding)
+
+
 def dwa_params(cfg: Config) -> DWAParams:
     d = cfg.dwa
     return DWAParams(
-        dt=cfg.rates.control_dt, predict_time=d.predict_time, rollout_dt=d.rollout_dt, v_samples=d.v_samples,
-        omega_samples=d.omega_samples, omega_accel_max=cfg.robot.omega_accel_max, heading_weight=d.heading_weight,
-        clearance_weight=d.clearance_weight, velocity_weight=d.velocity_weight, path_weight=d.path_weight,
-        clearance_max=d.clearance_max, clearance_margin=d.clearance_margin, r_v=cfg.barrier_radius,
-        lookahead=d.lookahead, goal_tolerance=d.goal_tolerance,
+        acc_lim_x=d.acc_lim_x, acc_lim_theta=d.acc_lim_theta, max_vel_x=d.max_vel_x, min_vel_x=d.min_vel_x,
+        max_vel_theta=d.max_vel_theta, min_vel_theta=d.min_vel_theta, min_in_place_vel_theta=d.min_in_place_vel_theta,
+        escape_vel=d.escape_vel, sim_time=d.sim_time, sim_granularity=d.sim_granularity,
+        angular_sim_granularity=d.angular_sim_granularity, vx_samples=d.vx_samples, vtheta_samples=d.vtheta_samples,
+        pdist_scale=d.pdist_scale, gdist_scale=d.gdist_scale, occdist_scale=d.occdist_scale,
+        meter_scoring=d.meter_scoring, scale_occdist=d.scale_occdist, heading_lookahead=d.heading_lookahead,
+        oscillation_reset_dist=d.oscillation_reset_dist, escape_reset_dist=d.escape_reset_dist,
+        escape_reset_theta=d.escape_reset_theta, sim_period=1.0 / d.controller_frequency,
+        footprint=dwa_footprint(cfg),
+    )
+
+
+def move_base_params(cfg: Config) -> MoveBaseParams:
+    d = cfg.dwa
+    costmap = CostmapParams(footprint=dwa_footprint(cfg), inflation_radius=d.inflation_radius,
+                            cost_scaling_factor=d.cost_scaling_factor, obstacle_range=d.obstacle_range,
+                            local_size=d.local_costmap_size)
+    return MoveBaseParams(
+        planner_frequency=d.planner_frequency, controller_patience=d.controller_patience,
+        planner_patience=d.planner_patience, recovery_behaviors=tuple(d.recovery_behaviors),
+        conservative_reset_distance=d.conservative_reset_distance, prune_distance=d.prune_distance,
+        rotate_granularity=d.rotate_granularity, rotate_tolerance=d.rotate_tolerance, costmap=costmap,
     )

@@ -14,7 +14,7 @@ import sys
 import threading
 import time
 import zlib
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 
@@ -228,44 +228,56 @@ class WorkerPool:
 
     def _stream(self, pool: ProcessPoolExecutor, jobs: Iterator[Job],
                 ordered: bool) -> Iterator[tuple[Job, EpisodeResult]]:
-        pending: dict[Future[EpisodeResult], int] = {}
-        running: dict[int, Job] = {}  # by job index, until yielded (a job may carry a policy's weights)
-        submitted = 0
-        finished: dict[int, EpisodeResult] = {}
-        next_out, exhausted = 0, False  # next_out: the next job index an ordered stream yields
+        yield from stream_results(lambda job: pool.submit(_run_in_worker, job), self.workers, jobs, ordered)
 
-        def refill() -> None:
-            # One episode per worker, none queued: a job is made when it can start, and Ctrl-C has only the
-            # running episodes to stop. Refilled before results are handed on, so no worker waits while the
-            # caller stores an episode (in waves of two, one idled behind the longer episode of each pair).
-            nonlocal exhausted, submitted
-            while not exhausted and len(pending) < self.workers:
-                job = next(jobs, None)
-                if job is None:
-                    exhausted = True
-                    return
-                pending[pool.submit(_run_in_worker, job)] = submitted
-                running[submitted] = job
-                submitted += 1
 
-        try:
-            refill()
-            while pending or finished:
-                if pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for future in done:
-                        finished[pending.pop(future)] = future.result()
-                    refill()
-                if ordered:
-                    while next_out in finished:
-                        yield running.pop(next_out), finished.pop(next_out)
-                        next_out += 1
-                else:
-                    for index in sorted(finished):
-                        yield running.pop(index), finished.pop(index)
-        finally:
-            for future in pending:
+def stream_results(submit: Callable[[Job], Future[EpisodeResult]], capacity: int, jobs: Iterator[Job],
+                   ordered: bool, cancel: Callable[[Future[EpisodeResult]], None] | None = None,
+                   ) -> Iterator[tuple[Job, EpisodeResult]]:
+    """(job, result) of `capacity` episodes kept in flight through `submit` (any executor that hands back a
+    concurrent Future: the process pool, Ray), as they finish or, when `ordered`, in job order. `cancel(future)`
+    stops an episode still pending when the stream is closed (default: Future.cancel)."""
+    pending: dict[Future[EpisodeResult], int] = {}
+    running: dict[int, Job] = {}  # by job index, until yielded (a job may carry a policy's weights)
+    submitted = 0
+    finished: dict[int, EpisodeResult] = {}
+    next_out, exhausted = 0, False  # next_out: the next job index an ordered stream yields
+
+    def refill() -> None:
+        # One episode per worker, none queued: a job is made when it can start, and Ctrl-C has only the
+        # running episodes to stop. Refilled before results are handed on, so no worker waits while the
+        # caller stores an episode (in waves of two, one idled behind the longer episode of each pair).
+        nonlocal exhausted, submitted
+        while not exhausted and len(pending) < capacity:
+            job = next(jobs, None)
+            if job is None:
+                exhausted = True
+                return
+            pending[submit(job)] = submitted
+            running[submitted] = job
+            submitted += 1
+
+    try:
+        refill()
+        while pending or finished:
+            if pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    finished[pending.pop(future)] = future.result()
+                refill()
+            if ordered:
+                while next_out in finished:
+                    yield running.pop(next_out), finished.pop(next_out)
+                    next_out += 1
+            else:
+                for index in sorted(finished):
+                    yield running.pop(index), finished.pop(index)
+    finally:
+        for future in pending:
+            if cancel is None:
                 future.cancel()
+            else:
+                cancel(future)
 
 
 def run_jobs(jobs: Sequence[Job], setup: WorkerSetup, workers: int,

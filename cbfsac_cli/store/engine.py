@@ -5,6 +5,13 @@ synchronous=NORMAL (durable at checkpoints, no fsync per commit), a 30 s busy ti
 collectors queue instead of failing, and foreign keys on. Write transactions on SQLite start with
 BEGIN IMMEDIATE: the write lock is taken up front, so a read-then-write transaction cannot fail halfway
 with "database is locked" when another process committed in between.
+
+PostgreSQL gets the same one-writer-at-a-time rule from a transaction-scoped advisory lock that every write
+scope takes first: the store's read-then-write transactions (one learner per controller, a resumed run's
+lease, an episode's step numbering) are atomic under READ COMMITTED as they are under SQLite's write lock,
+and transition ids are drawn in commit order, so "the newest N_d ids" is the newest N_d tuples and a
+watcher's bookmark (max id seen) never skips a tuple that commits later with a smaller id. Readers never
+wait for it. Connecting gives up after PG_CONNECT_TIMEOUT_S instead of the TCP default (minutes).
 """
 
 from __future__ import annotations
@@ -27,6 +34,10 @@ BUSY_TIMEOUT_S = 30.0
 CACHE_KIB = 65536
 MMAP_BYTES = 1 << 30
 _WRITE_OPTION = "cbfsac_write"
+#: [s] How long connecting to a PostgreSQL server may take before the store is reported unreachable.
+PG_CONNECT_TIMEOUT_S = 10
+#: The advisory lock key of the store's writers (any fixed 64-bit number; per database in PostgreSQL).
+PG_WRITE_LOCK = 0x63626673_61630001
 _URL_FORMS = "e.g. sqlite:///cbfsac.db (a file here), sqlite:////abs/path/store.db or postgresql://user@host/dbname"
 #: The optional extra that installs the PostgreSQL driver SQLAlchemy uses for postgresql:// (pyproject.toml).
 POSTGRES_EXTRA = "pip install 'cbfsac[postgres]'"
@@ -37,10 +48,15 @@ _PASSWORD = re.compile(r"(//[^/:@]*:)[^/@]*@")
 def parse_url(url: str) -> URL:
     """The parsed store URL; UsageError (exit 2) naming it when it is not a database URL at all."""
     try:
-        return make_url(url)
-    except ArgumentError:
+        parsed = make_url(url)
+        port = parsed.port  # a port that is not a number fails here, not at the first connection
+    except (ArgumentError, ValueError):
         raise UsageError(f"store URL {_masked(url)!r} (--db or CBFSAC_DB) is not a database URL: "
                          f"expected {_URL_FORMS}") from None
+    if port is not None and not 0 < port < 65536:
+        raise UsageError(f"store URL {_masked(url)!r} (--db or CBFSAC_DB): port {port} is not a TCP port "
+                         "(1-65535; PostgreSQL's default is 5432)")
+    return parsed
 
 
 def sqlite_file(url: str) -> Path | None:
@@ -82,6 +98,11 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
     """
     parsed = parse_url(url)
     check_sqlite_directory(url)
+    if parsed.get_backend_name() == "postgresql":
+        connect_args = {"connect_timeout": PG_CONNECT_TIMEOUT_S, **kwargs.pop("connect_args", {})}
+        engine = _create(url, parsed, connect_args=connect_args, **kwargs)
+        event.listen(engine, "begin", _postgres_on_begin)
+        return engine
     if parsed.get_backend_name() != "sqlite":
         return _create(url, parsed, **kwargs)
     connect_args = {"timeout": BUSY_TIMEOUT_S, **kwargs.pop("connect_args", {})}
@@ -138,6 +159,12 @@ def _sqlite_on_begin(conn: Connection) -> None:
     conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
 
+def _postgres_on_begin(conn: Connection) -> None:
+    """Write scopes take the store's advisory write lock (released at commit or rollback); readers do not."""
+    if conn.get_execution_options().get(_WRITE_OPTION, False):
+        conn.exec_driver_sql(f"SELECT pg_advisory_xact_lock({PG_WRITE_LOCK})")
+
+
 @contextmanager
 def write_scope(engine: Engine) -> Iterator[Connection]:
     """A connection inside one write transaction: commits on exit, rolls back on any exception."""
@@ -160,7 +187,7 @@ def display_url(engine_or_url: Engine | str) -> str:
         return engine_or_url.url.render_as_string(hide_password=True)
     try:
         return make_url(engine_or_url).render_as_string(hide_password=True)
-    except ArgumentError:
+    except (ArgumentError, ValueError):
         return _masked(engine_or_url)
 
 
@@ -180,16 +207,50 @@ def store_error(exc: BaseException, url: str) -> CbfsacError | None:
         return StoreError(f"store {where}: {sqlite_file(url) or 'the file'} is not a SQLite database; point --db "
                           "at a cbfsac store or at a file that does not exist yet (it is created)")
     if isinstance(exc, OperationalError):
-        return StoreError(f"cannot use store {where}: {reason}")
+        fix = _server_fix(reason, url) if parse_url(url).get_backend_name() == "postgresql" else None
+        return StoreError(f"cannot use store {where}: {reason}" + (f"; {fix}" if fix else ""))
     return StoreError(f"store {where} is damaged: {reason}")
 
 
+#: What to do about a PostgreSQL server that refused the connection, by a phrase of libpq's message.
+_SERVER_FIXES: tuple[tuple[str, str], ...] = (
+    ("password authentication failed", "check the user and password in the URL (a password with @ : / or % "
+                                       "must be percent-encoded)"),
+    ("no password supplied", "the server wants a password: write it in the URL, postgresql://USER:PASSWORD@..."),
+    ("does not exist", "create it on the server (createdb -h {host} -p {port} -U {user} {database}) or fix the "
+                       "name in the URL"),
+    ("no pg_hba.conf entry", "the server does not accept this host or user: allow it in the server's "
+                             "pg_hba.conf (host all USER CLIENT_ADDRESS/32 scram-sha-256) and reload it"),
+    ("connection refused", "is the server running and listening on {host}:{port}? (listen_addresses in "
+                           "postgresql.conf, the port, a firewall) start it or fix the host and port in the URL"),
+    ("timeout expired", "no answer from {host}:{port} within {timeout} s: check the host, the port and the "
+                        "network between the machines"),
+    ("failed to resolve host", "check the host name in the URL"),
+    ("too many clients", "the server's max_connections is reached: raise it or run fewer processes"),
+)
+
+
+def _server_fix(reason: str, url: str) -> str | None:
+    """The way on for a PostgreSQL connection failure, None when the message is none of the known ones."""
+    parsed = parse_url(url)
+    lowered = reason.lower()
+    for phrase, fix in _SERVER_FIXES:
+        if phrase in lowered:
+            return fix.format(host=parsed.host or "localhost", port=parsed.port or 5432,
+                              user=parsed.username or "USER", database=parsed.database or "DBNAME",
+                              timeout=PG_CONNECT_TIMEOUT_S)
+    return None
+
+
 def _first_line(error: BaseException | None, url: str) -> str:
-    """The driver's message, first line only, with the URL's password (should a driver echo it) masked."""
+    """The driver's message, first line only, with the URL's password (should a driver echo it) masked as a
+    whole word (a one-letter password must not mask every 'p' of the message)."""
     lines = str(error or "").strip().splitlines()
     line = lines[0].strip() if lines else type(error).__name__
     password = make_url(url).password
-    return line.replace(str(password), "***") if password else line
+    if not password:
+        return line
+    return re.sub(rf"(?<![\w]){re.escape(str(password))}(?![\w])", "***", line)
 
 
 @contextmanager

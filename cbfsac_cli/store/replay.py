@@ -107,11 +107,15 @@ def insert_rows(conn: Connection, episode_id: int, first_step: int, rows: list[t
 
     SQLite: multi-row VALUES statements of `_CHUNK_ROWS` rows through one DBAPI executemany. SQLAlchemy's
     per-row parameter processing cost ~3x SQLite's own work (measured ~20 k rows/s), one row per statement
-    ~110 k rows/s and 40 rows per statement ~175 k rows/s of CPU. Other drivers get a Core executemany,
-    which SQLAlchemy batches for them.
+    ~110 k rows/s and 40 rows per statement ~175 k rows/s of CPU. PostgreSQL through psycopg 3: one COPY
+    FROM STDIN in the same transaction (SQLAlchemy's batched executemany measured ~13 k rows/s there; see
+    bench/store.py for COPY's figure). Other drivers get a Core executemany, which SQLAlchemy batches for them.
     """
     params = [(episode_id, first_step + i, *row) for i, row in enumerate(rows)]
     if not params:
+        return
+    if conn.dialect.name == "postgresql" and conn.dialect.driver == "psycopg":
+        _copy_rows(conn, params)
         return
     if conn.dialect.paramstyle != "qmark":
         conn.execute(_T.insert(), [dict(zip(_INSERT_COLUMNS, row, strict=True)) for row in params])
@@ -122,6 +126,33 @@ def insert_rows(conn: Connection, episode_id: int, first_step: int, rows: list[t
         conn.exec_driver_sql(_values_sql(_CHUNK_ROWS), chunks)
     if whole < len(params):
         conn.exec_driver_sql(_values_sql(len(params) - whole), tuple(chain.from_iterable(params[whole:])))
+
+
+_COPY_SQL = f"COPY transitions ({', '.join(_INSERT_COLUMNS)}) FROM STDIN (FORMAT BINARY)"
+#: PostgreSQL's binary COPY: signature, flags, header extension length; a field count of -1 ends the data.
+_COPY_HEADER = b"PGCOPY\n\xff\r\n\x00" + bytes(8)
+_COPY_TRAILER = b"\xff\xff"
+#: One COPY row: a field count, then each column's length and big-endian value (int4 ids, float8, bool).
+_COPY_WIRE = [(">i4", 4), (">i4", 4), *[(">f8", 8)] * (2 * N_STATE + 2), ("u1", 1), ("u1", 1)]
+_COPY_ROW = np.dtype([("fields", ">i2"), *[item for i, (kind, _) in enumerate(_COPY_WIRE)
+                                           for item in ((f"len{i}", ">i4"), (f"val{i}", kind))]])
+
+
+def _copy_rows(conn: Connection, params: list[tuple[Any, ...]]) -> None:
+    """The rows as one binary COPY FROM STDIN, built by numpy, on the connection's own DBAPI cursor (so inside
+    its transaction). psycopg's row-by-row write_row cost ~30 us per 24-column row, as slow as executemany."""
+    values = np.asarray(params, dtype=np.float64)
+    block = np.empty(len(params), dtype=_COPY_ROW)
+    block["fields"] = len(_COPY_WIRE)
+    for i, (_, size) in enumerate(_COPY_WIRE):
+        block[f"len{i}"] = size
+        block[f"val{i}"] = values[:, i]
+    cursor = conn.connection.dbapi_connection.cursor()  # type: ignore[union-attr]
+    try:
+        with cursor.copy(_COPY_SQL) as copy:
+            copy.write(_COPY_HEADER + block.tobytes() + _COPY_TRAILER)
+    finally:
+        cursor.close()
 
 
 def insert_episode_transitions(

@@ -85,10 +85,11 @@ def test_postgresql_without_its_driver_names_the_extra_to_install(monkeypatch: p
     assert "secret" not in line and "postgresql://cbfsac:***@127.0.0.1:1/store" in line
 
 
-def test_the_postgres_extra_is_declared_and_not_in_dev() -> None:
+def test_the_postgres_and_ray_extras_are_declared_and_in_dev() -> None:
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     assert extras["postgres"] == ["psycopg[binary]>=3.1"]
-    assert not any(dep.startswith("psycopg") for dep in extras["dev"])
+    assert extras["ray"][0].startswith("ray>=")
+    assert set(extras["postgres"]) | set(extras["ray"]) <= set(extras["dev"])  # `make test` runs their tests
     assert POSTGRES_EXTRA == "pip install 'cbfsac[postgres]'"
 
 

@@ -22,8 +22,14 @@ def url(tmp_path: Path) -> str:
     return f"sqlite:///{tmp_path / 'nested' / 'store.db'}"
 
 
-def test_upgrade_from_empty_reaches_head_and_creates_every_table(url: str) -> None:
-    engine = make_engine(url)
+@pytest.fixture(params=["sqlite", "postgresql"])
+def any_url(request: pytest.FixtureRequest, url: str) -> str:
+    """A new store on each backend: a SQLite file, a database of the session's throwaway PostgreSQL server."""
+    return url if request.param == "sqlite" else request.getfixturevalue("pg_url")
+
+
+def test_upgrade_from_empty_reaches_head_and_creates_every_table(any_url: str) -> None:
+    engine = make_engine(any_url)
     assert current_revision(engine) is None
     before, after = upgrade(engine)
     assert (before, after) == (None, head_revision())
@@ -32,8 +38,8 @@ def test_upgrade_from_empty_reaches_head_and_creates_every_table(url: str) -> No
     check_at_head(engine)  # does not raise
 
 
-def test_models_match_head_revision(url: str) -> None:
-    engine = make_engine(url)
+def test_models_match_head_revision(any_url: str) -> None:
+    engine = make_engine(any_url)
     upgrade(engine)
     with engine.connect() as conn:
         context = MigrationContext.configure(conn, opts={"compare_type": True})
@@ -41,26 +47,26 @@ def test_models_match_head_revision(url: str) -> None:
     assert diffs == []
 
 
-def test_check_at_head_on_empty_store_names_the_upgrade_command(url: str) -> None:
-    engine = make_engine(url)
+def test_check_at_head_on_empty_store_names_the_upgrade_command(any_url: str) -> None:
+    engine = make_engine(any_url)
     with pytest.raises(SchemaError, match=r"is empty: run `cbfsac db upgrade`") as raised:
         check_at_head(engine)
     assert raised.value.exit_code == 3
 
 
-def test_check_at_head_on_old_revision_names_both_revisions(url: str) -> None:
-    engine = make_engine(url)
+def test_check_at_head_on_old_revision_names_both_revisions(any_url: str) -> None:
+    engine = make_engine(any_url)
     upgrade(engine)
     downgrade(engine, "0001")  # a real older revision: `db upgrade` migrates it (an unknown one it cannot)
     message = rf"at revision 0001, the code needs {head_revision()}: run `cbfsac db upgrade`"
     with pytest.raises(SchemaError, match=message):
         check_at_head(engine)
     with pytest.raises(SchemaError, match="cbfsac db upgrade"):
-        open_store(url, create=True)  # an old store is never migrated implicitly
+        open_store(any_url, create=True)  # an old store is never migrated implicitly
 
 
-def test_downgrade_to_base_then_upgrade_again(url: str) -> None:
-    engine = make_engine(url)
+def test_downgrade_to_base_then_upgrade_again(any_url: str) -> None:
+    engine = make_engine(any_url)
     upgrade(engine)
     downgrade(engine, "base")
     assert current_revision(engine) is None

@@ -1,4 +1,5 @@
-"""Replay buffer: exact round trips, uniform sampling from the newest N_d only, bookmarks, eviction."""
+"""Replay buffer: exact round trips, uniform sampling from the newest N_d only, bookmarks, eviction; on SQLite
+and on a real PostgreSQL server."""
 
 from __future__ import annotations
 
@@ -29,8 +30,12 @@ from cbfsac_cli.store.models import Episode, Transition
 META = {"world_set": "train", "world_id": 1, "controller": "mpc", "cbf_mode": "sac", "outcome": "success"}
 
 
-@pytest.fixture
-def engine(tmp_path: Path) -> Engine:
+@pytest.fixture(params=["sqlite", "postgresql"])
+def engine(request: pytest.FixtureRequest, tmp_path: Path) -> Engine:
+    """A new store on each backend (PostgreSQL: a database of the session's throwaway server; its inserts go
+    through COPY, its writers through the advisory write lock)."""
+    if request.param == "postgresql":
+        return open_store(request.getfixturevalue("pg_url"), create=True)
     return open_store(f"sqlite:///{tmp_path / 'replay.db'}", create=True)
 
 

@@ -13,6 +13,7 @@ from cbfsac_cli.control.dwa import DWAParams
 from cbfsac_cli.control.pd import PDGains
 from cbfsac_cli.control.unicycle import InputBounds
 from cbfsac_cli.geometry.field import FieldSample
+from cbfsac_cli.planning.costmap import padded_footprint
 from cbfsac_cli.planning.planner import GridView, PlannerParams
 
 # The Jackal's limits as the project uses them (configs/default.toml holds the real values).
@@ -126,20 +127,13 @@ def disc_grid(
     return GridView(occupied=occupied, origin=np.asarray(origin, dtype=float), resolution=res)
 
 
+#: BARN's TrajectoryPlannerROS values (configs/default.toml [dwa]) at a 10 Hz control period, BARN's padded
+#: footprint (0.42 x 0.33 m + 0.1 m): the DWA tests' planner.
 DWA_PARAMS = DWAParams(
-    dt=0.1,
-    predict_time=2.0,
-    rollout_dt=0.1,
-    v_samples=11,
-    omega_samples=21,
-    omega_accel_max=6.0,
-    heading_weight=1.0,
-    clearance_weight=1.0,
-    velocity_weight=0.5,
-    path_weight=1.0,
-    clearance_max=2.0,
-    clearance_margin=0.05,
-    r_v=R_V,
-    lookahead=1.5,
-    goal_tolerance=0.3,
+    acc_lim_x=10.0, acc_lim_theta=20.0, max_vel_x=0.5, min_vel_x=0.1, max_vel_theta=1.57, min_vel_theta=-1.57,
+    min_in_place_vel_theta=0.314, escape_vel=-0.5, sim_time=2.0, sim_granularity=0.02, angular_sim_granularity=0.02,
+    vx_samples=6, vtheta_samples=20, pdist_scale=0.75, gdist_scale=1.0, occdist_scale=0.1, meter_scoring=True,
+    scale_occdist=False,
+    heading_lookahead=0.325, oscillation_reset_dist=0.05, escape_reset_dist=0.1, escape_reset_theta=0.1,
+    sim_period=0.1, footprint=padded_footprint(0.42, 0.33, 0.1),
 )

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 from _control_helpers import D1, R_V, DiscField, WallField, random_disc_world
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from cbfsac_cli.config import load_config
@@ -21,6 +21,7 @@ from cbfsac_cli.control.barrier import (
     BrakingBarrier,
     PaperBarrier,
     StoppingBarrier,
+    capsule_half_length,
     make_barrier,
 )
 from cbfsac_cli.control.unicycle import predict_step
@@ -216,14 +217,20 @@ def test_stopping_h_exceeds_the_centres_clearance_by_less_than_the_sensing_margi
     assert optimism < load_config().zcbf.sensing_margin
 
 
+@pytest.mark.parametrize("footprint", ["disc", "capsule"])
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
-def test_stopping_grad_h_matches_central_differences(seed: int) -> None:
+def test_stopping_grad_h_matches_central_differences(footprint: str, seed: int) -> None:
+    barrier = STOPPING if footprint == "disc" else StoppingBarrier(0.25, A_B, 0.1, half_length=0.126)
     field, x = random_disc_world(seed)
     x[3] = max(x[3], 0.05)  # L(v) has a kink at rest
+
+    def h(z: np.ndarray) -> float:
+        return float(barrier.linearise(z[None], field)[0][0])
+
     eps = 1e-6
-    numeric = np.array([_stopping_h(field, x + eps * e) - _stopping_h(field, x - eps * e) for e in np.eye(4)])
-    _, grad, _ = STOPPING.linearise(x[None], field)
+    numeric = np.array([h(x + eps * e) - h(x - eps * e) for e in np.eye(4)])
+    _, grad, _ = barrier.linearise(x[None], field)
     # the disc field's own kinks (ridges between discs) can fall between two points of the path: rare, and then
     # the numeric difference straddles it
     np.testing.assert_allclose(grad[0], numeric / (2 * eps), rtol=1e-4, atol=1e-5)
@@ -279,3 +286,69 @@ def test_one_step_target_decays_h_and_caps_alpha_dt_at_one() -> None:
     assert barrier.one_step_target(0.4, 40.0, 1.0, 0.1) == pytest.approx(0.0)  # alpha dt > 1: only h >= 0
     assert barrier.one_step_target(-0.1, 4.0, 1.0, 0.1) == pytest.approx(-0.08)  # outside C: the recovery slope
     assert barrier.one_step_target(-0.1, 4.0, 0.1, 0.1) == pytest.approx(-0.1)  # at a crawl: must not fall
+
+
+# ---------------------------------------------------------------------------------------------- capsule footprint
+JACKAL_L, JACKAL_W, CAPSULE_R = 0.508, 0.430, 0.25
+CAPSULE_L = capsule_half_length(JACKAL_L, JACKAL_W, CAPSULE_R)
+CAPSULE = StoppingBarrier(CAPSULE_R, A_B, reaction_time=0.1, half_length=CAPSULE_L)
+
+
+def _capsule_h(field, x: np.ndarray) -> float:
+    return float(CAPSULE.linearise(np.asarray(x, dtype=float)[None], field)[0][0])
+
+
+@settings(max_examples=200, deadline=None)
+@given(u=st.floats(-1.0, 1.0), w=st.floats(-1.0, 1.0))
+def test_the_capsule_covers_the_chassis(u: float, w: float) -> None:
+    """Every point of the 0.508 x 0.430 m chassis lies within the capsule's radius of its segment [-l, l]."""
+    px, py = 0.5 * JACKAL_L * u, 0.5 * JACKAL_W * w
+    assert math.hypot(px - min(max(px, -CAPSULE_L), CAPSULE_L), py) <= CAPSULE_R + 1e-12
+    assert 0.12 < CAPSULE_L < 0.13  # and no longer than it must be: the corner lies on the cap
+    assert math.isclose(math.hypot(0.5 * JACKAL_L - CAPSULE_L, 0.5 * JACKAL_W), CAPSULE_R)
+
+
+def test_a_capsule_radius_below_the_half_width_cannot_cover() -> None:
+    with pytest.raises(ValueError, match="cannot cover a chassis 0.43 m wide"):
+        capsule_half_length(JACKAL_L, JACKAL_W, 0.2)
+    assert capsule_half_length(JACKAL_L, JACKAL_W, 0.34) == 0.0  # circumscribing: a disc
+
+
+def test_capsule_h_at_rest_reads_the_heading() -> None:
+    """Beside a wall the capsule's clearance is d_o - r alongside it, d_o - l - r facing it (within the soft
+    minimum's tau log K), and turning toward the wall lowers h: what lets a narrow gap pass lengthwise only."""
+    field = WallField(np.array([0.0, 1.0]), 0.0)  # d_o = y
+    along = _capsule_h(field, np.array([0.0, 0.5, 0.0, 0.0]))
+    facing = _capsule_h(field, np.array([0.0, 0.5, -math.pi / 2, 0.0]))
+    assert math.isclose(along, 0.5 - CAPSULE_R, abs_tol=1e-12)
+    slack = SOFTMIN_SCALE * math.log(CAPSULE.s.size)
+    assert 0.5 - CAPSULE_L - CAPSULE_R <= facing <= 0.5 - CAPSULE_L - CAPSULE_R + slack
+    # the disc of r_v fits nowhere the capsule does not, and the capsule fits a gap the disc does not
+    assert _stopping_h(field, np.array([0.0, 0.3, 0.0, 0.0])) < 0.0 < _capsule_h(field, np.array([0.0, 0.3, 0.0, 0.0]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_full_braking_keeps_the_capsule_h_among_discs(seed: int) -> None:
+    """The capsule's swept region shrinks into itself under hardest braking too (its rear end moves forward by
+    the step, its front end back by more), so the condition stays satisfiable at every alpha."""
+    field, x = random_disc_world(seed)
+    assume(_capsule_h(field, x) >= 0.0)  # inside C: deep inside a disc the seven samples alias its interior
+    x1 = predict_step(x, np.array([-3.0, 0.0]), 0.1)
+    x1[3] = max(x1[3], 0.0)
+    assert _capsule_h(field, x1) >= _capsule_h(field, x) - SOFTMIN_SCALE * math.log(CAPSULE.s.size) - 1e-9
+
+
+def test_the_config_builds_the_capsule_for_the_stopping_form_only() -> None:
+    from cbfsac_cli.runtime import params
+
+    cfg = load_config()
+    barrier = params.barrier(cfg)
+    assert cfg.capsule and math.isclose(barrier.r_v, CAPSULE_R + cfg.zcbf.sensing_margin)
+    assert math.isclose(barrier.half_length, CAPSULE_L)
+    paper = load_config(overrides=["zcbf.form=paper", "mpc.barrier_form=continuous"])
+    assert not paper.capsule and math.isclose(paper.barrier_radius, paper.robot.r_v + paper.zcbf.sensing_margin)
+    circle = load_config(overrides=["zcbf.footprint=circle"])
+    assert params.barrier(circle).half_length == 0.0
+    with pytest.raises(ConfigError, match=r"zcbf.capsule_radius \(0.2\) must lie in \(robot.width / 2"):
+        load_config(overrides=["zcbf.capsule_radius=0.2"])

@@ -1,0 +1,89 @@
+"""move_base's costmaps on a sensed grid: inflation costs against costmap_2d's formula, breadth-first distances,
+navfn's plan, the footprint cells and the clearing recoveries' square."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cbfsac_cli.planning import costmap as cm
+
+RES = 0.05
+FOOTPRINT = cm.padded_footprint(0.42, 0.33, 0.1)
+PARAMS = cm.CostmapParams(footprint=FOOTPRINT, inflation_radius=0.30, cost_scaling_factor=10.0, obstacle_range=2.5,
+                          local_size=10.0)
+
+
+def test_padded_footprint_radii() -> None:
+    np.testing.assert_allclose(np.abs(FOOTPRINT), [[0.31, 0.265]] * 4)
+    assert cm.inscribed_radius(FOOTPRINT) == pytest.approx(0.265)
+    assert cm.circumscribed_radius(FOOTPRINT) == pytest.approx(math.hypot(0.31, 0.265))
+
+
+def test_inflation_costs_follow_costmap_2d() -> None:
+    occupied = np.zeros((21, 21), dtype=bool)
+    occupied[10, 10] = True
+    cost = cm.inflate(occupied, RES, PARAMS)
+    assert cost[10, 10] == cm.LETHAL
+    assert cost[15, 10] == cm.INSCRIBED  # 0.25 m <= the inscribed radius 0.265 m
+    assert cost[16, 10] == math.floor(252 * math.exp(-10.0 * (0.30 - 0.265)))  # 0.30 m: 177
+    assert cost[15, 12] == math.floor(252 * math.exp(-10.0 * (math.hypot(0.25, 0.10) - 0.265)))
+    assert cost[17, 10] == cm.FREE and cost[16, 13] == cm.FREE  # 0.35 m and 0.335 m: beyond 0.30 m
+
+
+def test_breadth_first_distance_counts_4_connected_steps_around_obstacles() -> None:
+    passable = np.ones((5, 7), dtype=bool)
+    passable[2, 0:6] = False  # a wall with a gap at column 6
+    d = cm.breadth_first_distance(passable, np.array([[0, 0]]))
+    assert d[1, 3] == 4.0  # |1| + |3|
+    assert d[4, 0] == 6 + 4 + 6  # along to column 6, down through the gap, back to column 0
+    assert np.isinf(d[2, 3])
+    walled = passable.copy()
+    walled[2, 6] = False
+    assert np.isinf(cm.breadth_first_distance(walled, np.array([[0, 0]]))[4, 0])
+
+
+def test_navfn_plan_keeps_the_centre_out_of_inscribed_cells_and_fails_on_an_enclosed_goal() -> None:
+    occupied = np.zeros((60, 60), dtype=bool)
+    occupied[20:40, 30] = True  # a wall across the straight line
+    cost = cm.inflate(occupied, RES, PARAMS)
+    planner = cm.GlobalPlanner()
+    cells = planner.plan(cost, (30, 5), (30, 55))
+    assert cells is not None and tuple(cells[0]) == (30, 5) and tuple(cells[-1]) == (30, 55)
+    assert np.all(cost[cells[:, 0], cells[:, 1]] < cm.INSCRIBED)
+    assert np.all(np.abs(np.diff(cells, axis=0)) <= 1)  # 8-connected
+    box = occupied.copy()
+    box[25:36, 45] = box[25:36, 59] = box[25, 45:60] = box[35, 45:60] = True
+    assert planner.plan(cm.inflate(box, RES, PARAMS), (30, 5), (30, 52)) is None
+
+
+def test_navfn_leaves_a_start_cell_inside_the_inflation() -> None:
+    occupied = np.zeros((40, 40), dtype=bool)
+    occupied[20, 0:40] = True
+    cost = cm.inflate(occupied, RES, PARAMS)
+    start = (15, 20)  # 0.25 m from the wall: INSCRIBED, but navfn clears the robot's own cell
+    assert cost[start] == cm.INSCRIBED
+    cells = cm.GlobalPlanner().plan(cost, start, (5, 20))
+    assert cells is not None and tuple(cells[0]) == start and tuple(cells[-1]) == (5, 20)
+    assert np.all(cost[cells[1:, 0], cells[1:, 1]] < cm.INSCRIBED)
+    deep = (17, 20)  # 0.15 m: its neighbours are INSCRIBED too, so the cleared cell leads nowhere
+    assert cm.GlobalPlanner().plan(cost, deep, (5, 20)) is None
+
+
+def test_footprint_cells_cover_the_rotated_rectangle() -> None:
+    shape, origin = (40, 40), np.zeros(2)
+    straight = cm.footprint_cells(np.array([1.0, 1.0, 0.0]), FOOTPRINT, origin, RES, shape)
+    assert len(straight) == 12 * 10  # 0.62 x 0.53 m: 12 x 10 or so cell centres inside
+    turned = cm.footprint_cells(np.array([1.0, 1.0, math.pi / 2]), FOOTPRINT, origin, RES, shape)
+    assert set(map(tuple, turned)) == {(j, i) for i, j in map(tuple, straight)}
+
+
+def test_clearing_forgets_obstacles_outside_the_square() -> None:
+    occupied = np.zeros((100, 100), dtype=bool)
+    occupied[50, 50] = occupied[50, 75] = occupied[90, 50] = True  # at 0, 1.25 and 2 m from the robot
+    cleared = cm.clear_outside(occupied, np.zeros_like(occupied), np.array([2.525, 2.525]), 3.0, np.zeros(2), RES)
+    assert not cleared[50, 50] and not cleared[50, 75] and cleared[90, 50]
+    near = cm.within(occupied.shape, np.array([2.525, 2.525]), 2.5, np.zeros(2), RES)
+    assert near[90, 50] and not near[99, 99]

@@ -371,16 +371,17 @@ def _objective(data: QPData, sol) -> float:
 
 
 def _assert_same_solution(data: QPData, hot: ClarabelQP) -> None:
-    """Same optimum: objectives to 1e-8 relative, states and slacks to 1e-4, inputs to 1e-3.
+    """Same optimum: objectives to 1e-8 relative, slacks to 1e-4, inputs and states to 1e-3.
 
     Inputs get the looser bound because random QPs can be flat along an input held near its box bound: there two
     interior-point solvers at 1e-9 gap tolerance differ by up to ~4e-4 rad/s (hypothesis seed 4, before and after
-    the hot path dropped iterative refinement) while the objectives agree to 1e-8.
+    the hot path dropped iterative refinement) while the objectives agree to 1e-8; the states integrate those
+    inputs, so they inherit it (seed 12585: 1.3e-4 m at stage 14, objectives equal).
     """
     mine, ref = hot.solve(data), _cvxpy_qp().solve(data)
     assert mine.ok and ref.ok
     assert math.isclose(_objective(data, mine), _objective(data, ref), rel_tol=1e-8, abs_tol=1e-8)
-    np.testing.assert_allclose(mine.states, ref.states, atol=1e-4)
+    np.testing.assert_allclose(mine.states, ref.states, atol=1e-3)
     np.testing.assert_allclose(mine.inputs, ref.inputs, atol=1e-3)
     np.testing.assert_allclose(mine.slacks, ref.slacks, atol=1e-4)
 

@@ -2,7 +2,8 @@
 
 Fills a store with `--rows` transitions through `record_episode` (one transaction per episode of
 `--episode-len` tuples, the collector's pattern), then times `sample_batch` of `--batch` tuples from the
-newest N_d = `--capacity` and from the whole table. SQLite: a temporary file (WAL, synchronous=NORMAL).
+newest N_d = `--capacity` and from the whole table, and `load_recent` of the newest N_d (a training round's
+window) beside the SQLAlchemy Row-object form it replaced. SQLite: a temporary file (WAL, synchronous=NORMAL).
 PostgreSQL: a throwaway server on 127.0.0.1 (cbfsac_cli.local_services; its default durability, fsync and
 synchronous_commit on), inserts by binary COPY, skipped with the reason where no server binaries are
 installed. Prints a few lines, then exactly one JSON line (PostgreSQL's figures prefixed `postgresql_`).
@@ -21,11 +22,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-from sqlalchemy import Engine
+from sqlalchemy import Engine, select
 
 from cbfsac_cli.local_services import postgres, postgres_unavailable
 from cbfsac_cli.store import open_store, record_episode, sample_batch, start_run
-from cbfsac_cli.store.replay import load_recent
+from cbfsac_cli.store.replay import _E, _SAMPLE_COLUMNS, _T, load_recent
 
 
 def _episode(rng: np.random.Generator, length: int) -> dict[str, np.ndarray]:
@@ -73,15 +74,38 @@ def sample_times(
     return times
 
 
-def window_seconds(engine: Engine, capacity: int, repeats: int = 5) -> float:
-    """Median wall time [s] of `load_recent` of the newest `capacity` tuples of one controller: the one query a
-    training round makes (it then draws its mini-batches in memory)."""
-    times = []
+def load_recent_rows(engine: Engine, newest: int, controller: str) -> np.ndarray:
+    """The window the way load_recent read it before issue 13, kept for the comparison: a SQLAlchemy Core query
+    whose Row objects go through np.asarray."""
+    query = select(_T.c.id, *_SAMPLE_COLUMNS).order_by(_T.c.id.desc()).limit(int(newest))
+    query = query.join(_E, _E.c.id == _T.c.episode_id).where(_E.c.controller == controller)
+    with engine.connect() as conn:
+        rows = conn.execute(query).all()
+    return np.asarray(rows[::-1], dtype=np.float64)
+
+
+def window_seconds(engine: Engine, capacity: int, repeats: int = 5) -> dict[str, float]:
+    """Median wall and CPU time [s] of `load_recent` of the newest `capacity` tuples of one controller (the one
+    query a training round makes; it then draws its mini-batches in memory), and of the Row-object form it
+    replaced, interleaved; checks that both read the same values."""
+    readers = {"replay_window": lambda: load_recent(engine, capacity, controller="mpc"),
+               "replay_window_rows": lambda: load_recent_rows(engine, capacity, "mpc")}
+    wall: dict[str, list[float]] = {name: [] for name in readers}
+    cpu: dict[str, list[float]] = {name: [] for name in readers}
     for _ in range(repeats):
-        start = time.perf_counter()
-        load_recent(engine, capacity, controller="mpc")
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
+        for name, read in readers.items():
+            w0, c0 = time.perf_counter(), time.process_time()
+            read()
+            wall[name].append(time.perf_counter() - w0)
+            cpu[name].append(time.process_time() - c0)
+    window, rows = load_recent(engine, capacity, controller="mpc"), load_recent_rows(engine, capacity, "mpc")
+    np.testing.assert_array_equal(window.ids, rows[:, 0])
+    np.testing.assert_array_equal(window.s, rows[:, 1:10])
+    figures = {}
+    for name in readers:
+        figures[f"{name}_s"] = round(float(np.median(wall[name])), 3)
+        figures[f"{name}_cpu_s"] = round(float(np.median(cpu[name])), 3)
+    return figures
 
 
 def _summary(name: str, times: np.ndarray) -> dict[str, float]:
@@ -104,8 +128,7 @@ def measure(url: str, args: argparse.Namespace) -> dict[str, float]:
         window = window_seconds(engine, args.capacity)
     finally:
         engine.dispose()
-    figures = {"insert_rows_per_s": round(rate), "insert_rows_per_cpu_s": round(cpu_rate),
-               "replay_window_s": round(window, 3)}
+    figures = {"insert_rows_per_s": round(rate), "insert_rows_per_cpu_s": round(cpu_rate)} | window
     return figures | _summary("sample_512", newest) | _summary("sample_512_all_rows", whole)
 
 
@@ -114,8 +137,10 @@ def report(name: str, figures: dict[str, float], args: argparse.Namespace) -> No
           f"of this process ({args.episode_len} per transaction)")
     print(f"{name}: sample {args.batch} of newest {args.capacity:,}: median {figures['sample_512_ms_median']} ms "
           f"(CPU {figures['sample_512_cpu_ms_median']} ms), p95 {figures['sample_512_ms_p95']} ms; of all "
-          f"{args.rows:,}: median {figures['sample_512_all_rows_ms_median']} ms; a training round's window of "
-          f"{args.capacity:,}: {figures['replay_window_s']} s")
+          f"{args.rows:,}: median {figures['sample_512_all_rows_ms_median']} ms")
+    print(f"{name}: a training round's window of {args.capacity:,} (load_recent): {figures['replay_window_s']} s "
+          f"(CPU {figures['replay_window_cpu_s']} s); through SQLAlchemy Row objects as before: "
+          f"{figures['replay_window_rows_s']} s (CPU {figures['replay_window_rows_cpu_s']} s)")
 
 
 def main() -> None:

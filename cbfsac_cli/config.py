@@ -217,6 +217,10 @@ class DWA(_Section):
     prune_distance: Pos
     rotate_granularity: Pos
     rotate_tolerance: Pos
+    sim_period: Annotated[float, Field(ge=0, description="s, dynamic window period; 0: 1 / controller_frequency")]
+    oscillation_timeout: Annotated[float, Field(ge=0, description="s, 0 disables move_base's oscillation watchdog")]
+    oscillation_distance: NonNeg
+    mark_within_range: bool
 
     @model_validator(mode="after")
     def _speeds(self) -> DWA:
@@ -272,6 +276,7 @@ class SAC(_Section):
     init_temperature: Pos
     norm_d_max: Pos
     norm_h_scale: Pos
+    relative_bearing: bool
 
 
 class Reward(_Section):
@@ -283,6 +288,9 @@ class Reward(_Section):
     mu_b: NonNeg
     mu_h: NonNeg
     collision: Annotated[float, Field(le=0)]
+    progress: Literal["trajectory", "speed"]
+    d_o_cap: NonNeg
+    psi_input: Literal["applied", "wanted"]
 
 
 class Train(_Section):
@@ -484,6 +492,16 @@ def config_origins(files: list[Path] | None = None, overrides: list[str] | None 
     return {".".join(path): label for path, label in origin.items()}
 
 
+def _overlay_path(file: Path | str) -> Path:
+    """--config FILE as given, or a shipped overlay by name (`--config paper` = configs/paper.toml) where no such
+    file exists, so an installed cbfsac reaches the overlays it carries."""
+    path = Path(file)
+    shipped = default_config_path().parent / f"{path.name}.toml"
+    if not path.exists() and path.suffix == "" and path.parent == Path(".") and shipped.is_file():
+        return shipped
+    return path
+
+
 def _resolve(files: list[Path] | None, overrides: list[str] | None,
              robot: str | None) -> tuple[dict[str, Any], dict[tuple[str, ...], str], list[str]]:
     """The merged layers (unvalidated), which layer set each key, and the layers' labels in order."""
@@ -496,7 +514,7 @@ def _resolve(files: list[Path] | None, overrides: list[str] | None,
         if overlay is None:
             raise ConfigError(f"--robot {robot!r}: unknown robot profile (known: {', '.join(available_robots())})")
         layers.append(_Layer(str(overlay), _read_toml(overlay)))
-    layers += [_Layer(str(p), _read_toml(Path(p))) for p in files or []]
+    layers += [_Layer(str(path), _read_toml(path)) for path in map(_overlay_path, files or [])]
     layers += [_Layer(f"--set {expr}", parse_set(expr)) for expr in overrides or []]
     for layer in layers:
         _merge(merged, layer.data, origin, layer.label)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from enum import StrEnum
 from pathlib import Path
 
 import typer
@@ -35,6 +36,13 @@ def _controller(controller: ControllerName) -> str:
     return controller.value
 
 
+class ProtocolName(StrEnum):
+    """When `collect` trains: beside the episodes (async) or between them (sync)."""
+
+    async_ = "async"
+    sync = "sync"
+
+
 def _policy_option(policy: str) -> str:
     if policy in ("latest", "random"):
         return policy
@@ -65,11 +73,26 @@ def collect_command(
     robot: str = typer.Option("jackal", "--robot", help=f"Robot profile: {', '.join(available_robots())}."),
     gui: bool = typer.Option(False, "--gui", help="Open the PyBullet window (needs --workers 1)."),
     threads: int = typer.Option(1, "--threads", min=1, help="Torch threads for the SAC updates."),
+    protocol: ProtocolName = typer.Option(
+        ProtocolName.async_, "--protocol",
+        help="async: a learner process trains beside the episodes (one core each), K updates owed per finished "
+        "episode, a version per round of K, each episode acting with the newest version when it starts; the "
+        "final policy has had exactly episodes x K updates, and which version each episode acted with is "
+        "recorded, but the versions' weights and which episodes act with which version depend on timing: not "
+        "reproducible. sync: the paper's loop as written, K updates after each terminal state (each wave), "
+        "then the next episode: reproducible; episodes and updates never overlap."),
+    max_lag: int = typer.Option(1, "--max-lag", min=0, metavar="EPISODES",
+                                help="async: an episode starts only once the learner owes updates for at most "
+                                "this many finished episodes (1: the next episode runs while the learner pays "
+                                "for the last; 0: each episode acts with the version paid for all before it)."),
 ) -> None:
-    """Run SAC episodes, log every transition to the replay buffer and (by default) train after each one.
+    """Run SAC episodes, log every transition to the replay buffer and (by default) train as they run.
 
-    The paper's loop: 40 train worlds x 5 episodes, 500 SAC updates after each terminal state, a new policy
-    version each time. Ctrl-C keeps every finished episode and every published version.
+    The paper's protocol: 40 train worlds x 5 episodes, 500 SAC updates per terminal state. By default
+    (--protocol async) a learner process runs the updates beside the episodes and publishes a version per
+    episode's worth, which the next episode starting acts with; --protocol sync trains between episodes.
+    Ctrl-C keeps every finished episode and every published version (the asynchronous learner first publishes
+    the updates it ran since its last version).
     """
     from cbfsac_cli.runtime import worlds as world_runtime
     from cbfsac_cli.runtime.collect import CollectPlan
@@ -78,6 +101,10 @@ def collect_command(
     from cbfsac_cli.runtime.pool import WorkerSetup
     from cbfsac_cli.store import schema
 
+    if protocol is ProtocolName.async_ and updates != 0:
+        from cbfsac_cli.runtime.worker_start import prepare_workers
+
+        prepare_workers()  # the learner forks from the fork server: its torch import overlaps the set-up below
     limit_threads(threads)
 
     state: AppState = ctx.obj
@@ -92,7 +119,8 @@ def collect_command(
                            episodes_per_world=episodes_per_world or cfg.train.episodes_per_world,
                            policy=_policy_option(policy),
                            updates=cfg.sac.updates_per_episode if updates is None else updates,
-                           workers=pool.workers, seed=seed, robot=robot)
+                           workers=pool.workers, seed=seed, robot=robot, protocol=protocol.value,
+                           threads=threads, max_lag=max_lag)
         _collect_run(engine, cfg, setup, plan, pool, name)
 
 
@@ -111,15 +139,17 @@ def _collect_run(engine, cfg, setup, plan, pool, name: str) -> None:  # noqa: AN
     label = f"collect {name.upper()} SAC"
     total = len(world_list) * plan.episodes_per_world
     status, reason = "interrupted", None
+    asynchronous = plan.protocol == "async" and plan.updates > 0
     with EpisodeProgress(console, {label: total}) as progress:
         try:
-            final = collect(engine, cfg, setup, plan, run_id, executor=pool,
-                            on_episode=lambda job, meta: progress.advance(label, meta["outcome"] == "success"),
+            on_episode = lambda job, meta: progress.advance(label, meta["outcome"] == "success")  # noqa: E731
+            final = collect(engine, cfg, setup, plan, run_id, executor=pool, on_episode=on_episode,
                             on_round=lambda version, result: progress.progress.console.print(
                                 f"policy v{version}: {result.updates} updates on {result.window} tuples, "
                                 f"critic loss {result.metrics.get('qf1_loss', float('nan')):.3g}"),
-                            on_policy=lambda version: progress.progress.console.print(
-                                f"acting with policy v{version}, the newest for {name}"))
+                            on_policy=None if asynchronous else lambda version: progress.progress.console.print(
+                                f"acting with policy v{version}, the newest for {name}"),
+                            on_learner=_updates_bar(progress, total * plan.updates) if asynchronous else None)
             status = "done"
         except KeyboardInterrupt:
             progress.progress.stop()
@@ -130,9 +160,27 @@ def _collect_run(engine, cfg, setup, plan, pool, name: str) -> None:  # noqa: AN
             raise
         finally:
             runs.end_run(engine, run_id, status, reason=reason)
+    trained = f" after {final.updates} updates" if asynchronous else ""
     console.print(f"collected {final.episodes} episodes, {final.transitions} transitions "
                   f"({', '.join(f'{k} {v}' for k, v in sorted(final.outcomes.items()))}); "
-                  f"newest policy: {final.version if final.version is not None else 'none (random actions)'}")
+                  f"newest policy: {final.version if final.version is not None else 'none (random actions)'}"
+                  f"{trained}")
+    if final.unpaid:
+        console.print(f"{final.unpaid} updates owed were not run: the store held fewer {name} transitions than a "
+                      f"batch of {cfg.sac.batch_size}")
+
+
+def _updates_bar(progress, total: int):  # noqa: ANN001, ANN202 - EpisodeProgress in, a callback out
+    """A second bar for the asynchronous learner: SAC updates run of episodes x K, and the newest version."""
+    bar = "SAC updates (learner)"
+    progress.add_counter(bar, total, note="no version yet")
+
+    def on_learner(message: dict) -> None:  # on the learner's reader thread
+        if message["kind"] == "published":
+            progress.set_counter(bar, int(message["updates"]),
+                                 note=f"v{message['version']}, critic loss {float(message['qf1_loss']):.3g}")
+
+    return on_learner
 
 
 def train_command(

@@ -14,7 +14,7 @@ class EpisodeProgress:
     def __init__(self, console: Console, rows: dict[str, int], done_before: dict[str, tuple[int, int]] | None = None):
         self.progress = Progress(
             TextColumn("{task.description:<22}"), BarColumn(), MofNCompleteColumn(),
-            TextColumn("success {task.fields[rate]}"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
+            TextColumn("{task.fields[note]}"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
             console=console, transient=False,
         )
         self.counts: dict[str, list[int]] = defaultdict(lambda: [0, 0])  # row -> [successes, finished]
@@ -22,11 +22,19 @@ class EpisodeProgress:
         for label, total in rows.items():
             s, n = (done_before or {}).get(label, (0, 0))
             self.counts[label] = [s, n]
-            self.tasks[label] = self.progress.add_task(label, total=total, completed=n, rate=self._rate(s, n))
+            self.tasks[label] = self.progress.add_task(label, total=total, completed=n, note=self._rate(s, n))
 
     @staticmethod
     def _rate(successes: int, finished: int) -> str:
-        return f"{successes / finished:.2f} ({finished})" if finished else "-"
+        return "success " + (f"{successes / finished:.2f} ({finished})" if finished else "-")
+
+    def add_counter(self, label: str, total: int, note: str = "") -> None:
+        """A bar that counts something else than episodes (SAC updates), its note free text."""
+        self.tasks[label] = self.progress.add_task(label, total=total, note=note)
+
+    def set_counter(self, label: str, completed: int, note: str) -> None:
+        """Thread-safe (rich's Progress locks): the asynchronous learner's reports arrive on a thread."""
+        self.progress.update(self.tasks[label], completed=completed, note=note)
 
     def __enter__(self) -> EpisodeProgress:
         self.progress.start()
@@ -39,4 +47,4 @@ class EpisodeProgress:
         count = self.counts[label]
         count[0] += int(success)
         count[1] += 1
-        self.progress.update(self.tasks[label], advance=1, rate=self._rate(*count))
+        self.progress.update(self.tasks[label], advance=1, note=self._rate(*count))

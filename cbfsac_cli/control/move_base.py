@@ -2,7 +2,8 @@
 ladder: the BARN organisers' navigation stack (README "DWA baseline").
 
 Per control cycle (MoveBase::executeCycle):
-  costmaps   the sensed occupancy, less the obstacles a clearing recovery forgot (they return once within
+  costmaps   the sensed occupancy (with mark_within_range, each obstacle only once it has been within
+             obstacle_range), less the obstacles a clearing recovery forgot (they return once within
              obstacle_range of the robot, where the sensor marks them again), inflated (planning.costmap);
   PLANNING   navfn from the robot to the goal, at planner_frequency while CONTROLLING and every cycle while
              PLANNING; no plan for planner_patience -> CLEARING;
@@ -13,6 +14,10 @@ Per control cycle (MoveBase::executeCycle):
              (conservative_reset, then aggressive_reset at 4 circumscribed radii) or rotate in place a full
              turn (RotateRecovery: stops where the footprint would hit something). A legal command after
              recovering resets the ladder; with the ladder exhausted the goal is aborted (zero from then on).
+Oscillation watchdog (oscillation_timeout > 0 only; BARN's 0 disables it): every cycle, once the robot is
+oscillation_distance from where the watch last started, the watch restarts there (and a ladder the watchdog
+started is reset); CONTROLLING more than oscillation_timeout into one watch goes to CLEARING even while the
+local planner returns legal commands (its command still goes out that cycle). Each recovery restarts the watch.
 
 Pure: numpy and planning.costmap (scipy, skimage).
 """
@@ -46,6 +51,9 @@ class MoveBaseParams:
     rotate_granularity: float
     rotate_tolerance: float
     costmap: cm.CostmapParams
+    oscillation_timeout: float = 0.0
+    oscillation_distance: float = 0.5
+    mark_within_range: bool = False
 
 
 @dataclass(frozen=True)
@@ -99,7 +107,10 @@ class MoveBase:
         self.last_valid_control = 0.0
         self.rotation: _Rotation | None = None
         self.cleared: np.ndarray | None = None
+        self.marked: np.ndarray | None = None
         self.counters = Counters()
+        self.oscillation_xy = np.zeros(2)
+        self.last_oscillation_reset = 0.0
         self._started = False
         self._cost_key: bytes | None = None
         self._cost = np.zeros((0, 0), dtype=np.uint8)
@@ -107,8 +118,10 @@ class MoveBase:
     # ------------------------------------------------------------------------------------------- cycle
     def step(self, pose: np.ndarray, vel: np.ndarray, sensed: SensedMap, goal: np.ndarray, t: float) -> Command:
         """The command for pose (x, y, theta), velocity (vx, vtheta), the sensed map and the goal (2,) at t [s]."""
-        if not self._started:  # the goal arrives: both patience clocks start now
+        if not self._started:  # the goal arrives: both patience clocks and the oscillation watch start now
             self._started, self.last_valid_plan, self.last_valid_control = True, t, t
+            self.oscillation_xy, self.last_oscillation_reset = np.array(pose[:2], dtype=float), t
+        self._watch_oscillation(pose, t)
         cost = self._costmap(sensed, pose)
         command = self._cycle(pose, vel, sensed, cost, np.asarray(goal, dtype=float), t)
         self.counters.kinds[command.kind] = self.counters.kinds.get(command.kind, 0) + 1
@@ -138,7 +151,17 @@ class MoveBase:
                 return Command(0.0, 0.0, self.state, "stop")
         return self._control(pose, vel, sensed, cost, t)
 
+    def _watch_oscillation(self, pose: np.ndarray, t: float) -> None:
+        """Restart the oscillation watch once the robot has moved oscillation_distance (executeCycle's top)."""
+        if np.linalg.norm(np.asarray(pose[:2]) - self.oscillation_xy) >= self.params.oscillation_distance:
+            self.oscillation_xy, self.last_oscillation_reset = np.array(pose[:2], dtype=float), t
+            if self.trigger == "oscillation":
+                self.recovery_index = 0
+
     def _control(self, pose: np.ndarray, vel: np.ndarray, sensed: SensedMap, cost: np.ndarray, t: float) -> Command:
+        timeout = self.params.oscillation_timeout
+        if timeout > 0.0 and t - self.last_oscillation_reset > timeout:
+            self.state, self.trigger = "CLEARING", "oscillation"  # this cycle's command still goes out
         choice = self._local_plan(pose, vel, sensed, cost)
         if choice is not None and choice.valid:
             self.last_valid_control = t
@@ -153,11 +176,19 @@ class MoveBase:
 
     # ------------------------------------------------------------------------------------------ costmaps
     def _costmap(self, sensed: SensedMap, pose: np.ndarray) -> np.ndarray:
-        """The inflated costs of the sensed obstacles less the cleared ones, plus the closed cells."""
+        """The inflated costs of the marked obstacles less the cleared ones, plus the closed cells."""
         occupied = np.asarray(sensed.occupied, dtype=bool)
-        if self.cleared is not None:
+        if self.params.mark_within_range or self.cleared is not None:
             near = cm.within(occupied.shape, pose[:2], self.params.costmap.obstacle_range, sensed.origin,
                              sensed.resolution)
+        if self.params.mark_within_range:
+            # The obstacle layer marks hits within obstacle_range only; a mark stays until the sensed map drops
+            # the cell (its log-odds raytracing is the clearing).
+            marked = self.marked if self.marked is not None and self.marked.shape == occupied.shape \
+                else np.zeros(occupied.shape, dtype=bool)
+            self.marked = (marked | (occupied & near)) & occupied
+            occupied = self.marked
+        if self.cleared is not None:
             self.cleared &= ~near
             occupied = occupied & ~self.cleared
         occupied = occupied | np.asarray(sensed.closed, dtype=bool)
@@ -193,7 +224,9 @@ class MoveBase:
 
     # ------------------------------------------------------------------------------------------ recovery
     def _back_to_planning(self, t: float) -> None:
+        """After a recovery: plan again, the robot given a new oscillation_timeout to move."""
         self.state, self.last_valid_plan, self.rotation = "PLANNING", t, None
+        self.last_oscillation_reset = t
 
     def _clearing(self, pose: np.ndarray, sensed: SensedMap, cost: np.ndarray, t: float) -> Command:
         """Run the next recovery behaviour (or abort when none is left)."""

@@ -7,6 +7,8 @@ Pure: numpy.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from cbfsac_cli.planning.trajectory import Trajectory
@@ -44,3 +46,15 @@ def progress(traj: Trajectory, xy: np.ndarray) -> float:
     if traj.duration <= 0.0:
         return 0.0
     return (t_star(traj, xy) - traj.t0) / traj.duration
+
+
+def route_speed(traj: Trajectory, x: np.ndarray, v_max: float) -> float:
+    """Speed along the route, v cos(theta - theta_r(t*)) / v_max in [-1, 1] [-] (reward.progress = "speed").
+
+    x: state [x, y, theta, v]; v_max [m/s]. Positive while the robot drives along the reference's direction at
+    its nearest point, 0 at rest or across it, negative backwards: the progress the paper's rho term means to
+    reward, read every cycle (t*/T_r hardly moves on a trajectory replanned every few seconds).
+    """
+    heading = traj.theta_r(t_star(traj, np.asarray(x[:2], dtype=float)))
+    rate = float(x[3]) * math.cos(float(x[2]) - heading) / v_max
+    return min(1.0, max(-1.0, rate))

@@ -1,4 +1,5 @@
-"""SAC networks: a tanh-Gaussian actor pi_theta and a Q-function Q_phi. No optimisation here (see sac.py).
+"""SAC networks: a tanh-Gaussian actor pi_theta and the twin Q-functions Q_phi1, Q_phi2. No optimisation here
+(see sac.py).
 
 Inputs are already normalised (rl/state.py); actions live in [-1, 1] (rl/alpha_update.py rescales them).
 """
@@ -19,10 +20,11 @@ _LOG_SQRT_2PI: float = 0.5 * math.log(2.0 * math.pi)
 
 
 def mlp(in_dim: int, hidden_sizes: tuple[int, ...]) -> nn.Sequential:
-    """Linear-ReLU stack in_dim -> hidden_sizes[-1] (the caller adds its own head)."""
+    """Linear-ReLU stack in_dim -> hidden_sizes[-1] (the caller adds its own head). The ReLUs work in place on
+    their Linear's fresh output (which Linear's backward does not need): one allocation less per layer."""
     layers: list[nn.Module] = []
     for width in hidden_sizes:
-        layers += [nn.Linear(in_dim, width), nn.ReLU()]
+        layers += [nn.Linear(in_dim, width), nn.ReLU(inplace=True)]
         in_dim = width
     return nn.Sequential(*layers)
 
@@ -66,13 +68,79 @@ class Actor(nn.Module):
         return torch.tanh(u), log_prob
 
 
-class QNetwork(nn.Module):
-    """Q_phi(s, a) -> (batch,)."""
+class TwinQNetwork(nn.Module):
+    """The twin critics Q_phi1, Q_phi2 as one module: (obs, action) -> (2, batch).
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: tuple[int, ...]) -> None:
+    Layer l of critic j is weight{l}[j] (in, out) and bias{l}[j] (1, out): the critics' weights are stacked on
+    a leading critic axis, so each layer of both critics is one batched matrix product (torch.baddbmm) rather
+    than two calls, and the optimiser and the Polyak average see 2 L tensors instead of 4 L. Mathematically
+    it is two independent ReLU MLPs; nothing is shared between the critics but the input.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: tuple[int, ...], n_critics: int = 2) -> None:
         super().__init__()
-        self.trunk = mlp(obs_dim + act_dim, hidden_sizes)
-        self.head = nn.Linear(hidden_sizes[-1], 1)
+        self.n_critics = n_critics
+        widths = (obs_dim + act_dim, *hidden_sizes, 1)
+        # nn.Linear's own initialisation, critic by critic and layer by layer: under one seed the weights are the
+        # ones two separate Linear-ReLU critics (the pre-issue-13 layout) would have drawn.
+        critics = [[nn.Linear(n_in, n_out) for n_in, n_out in zip(widths[:-1], widths[1:], strict=True)]
+                   for _ in range(n_critics)]
+        self.n_layers = len(widths) - 1
+        for layer in range(self.n_layers):
+            weight = torch.stack([c[layer].weight.detach().t() for c in critics]).contiguous()
+            bias = torch.stack([c[layer].bias.detach()[None, :] for c in critics]).contiguous()
+            self.register_parameter(f"weight{layer}", nn.Parameter(weight))
+            self.register_parameter(f"bias{layer}", nn.Parameter(bias))
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.head(self.trunk(torch.cat([obs, action], dim=-1))).squeeze(-1)
+    def layers(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """(weight (n_critics, in, out), bias (n_critics, 1, out)) per layer, input first."""
+        return [(getattr(self, f"weight{k}"), getattr(self, f"bias{k}")) for k in range(self.n_layers)]
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, detached: bool = False) -> torch.Tensor:
+        """Q_j(s, a) for every critic j: (n_critics, batch).
+
+        detached: the weights as constants, for the actor step (it needs dQ/da, not dQ/dphi): autograd then
+        computes no weight gradients, and nothing toggles requires_grad on the parameters.
+        """
+        x = torch.cat([obs, action], dim=-1)
+        h = x.expand(self.n_critics, *x.shape)
+        for k, (weight, bias) in enumerate(self.layers()):
+            if detached:
+                weight, bias = weight.detach(), bias.detach()
+            h = torch.baddbmm(bias, h, weight)
+            if k < self.n_layers - 1:
+                h = h.relu_()  # in place: baddbmm's backward needs its inputs, not its output
+        return h.squeeze(-1)
+
+    def critic_state_dict(self, j: int) -> dict[str, torch.Tensor]:
+        """Critic j's weights (copies) in the layout of a single Linear-ReLU critic (`trunk.{2k}.weight` (out, in),
+        ..., `head.weight`): what checkpoints before the twin layout held as qf1 / qf2."""
+        tensors: list[torch.Tensor] = []
+        for weight, bias in self.layers():
+            tensors += [weight[j].detach().t().contiguous(), bias[j, 0].detach().clone()]
+        return dict(zip(single_critic_keys(self.n_layers), tensors, strict=True))
+
+
+def twin_keys(n_layers: int) -> list[str]:
+    """TwinQNetwork's state_dict keys, in `single_critic_keys` order (weight0, bias0, weight1, ...)."""
+    return [f"{kind}{k}" for k in range(n_layers) for kind in ("weight", "bias")]
+
+
+def single_critic_keys(n_layers: int) -> list[str]:
+    """state_dict keys of one Linear-ReLU critic (trunk = Linear, ReLU, ..., then head), weight before bias."""
+    names = [f"trunk.{2 * k}" for k in range(n_layers - 1)] + ["head"]
+    return [f"{name}.{kind}" for name in names for kind in ("weight", "bias")]
+
+
+def stack_critic_tensors(per_critic: list[list[torch.Tensor]]) -> list[torch.Tensor]:
+    """Tensors of single critics, in `single_critic_keys` order (weight (out, in), bias (out,)), stacked into
+    TwinQNetwork's parameter order (weight (n, in, out), bias (n, 1, out)). Also maps Adam's moments, which
+    have their parameter's shape."""
+    stacked: list[torch.Tensor] = []
+    for k in range(len(per_critic[0])):
+        parts = [tensors[k] for tensors in per_critic]
+        if k % 2 == 0:  # weight (out, in) -> (in, out)
+            stacked.append(torch.stack([t.t() for t in parts]).contiguous())
+        else:  # bias (out,) -> (1, out)
+            stacked.append(torch.stack([t[None, :] for t in parts]).contiguous())
+    return stacked

@@ -12,7 +12,13 @@ Choices the paper leaves open (documented here, tested in tests/unit/test_rl_alp
 * psi(h): penalises VIOLATION of eq:cbf_const, c = L_f h + L_g h u + alpha h >= 0 (evaluated with the input u
   actually applied and the alpha in force), and leaving the safe set h < 0:
       psi = max(0, -c) + max(0, -h)
-  It is zero while the constraint holds (the reference code penalised satisfaction: a sign slip).
+  It is zero while the constraint holds (the reference code penalised satisfaction: a sign slip). Which input c
+  is read at is the caller's (reward.psi_input): the applied one, which the filter makes meet c >= 0 so psi only
+  sees h < 0, or the one the controller wanted before filtering (u_Lambda), which the paper's "penalises the
+  violation" needs to carry a signal.
+* d_o term: mu_d d_o as the paper writes it (d_o_cap = 0), or mu_d (min(d_o, d_o_cap) - d_o_cap) <= 0: the
+  same slope near obstacles, but no reward for merely existing, so a robot at rest does not out-earn one that
+  reaches the goal (the paper's form pays +5 d_o every step, and a timeout bootstraps: README "Reward and state").
 """
 
 from __future__ import annotations
@@ -27,7 +33,8 @@ class RewardWeights:
     """Weights of the reward terms (paper values: mu_d 5, mu_rho 12, mu_r 0.1, mu_b 20, mu_h 10).
 
     mu_d: per metre of d_o [1/m]; mu_rho: per unit progress [-]; mu_r: per (alpha_dot)^2 [s^2/unit^2];
-    mu_b: per unit of b [-]; mu_h: per unit of psi [1/(m/s)]; collision_reward: the d_o term on collision [-].
+    mu_b: per unit of b [-]; mu_h: per unit of psi [1/(m/s)]; collision_reward: the d_o term on collision [-];
+    d_o_cap: distance [m] beyond which d_o earns nothing more, the term shifted to be <= 0 (0: the paper's mu_d d_o).
     """
 
     mu_d: float
@@ -36,6 +43,22 @@ class RewardWeights:
     mu_b: float
     mu_h: float
     collision_reward: float
+    d_o_cap: float = 0.0
+
+
+def distance_term(d_o: float, weights: RewardWeights) -> float:
+    """The d_o term [-] off collision: mu_d d_o, or mu_d (min(d_o, cap) - cap) with a cap."""
+    if weights.d_o_cap > 0.0:
+        return weights.mu_d * (min(d_o, weights.d_o_cap) - weights.d_o_cap)
+    return weights.mu_d * d_o
+
+
+def discounted_return(rewards: list[float], gamma: float) -> float:
+    """sum_k gamma^k r_k [-] over one episode's rewards (a timeout's tail not bootstrapped)."""
+    total = 0.0
+    for r in reversed(rewards):
+        total = r + gamma * total
+    return total
 
 
 def bound_violation(alpha_unclipped: float, bounds: AlphaBounds, dt: float) -> float:
@@ -71,7 +94,7 @@ def compute_reward(
     b = bound_violation(alpha_unclipped, bounds, dt)
     psi = cbf_violation(cbf_constraint, h)
     terms = {
-        "r_d": weights.collision_reward if collided else weights.mu_d * d_o,
+        "r_d": weights.collision_reward if collided else distance_term(d_o, weights),
         "r_rho": weights.mu_rho * rho,
         "r_alpha_dot": -weights.mu_r * alpha_dot**2,
         "r_b": -weights.mu_b * b,

@@ -14,25 +14,32 @@ critic bootstraps.
 States enter RAW (physical units, rl/state.py); the agent normalises them with its own StateNormaliser, so
 a checkpoint carries its normalisation. Actions are unit actions in [-1, 1]; rl/alpha_update.py maps them
 to alpha_dot.
+
+Speed without a change to the algorithm (issue 13; bench/sac.py times it against bench/sac_reference.py, the
+plain two-module form, and tests/unit/test_rl_sac.py checks that one update of each gives the same losses
+and weights): both critics are one TwinQNetwork (stacked weights, one batched product per layer) and so are
+their targets; Adam runs fused (one kernel per step over all tensors; foreach where torch lacks the fused CPU
+kernel); the Polyak average is one torch._foreach_lerp_; the actor step reads the critics' weights detached
+instead of toggling requires_grad; ReLUs work in place; beta's gradient is written directly (beta_loss is its
+own derivative in log beta). Most of what remains is the 15 (B x 256) x (256 x 256) matrix products every
+form of the update needs (bench/sac.py prints their cost as the floor).
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch
-from torch import nn
-from torch.nn import functional as F
 
+from cbfsac_cli.errors import PolicyBlobError
 from cbfsac_cli.rl import serialize
 from cbfsac_cli.rl.alpha_update import AlphaBounds
-from cbfsac_cli.rl.networks import Actor, QNetwork
+from cbfsac_cli.rl.networks import Actor, TwinQNetwork, single_critic_keys, stack_critic_tensors, twin_keys
 from cbfsac_cli.rl.state import StateNormalisation, StateNormaliser
 
 TensorLike = np.ndarray | torch.Tensor
@@ -89,24 +96,29 @@ class SACParams:
         return cls(**{**data, "hidden_sizes": tuple(int(w) for w in data["hidden_sizes"])})
 
 
-def polyak_update(params: Sequence[nn.Parameter], target_params: Sequence[nn.Parameter], tau: float) -> None:
-    """In place: target <- (1 - tau) target + tau source, for each pair (tau = 1 copies)."""
+def polyak_update(params: Sequence[torch.Tensor], target_params: Sequence[torch.Tensor], tau: float) -> None:
+    """In place: target <- (1 - tau) target + tau source, for each pair (tau = 1 copies); one foreach call."""
     with torch.no_grad():
-        for source, target in zip(params, target_params, strict=True):
-            target.lerp_(source, tau)
+        torch._foreach_lerp_(list(target_params), list(params), tau)
 
 
-@contextmanager
-def frozen(*modules: nn.Module) -> Iterator[None]:
-    """Stop gradients into the modules' parameters (the actor step needs dQ/da, not dQ/dphi)."""
-    params = [p for m in modules for p in m.parameters()]
-    for p in params:
-        p.requires_grad_(False)
+def adam(params: Iterable[torch.Tensor], lr: float) -> torch.optim.Adam:
+    """Adam with torch's defaults but fused (one kernel over all tensors: 0.25 vs 0.72 ms per critic step
+    here); foreach where this torch has no fused CPU kernel (fused Adam on CPU came with torch 2.4)."""
+    params = list(params)
     try:
-        yield
-    finally:
-        for p in params:
-            p.requires_grad_(True)
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, ValueError):
+        return torch.optim.Adam(params, lr=lr, foreach=True)
+
+
+def load_optimizer(optimizer: torch.optim.Optimizer, state: dict[str, Any]) -> None:
+    """optimizer.load_state_dict(state), keeping this optimizer's own implementation flags (fused, foreach):
+    load_state_dict takes them from the saved groups, so a checkpoint written by the for-loop Adam of
+    earlier versions would otherwise switch the fused one back."""
+    flags = [{k: g.get(k) for k in ("fused", "foreach")} for g in optimizer.param_groups]
+    groups = [{**saved, **own} for saved, own in zip(state["param_groups"], flags, strict=True)]
+    optimizer.load_state_dict({**state, "param_groups": groups})
 
 
 def _child_seeds(seed: int) -> tuple[int, int, int]:
@@ -144,16 +156,14 @@ class SACAgent:
         with torch.random.fork_rng(devices=[]):  # scoped: the global torch RNG is left untouched
             torch.manual_seed(init_seed)
             self.actor = Actor(obs_dim, act_dim, params.hidden_sizes)
-            self.qf1 = QNetwork(obs_dim, act_dim, params.hidden_sizes)
-            self.qf2 = QNetwork(obs_dim, act_dim, params.hidden_sizes)
-        self.qf1_target, self.qf2_target = copy.deepcopy(self.qf1), copy.deepcopy(self.qf2)
-        for p in [*self.qf1_target.parameters(), *self.qf2_target.parameters()]:
-            p.requires_grad_(False)
+            self.critic = TwinQNetwork(obs_dim, act_dim, params.hidden_sizes)  # Q_phi1, Q_phi2
+        self.critic_target = copy.deepcopy(self.critic)  # Q_targ_1, Q_targ_2
+        self.critic_target.requires_grad_(False)
         self.normaliser = StateNormaliser(normalisation, obs_dim)
         self.log_beta = torch.tensor(math.log(params.initial_beta), requires_grad=True)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=params.lr)
-        self.q_optimizer = torch.optim.Adam([*self.qf1.parameters(), *self.qf2.parameters()], lr=params.lr)
-        self.beta_optimizer = torch.optim.Adam([self.log_beta], lr=params.lr)
+        self.actor_optimizer = adam(self.actor.parameters(), params.lr)
+        self.q_optimizer = adam(self.critic.parameters(), params.lr)
+        self.beta_optimizer = adam([self.log_beta], params.lr)
         self.update_generator = torch.Generator().manual_seed(update_seed)
         self.act_generator = torch.Generator().manual_seed(act_seed)
 
@@ -197,7 +207,7 @@ class SACAgent:
     ) -> torch.Tensor:
         """y = r + gamma (1 - done) [min_j Q_targ_j(s', a') - beta log pi(a'|s')]; s_next normalised."""
         a_next, log_prob_next = self.actor.sample(s_next, self.update_generator)
-        q_next = torch.min(self.qf1_target(s_next, a_next), self.qf2_target(s_next, a_next))
+        q_next = self.critic_target(s_next, a_next).amin(dim=0)
         return r + self.params.gamma * (1.0 - done) * (q_next - beta * log_prob_next)
 
     def update(self, batch: Batch) -> dict[str, float]:
@@ -208,37 +218,30 @@ class SACAgent:
         beta = self.log_beta.detach().exp()
 
         y = self.td_target(r, s_next, done, beta)
-        q1, q2 = self.qf1(s, a), self.qf2(s, a)
-        qf1_loss, qf2_loss = F.mse_loss(q1, y), F.mse_loss(q2, y)
+        q = self.critic(s, a)  # (2, B)
+        qf_losses = (q - y).pow(2).mean(dim=1)  # qf{i}_loss, the mean squared TD error of critic i
         self.q_optimizer.zero_grad(set_to_none=True)
-        (qf1_loss + qf2_loss).backward()
+        qf_losses.sum().backward()
         self.q_optimizer.step()
 
         a_pi, log_prob = self.actor.sample(s, self.update_generator)
-        with frozen(self.qf1, self.qf2):
-            q_pi = torch.min(self.qf1(s, a_pi), self.qf2(s, a_pi))
+        q_pi = self.critic(s, a_pi, detached=True).amin(dim=0)  # the critics just updated, as constants
         actor_loss = (beta * log_prob - q_pi).mean()
         self.actor_optimizer.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_optimizer.step()
 
-        beta_loss = (-self.log_beta.exp() * (log_prob.detach() + self.params.target_entropy)).mean()
-        self.beta_optimizer.zero_grad(set_to_none=True)
-        beta_loss.backward()
+        # beta_loss = mean[-e^log_beta (log pi + target_entropy)] is its own derivative in log_beta: no graph needed.
+        beta_loss = -(beta * (log_prob.detach() + self.params.target_entropy).mean())
+        self.log_beta.grad = beta_loss.clone()
         self.beta_optimizer.step()
 
-        polyak_update(list(self.qf1.parameters()), list(self.qf1_target.parameters()), self.params.tau)
-        polyak_update(list(self.qf2.parameters()), list(self.qf2_target.parameters()), self.params.tau)
+        polyak_update(list(self.critic.parameters()), list(self.critic_target.parameters()), self.params.tau)
         self.n_updates += 1
-        return {
-            "qf1_loss": qf1_loss.item(),
-            "qf2_loss": qf2_loss.item(),
-            "qf1_mean": q1.mean().item(),
-            "actor_loss": actor_loss.item(),
-            "beta_loss": beta_loss.item(),
-            "beta": float(beta),
-            "entropy": -log_prob.mean().item(),
-        }
+        figures = torch.stack([qf_losses[0], qf_losses[1], q[0].mean(), actor_loss, beta_loss, beta,
+                               -log_prob.mean()]).detach().tolist()  # one conversion instead of seven .item()
+        return dict(zip(("qf1_loss", "qf2_loss", "qf1_mean", "actor_loss", "beta_loss", "beta", "entropy"),
+                        figures, strict=True))
 
     def checkpoint(self) -> dict[str, Any]:
         """Everything needed to resume training exactly: weights, targets, optimisers, temperature, RNGs.
@@ -254,10 +257,8 @@ class SACAgent:
             "alpha_bounds": None if self.alpha_bounds is None else self.alpha_bounds.to_dict(),
             "n_updates": self.n_updates,
             "actor": self.actor.state_dict(),
-            "qf1": self.qf1.state_dict(),
-            "qf2": self.qf2.state_dict(),
-            "qf1_target": self.qf1_target.state_dict(),
-            "qf2_target": self.qf2_target.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
             "log_beta": self.log_beta.detach().clone(),
             "actor_optimizer": self.actor_optimizer.state_dict(),
             "q_optimizer": self.q_optimizer.state_dict(),
@@ -279,21 +280,20 @@ class SACAgent:
             alpha_bounds=None if bounds is None else AlphaBounds.from_dict(bounds),
         )
         agent.actor.load_state_dict(ckpt["actor"])
-        if "qf1" not in ckpt:  # acting only (a superseded version): actor, temperature and acting RNG
-            with torch.no_grad():
-                agent.log_beta.copy_(ckpt["log_beta"])
-            agent.act_generator.set_state(ckpt["act_generator"])
-            agent.n_updates, agent.trainable = int(ckpt["n_updates"]), False
-            return agent
-        for name in ("qf1", "qf2", "qf1_target", "qf2_target"):
-            getattr(agent, name).load_state_dict(ckpt[name])
         with torch.no_grad():
             agent.log_beta.copy_(ckpt["log_beta"])
-        for name in ("actor_optimizer", "q_optimizer", "beta_optimizer"):
-            getattr(agent, name).load_state_dict(ckpt[name])
-        agent.update_generator.set_state(ckpt["update_generator"])
         agent.act_generator.set_state(ckpt["act_generator"])
         agent.n_updates = int(ckpt["n_updates"])
+        if not has_critics(ckpt):  # acting only (a superseded version): actor, temperature and acting RNG
+            agent.trainable = False
+            return agent
+        if "critic" not in ckpt:
+            ckpt = twin_from_separate_critics(ckpt)
+        agent.critic.load_state_dict(ckpt["critic"])
+        agent.critic_target.load_state_dict(ckpt["critic_target"])
+        for name in ("actor_optimizer", "q_optimizer", "beta_optimizer"):
+            load_optimizer(getattr(agent, name), ckpt[name])
+        agent.update_generator.set_state(ckpt["update_generator"])
         return agent
 
     @staticmethod
@@ -302,7 +302,7 @@ class SACAgent:
         what evaluating or exporting a version needs, a tenth of a trained full one (0.28 of 3.07 MB: Adam keeps
         two moments per weight); training cannot resume from it. Works on the bytes: no networks are built."""
         ckpt = serialize.checkpoint_from_bytes(blob)
-        if "qf1" not in ckpt:
+        if not has_critics(ckpt):
             return None
         return serialize.checkpoint_to_bytes({k: ckpt[k] for k in ACTING_KEYS})
 
@@ -314,3 +314,37 @@ class SACAgent:
     def from_bytes(cls, blob: bytes) -> SACAgent:
         """Inverse of `state_dict_bytes`."""
         return cls.from_checkpoint(serialize.checkpoint_from_bytes(blob))
+
+
+def has_critics(ckpt: dict[str, Any]) -> bool:
+    """True for a full (trainable) checkpoint, in either critic layout."""
+    return "critic" in ckpt or "qf1" in ckpt
+
+
+def twin_from_separate_critics(ckpt: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint of the two-module layout (before issue 13: `qf1`, `qf2`, `qf1_target`, `qf2_target`, each a
+    Linear-ReLU critic, and a q_optimizer over qf1's then qf2's parameters) in TwinQNetwork's layout. The
+    weights, targets and Adam's moments and step counts are carried over exactly, so training resumes where it
+    stopped."""
+    n_layers = len(ckpt["params"]["hidden_sizes"]) + 1
+    keys, names = single_critic_keys(n_layers), twin_keys(n_layers)
+
+    def twin(first: str, second: str) -> dict[str, torch.Tensor]:
+        stacked = stack_critic_tensors([[ckpt[first][key] for key in keys], [ckpt[second][key] for key in keys]])
+        return dict(zip(names, stacked, strict=True))
+
+    old = ckpt["q_optimizer"]
+    n = len(keys)
+    (group,) = old["param_groups"]
+    if list(group["params"]) != list(range(2 * n)):
+        raise PolicyBlobError("unexpected critic optimiser layout in a two-critic checkpoint")
+    state: dict[int, dict[str, torch.Tensor]] = {}
+    if old["state"]:
+        moments = {m: stack_critic_tensors([[old["state"][i][m] for i in range(n)],
+                                            [old["state"][n + i][m] for i in range(n)]])
+                   for m in ("exp_avg", "exp_avg_sq")}
+        state = {k: {"step": old["state"][k]["step"].clone(), "exp_avg": moments["exp_avg"][k],
+                     "exp_avg_sq": moments["exp_avg_sq"][k]} for k in range(n)}
+    q_optimizer = {"state": state, "param_groups": [{**group, "params": list(range(n))}]}
+    return {**ckpt, "critic": twin("qf1", "qf2"), "critic_target": twin("qf1_target", "qf2_target"),
+            "q_optimizer": q_optimizer}

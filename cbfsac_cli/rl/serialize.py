@@ -26,7 +26,11 @@ from cbfsac_cli.rl.state import STATE_FIELDS, StateNormaliser
 if TYPE_CHECKING:
     from cbfsac_cli.rl.sac import SACAgent
 
-CHECKPOINT_FORMAT: str = "cbfsac-sac-checkpoint/1"
+#: /2: the twin critics as one TwinQNetwork (`critic`, `critic_target`); /1 held them as `qf1`, `qf2`,
+#: `qf1_target`, `qf2_target` and still loads (SACAgent.from_checkpoint maps it). Acting-only checkpoints are
+#: the same in both.
+CHECKPOINT_FORMAT: str = "cbfsac-sac-checkpoint/2"
+READABLE_CHECKPOINT_FORMATS: tuple[str, ...] = ("cbfsac-sac-checkpoint/1", CHECKPOINT_FORMAT)
 #: /2: a torch.export program (.pt2) taking (B, 9); /1 was a TorchScript module.
 ACTOR_FORMAT: str = "cbfsac-alpha-actor/2"
 META_FILE: str = "meta.json"
@@ -51,7 +55,7 @@ def checkpoint_from_bytes(blob: bytes) -> dict[str, Any]:
         ckpt = torch.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
     except Exception:  # torch raises several types for corrupt or foreign archives
         raise PolicyBlobError("not a SAC checkpoint: the bytes are corrupt or truncated") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+    if not isinstance(ckpt, dict) or ckpt.get("format") not in READABLE_CHECKPOINT_FORMATS:
         found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise PolicyBlobError(f"unsupported checkpoint format {found!r}, expected {CHECKPOINT_FORMAT!r}")
     return ckpt

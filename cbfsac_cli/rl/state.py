@@ -17,7 +17,8 @@ normalises inside, so a checkpoint carries its own normalisation and old rows st
 
 Normalisation (every dim lands in [-1, 1]; the dimension count stays 9):
 
-    theta, gamma_d   x / pi                                   (already in [-pi, pi])
+    theta, gamma_d   x / pi                                   (already in [-pi, pi]; with relative_bearing
+                                                               gamma_d is first taken as gamma_d - theta)
     v, a, omega      clip(x, -x_max, x_max) / x_max
     d_o              clip(d_o, 0, d_max) mapped affinely to [-1, 1]
     rho              clip(rho, 0, 1) mapped affinely to [-1, 1]
@@ -40,6 +41,7 @@ from torch import nn
 
 STATE_FIELDS: tuple[str, ...] = ("theta", "v", "a", "omega", "d_o", "gamma_d", "rho", "alpha", "h")
 STATE_DIM: int = len(STATE_FIELDS)
+_THETA, _GAMMA_D = STATE_FIELDS.index("theta"), STATE_FIELDS.index("gamma_d")
 
 
 def wrap_angle(angle: float) -> float:
@@ -87,6 +89,7 @@ class StateNormalisation:
     alpha_min: float
     alpha_max: float
     h_scale: float
+    relative_bearing: bool = False
 
     def __post_init__(self) -> None:
         positive = {"v_max": self.v_max, "a_max": self.a_max, "omega_max": self.omega_max,
@@ -97,12 +100,13 @@ class StateNormalisation:
         if not self.alpha_max > self.alpha_min:
             raise ValueError(f"alpha_max ({self.alpha_max}) must exceed alpha_min ({self.alpha_min})")
 
-    def to_dict(self) -> dict[str, float]:
-        return {k: float(v) for k, v in asdict(self).items()}
+    def to_dict(self) -> dict[str, float | bool]:
+        return {k: v if isinstance(v, bool) else float(v) for k, v in asdict(self).items()}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> StateNormalisation:
-        return cls(**{k: float(v) for k, v in data.items()})
+        """From to_dict's output; a checkpoint written before relative_bearing existed reads the paper's form."""
+        return cls(**{k: bool(v) if k == "relative_bearing" else float(v) for k, v in data.items()})
 
     def rules(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per-dim (lo, hi, centre, half_range, squash) arrays in STATE_FIELDS order."""
@@ -129,6 +133,9 @@ class StateNormalisation:
 
 class StateNormaliser(nn.Module):
     """z = clip(s, lo, hi); z = (z - centre) / half_range; tanh where squash. Identity when built empty.
+    With relative_bearing the gamma_d entry is first replaced by gamma_d - theta wrapped to [-pi, pi): where
+    the nearest obstacle lies seen from the robot, which the absolute angles only give as a difference the
+    networks would have to learn (the store keeps both raw angles either way).
 
     TorchScript-able, so the exported actor carries the exact same rule.
     """
@@ -143,6 +150,7 @@ class StateNormaliser(nn.Module):
             if obs_dim != STATE_DIM:
                 raise ValueError(f"StateNormalisation needs the {STATE_DIM}-dim state, not obs_dim={obs_dim}")
             lo, hi, centre, half, squash = normalisation.rules()
+        self.relative_bearing = normalisation is not None and normalisation.relative_bearing
         self.register_buffer("lo", torch.as_tensor(lo, dtype=torch.float32))
         self.register_buffer("hi", torch.as_tensor(hi, dtype=torch.float32))
         self.register_buffer("centre", torch.as_tensor(centre, dtype=torch.float32))
@@ -150,6 +158,9 @@ class StateNormaliser(nn.Module):
         self.register_buffer("squash", torch.as_tensor(squash, dtype=torch.bool))
 
     def forward(self, s: torch.Tensor) -> torch.Tensor:
+        if self.relative_bearing:
+            bearing = torch.remainder(s[..., _GAMMA_D] - s[..., _THETA] + math.pi, 2.0 * math.pi) - math.pi
+            s = torch.cat([s[..., :_GAMMA_D], bearing.unsqueeze(-1), s[..., _GAMMA_D + 1:]], dim=-1)
         z = (torch.clamp(s, self.lo, self.hi) - self.centre) / self.half_range
         return torch.where(self.squash, torch.tanh(z), z)
 

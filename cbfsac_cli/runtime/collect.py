@@ -1,9 +1,19 @@
-"""`cbfsac collect`: SAC episodes into the replay buffer, with the paper's synchronous training loop.
+"""`cbfsac collect`: SAC episodes into the replay buffer, with the paper's training loop, asynchronous or synchronous.
 
-Synchronous mode (updates_per_episode K > 0, paper V-C): after each terminal state, K SAC updates on
-mini-batches from the newest N_d tuples, then a new policy version. With several workers the episodes of one
-wave run in parallel with the same policy; the K updates per finished episode follow the wave. K = 0 only
-collects (for `cbfsac train --watch`, the asynchronous mode).
+Asynchronous protocol (plan.protocol "async", updates_per_episode K > 0): a learner process (runtime.async_learner)
+runs beside the collectors and owes K SAC updates per recorded episode, publishing a version per round of at most
+K; each episode acts with the newest version published when it starts, and starts only once the learner owes
+for at most plan.max_lag recorded episodes (1: episode e+1 runs while the learner pays for episode e, so the
+two overlap and the policy keeps the paper's ratio as it collects; the learner is never waited for while the
+store holds less than a batch); when collection ends the learner pays what is still owed, so the final
+version has had exactly episodes x K updates. Which version each episode acted with is recorded
+(episodes.policy_version); which tuples each update drew, and so the weights, depend on timing.
+
+Synchronous protocol ("sync", paper V-C as written): after each terminal state, K SAC updates on mini-batches
+from the newest N_d tuples, then a new policy version. With several workers the episodes of one wave run in
+parallel with the same policy; the K updates per finished episode follow the wave. Reproducible.
+
+K = 0 only collects (for `cbfsac train --watch` beside it).
 """
 
 from __future__ import annotations
@@ -38,6 +48,15 @@ class CollectPlan:
     workers: int
     seed: int
     robot: str = "jackal"
+    protocol: str = "sync"
+    threads: int = 1  # torch threads of the asynchronous learner process
+    # Asynchronous: recorded episodes the learner may owe updates for when the next episode starts (0: each
+    # episode acts with the version paid for every episode before it; None: collection never waits).
+    max_lag: int | None = 1
+
+
+#: The values of `cbfsac collect --protocol`.
+PROTOCOLS: tuple[str, ...] = ("async", "sync")
 
 
 @dataclass
@@ -50,6 +69,8 @@ class CollectState:
     episodes: int = 0
     transitions: int = 0
     outcomes: dict[str, int] = field(default_factory=dict)
+    updates: int = 0  # SAC updates this command ran (asynchronous protocol)
+    unpaid: int = 0  # updates owed that could not run: fewer tuples than a batch at the end (asynchronous)
 
 
 def _start(engine: Engine, cfg: Config, plan: CollectPlan, run_id: int) -> CollectState:
@@ -117,10 +138,14 @@ def collect(engine: Engine, cfg: Config, setup: WorkerSetup, plan: CollectPlan, 
             on_episode: Callable[[Job, dict[str, object]], None] | None = None,
             on_round: Callable[[int, learner.RoundResult], None] | None = None,
             on_policy: Callable[[int], None] | None = None,
-            executor: EpisodeExecutor | None = None) -> CollectState:
+            executor: EpisodeExecutor | None = None,
+            on_learner: Callable[[dict[str, object]], None] | None = None) -> CollectState:
     """Run the plan's episodes (world order, episodes_per_world each), training after each wave as configured.
     on_policy(version): a collector following `latest` switched to a newer version. executor: where the
-    episodes run (the command's; it stays open), default local worker processes (plan.workers)."""
+    episodes run (the command's; it stays open), default local worker processes (plan.workers).
+    The asynchronous protocol (K > 0): see `collect_async` (on_learner; on_round is not called)."""
+    if plan.protocol == "async" and plan.updates > 0:
+        return collect_async(engine, cfg, setup, plan, run_id, on_episode, on_learner, on_policy, executor)
     state = _start(engine, cfg, plan, run_id)
     rng = np.random.default_rng(plan.seed)
     order = [(w, e) for w in plan.worlds for e in range(plan.episodes_per_world)]  # the paper: 5 per world
@@ -157,3 +182,59 @@ def _train_after_wave(engine: Engine, cfg: Config, plan: CollectPlan, state: Col
     state.blob = state.agent.state_dict_bytes()
     if on_round is not None:
         on_round(state.version, result)
+
+
+def _record_episode(state: CollectState, meta: dict[str, object], transitions: object) -> None:
+    state.episodes += 1
+    state.transitions += 0 if transitions is None else len(transitions["r"])  # type: ignore[index]
+    state.outcomes[str(meta["outcome"])] = state.outcomes.get(str(meta["outcome"]), 0) + 1
+
+
+def collect_async(engine: Engine, cfg: Config, setup: WorkerSetup, plan: CollectPlan, run_id: int,
+                  on_episode: Callable[[Job, dict[str, object]], None] | None = None,
+                  on_learner: Callable[[dict[str, object]], None] | None = None,
+                  on_policy: Callable[[int], None] | None = None,
+                  executor: EpisodeExecutor | None = None) -> CollectState:
+    """The asynchronous protocol: episodes here (or on the executor's workers), the K updates per recorded
+    episode in a learner process (runtime.async_learner), versions picked up as each episode starts. Returns
+    once the learner has paid every update owed. on_learner(message): each report of the learner (on another
+    thread). on_policy(version): the episodes switched to a newer version. Ctrl-C (KeyboardInterrupt) or any
+    failure: the learner publishes the updates since its last version and exits before this re-raises."""
+    from cbfsac_cli.runtime.async_learner import LearnerJob, LearnerProcess
+
+    state = _start(engine, cfg, plan, run_id)
+    assert state.agent is not None
+    job = LearnerJob(store_url=engine.url.render_as_string(hide_password=False), cfg=cfg,
+                     controller=plan.controller, run_id=run_id, updates_per_episode=plan.updates, seed=plan.seed,
+                     threads=plan.threads, agent_blob=state.agent.state_dict_bytes(), parent_version=state.version)
+    state.agent = None  # the learner process trains it
+    order = [(w, e) for w in plan.worlds for e in range(plan.episodes_per_world)]
+    learner_process = LearnerProcess(job, on_learner)
+
+    def stream() -> Iterator[Job]:
+        for item in order:
+            if plan.max_lag is not None:  # the paper's ratio while collecting, not only at the end
+                learner_process.wait_for(plan.updates * (state.episodes - plan.max_lag))
+            newest = learner_process.newest
+            if newest is not None and newest != state.version:
+                state.version, state.blob, _ = policies.load_readable_policy(engine, newest)
+                if on_policy is not None:
+                    on_policy(newest)
+            yield from _jobs(plan, state, [item])
+
+    with nullcontext(executor) if executor is not None else LocalExecutor(setup, plan.workers, engine) as pool:
+        learner_process.start()
+        try:
+            # As episodes finish, whichever worker ran them: the learner's debt grows with each one recorded.
+            for episode_job, result in pool.run(stream(), ordered=False, record_into=run_id):
+                _record_episode(state, dict(result.meta), result.transitions)
+                learner_process.episode_finished()
+                if on_episode is not None:
+                    on_episode(episode_job, dict(result.meta))
+            learner_process.finish()
+        except BaseException:
+            learner_process.stop()
+            raise
+    state.version, state.updates = learner_process.newest, learner_process.updates
+    state.unpaid = 0 if learner_process.short is None else int(learner_process.short["owed"])
+    return state

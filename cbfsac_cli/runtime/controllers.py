@@ -19,6 +19,7 @@ from cbfsac_cli.control.mpc import TrackingMPC
 from cbfsac_cli.control.mpc_reference import sample_reference
 from cbfsac_cli.control.one_step import OneStepCertificate
 from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds
+from cbfsac_cli.control.unicycle import InputBounds, clip_input
 from cbfsac_cli.geometry.field import DistanceField
 from cbfsac_cli.planning.costmap import SensedMap
 from cbfsac_cli.planning.trajectory import Trajectory
@@ -52,7 +53,9 @@ class ControlStep:
     """u: input to apply [a, omega]; intervened: the ZCBF changed u_Lambda; infeasible: the barrier could not
     be met (fallback or slack used); fallback: the solver fell back; solve_ms: controller/filter time [ms];
     cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (the one-step certificate of the PD and the
-    MPC: (h(x_k+1) - target) / dt on the prediction model; an uncertified MPC: minus the first stage's slack)."""
+    MPC: (h(x_k+1) - target) / dt on the prediction model; an uncertified MPC: minus the first stage's slack);
+    cbf_constraint_wanted: the same condition at u_Lambda, the input the controller wanted before the barrier
+    [m/s] (reward.psi_input = "wanted"; nan where no barrier acts)."""
 
     u: np.ndarray
     intervened: bool = False
@@ -60,6 +63,15 @@ class ControlStep:
     fallback: bool = False
     solve_ms: float = float("nan")
     cbf_constraint: float = float("nan")
+    cbf_constraint_wanted: float = float("nan")
+
+
+def wanted_constraint(certificate: OneStepCertificate, p: Perception, u_wanted: np.ndarray, alpha: float,
+                      box: InputBounds) -> float:
+    """The one-step condition (h(x_k+1) - target) / dt [m/s] at u_wanted clipped to the box, on the model."""
+    u = clip_input(u_wanted, box)
+    target = certificate.target(p.h, alpha, float(p.x[3]))
+    return (float(certificate.h_after(p.x, u, p.field)) - target) / certificate.dt
 
 
 class Controller(Protocol):
@@ -103,20 +115,26 @@ class PDController:
         start = time.perf_counter()
         if self.one_step:
             u, info = self.certificate.certify(p.x, p.h, p.field, u_nominal, alpha, box)
-            return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible,
-                               solve_ms=(time.perf_counter() - start) * 1e3, cbf_constraint=info.constraint)
+            solve_ms = (time.perf_counter() - start) * 1e3
+            return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible, solve_ms=solve_ms,
+                               cbf_constraint=info.constraint,
+                               cbf_constraint_wanted=wanted_constraint(self.certificate, p, u_nominal, alpha, box))
         if self.barrier.outside(p.d_o):
             # The centre inside the barrier's radius: move only so as to get back out. Infeasible only where that
             # input misses the condition (a robot at rest there meets "h must not fall" by standing still).
             u = self.barrier.recovery_input(u_nominal, p.x, p.grad, box.a_min, box.a_max, box.omega_max)
-            constraint = p.lf + float(p.lg @ u) + float(self.barrier.rate(p.h, alpha, float(p.x[3]))) * p.h
+            rate = float(self.barrier.rate(p.h, alpha, float(p.x[3])))
+            constraint = p.lf + float(p.lg @ u) + rate * p.h
+            wanted = p.lf + float(p.lg @ clip_input(u_nominal, box)) + rate * p.h
             return ControlStep(u=u, intervened=True, infeasible=constraint < -_CONSTRAINT_TOL,
-                               solve_ms=(time.perf_counter() - start) * 1e3, cbf_constraint=constraint)
+                               solve_ms=(time.perf_counter() - start) * 1e3, cbf_constraint=constraint,
+                               cbf_constraint_wanted=wanted)
         rate = float(self.barrier.rate(p.h, alpha, float(p.x[3])))  # the extended class-K slope at this h
         u, info = self.filter.certify(u_nominal, p.lf, p.lg, p.h, rate, box)
         solve_ms = (time.perf_counter() - start) * 1e3
+        wanted = p.lf + float(p.lg @ clip_input(u_nominal, box)) + rate * p.h
         return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible, solve_ms=solve_ms,
-                           cbf_constraint=info.constraint)
+                           cbf_constraint=info.constraint, cbf_constraint_wanted=wanted)
 
 
 class MPCController:
@@ -175,7 +193,8 @@ class MPCController:
             u, cert = self.certificate.certify(p.x, p.h, p.field, u, alpha, box)
             return ControlStep(u=u, intervened=cert.intervened, infeasible=cert.infeasible, fallback=fallback,
                                solve_ms=solve_ms + (time.perf_counter() - start) * 1e3,
-                               cbf_constraint=cert.constraint)
+                               cbf_constraint=cert.constraint,
+                               cbf_constraint_wanted=wanted_constraint(self.certificate, p, u_nominal, alpha, box))
         constraint = -info.slack_now if alpha is not None else float("nan")
         # infeasible: the applied input's barrier row needed slack (a later stage's slack is a forecast the next
         # cycles replan against, not a violation of what is sent to the robot)

@@ -26,13 +26,16 @@ from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.world import World, WorldGeometry
 from cbfsac_cli.planning.costmap import SensedMap
 from cbfsac_cli.planning.planner import GridView, Planner
-from cbfsac_cli.planning.progress import progress
-from cbfsac_cli.rl.reward import compute_reward
-from cbfsac_cli.rl.state import STATE_DIM, build_state
+from cbfsac_cli.planning.progress import progress, route_speed
+from cbfsac_cli.rl.alpha_update import AlphaBounds
+from cbfsac_cli.rl.reward import RewardWeights, compute_reward, discounted_return
+from cbfsac_cli.rl.state import STATE_DIM, STATE_FIELDS, build_state
 from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.alpha_sources import AlphaSchedule
+from cbfsac_cli.runtime.alpha_sources import AlphaDecision, AlphaSchedule
 from cbfsac_cli.runtime.controllers import Controller, ControlStep, Perception
 from cbfsac_cli.sim.env import JackalSim, Status, StepResult
+
+_RHO, _ALPHA = STATE_FIELDS.index("rho"), STATE_FIELDS.index("alpha")
 
 #: Trace channels kept per control cycle (units: s, m, m, rad, m/s, rad/s, -, m, m, m/s^2, rad/s, ...).
 TRACE_FIELDS: tuple[str, ...] = (
@@ -149,6 +152,7 @@ class EpisodeRunner:
         geometry = barn.world_geometry(spec.world.grid)
         bounds = params.alpha_bounds(cfg, spec.controller)
         weights = params.reward_weights(cfg)
+        rewards: list[float] = []  # every row's, for its discounted return (README "Reward and state")
         grid = OccupancyGrid(geometry.bounds, cfg.map.resolution, cfg.map.margin)
         outside = self._outside(grid, geometry.bounds)
         planner = Planner(params.planner_params(cfg, spec.controller), np.asarray(geometry.goal, dtype=float))
@@ -159,6 +163,7 @@ class EpisodeRunner:
         trace: dict[str, list[float]] = {k: [] for k in TRACE_FIELDS}
         s_list: list[np.ndarray] = []
         a_list: list[float] = []
+        act_list: list[float] = []
         r_list: list[float] = []
         steps: list[ControlStep] = []
         reward_sums: dict[str, float] = {}
@@ -183,16 +188,15 @@ class EpisodeRunner:
                 min_clearance = min(min_clearance, obs.clearance)
                 u_nom = controller.nominal(p)
                 s_next = self._state(p, u_nom, alpha_now if alpha_now is not None else alpha, bounds.alpha_max)
+                collided = obs.status is Status.COLLISION
+                reward, terms = self._reward(p, s_next, step, decision, bounds, dt, collided, weights)
+                rewards.append(reward)
+                for key, value in terms.items():
+                    reward_sums[key] = reward_sums.get(key, 0.0) + value
                 if learns and decision is not None:
-                    reward, terms = compute_reward(
-                        d_o=p.d_o, rho=float(s_next[6]), alpha_dot=decision.alpha_dot,
-                        alpha_unclipped=float(decision.alpha_unclipped or 0.0), bounds=bounds, dt=dt,
-                        cbf_constraint=step.cbf_constraint if math.isfinite(step.cbf_constraint) else 0.0,
-                        h=p.h, collided=obs.status is Status.COLLISION, weights=weights)
-                    for key, value in terms.items():
-                        reward_sums[key] = reward_sums.get(key, 0.0) + value
                     s_list.append(s)
                     a_list.append(decision.alpha_dot)
+                    act_list.append(decision.action)  # what the actor emitted: the learner trains on it
                     r_list.append(reward)
                 s = s_next
                 if obs.status is not Status.RUNNING:
@@ -209,6 +213,9 @@ class EpisodeRunner:
         outcome = obs.status.value
         meta = self._meta(spec, outcome, obs.time, path_length, min_clearance, steps, planner,
                           time.perf_counter() - wall_start)
+        gamma = cfg.sac.gamma
+        meta["extra"].update({"return": discounted_return(rewards, gamma),  # type: ignore[union-attr]
+                              "reward_terms": {k: round(v, 3) for k, v in reward_sums.items()}})
         diagnostics = getattr(controller, "diagnostics", None)
         if diagnostics is not None:  # the controller's own counts (the DWA's recoveries, escapes, ...)
             meta["extra"].update(diagnostics())  # type: ignore[union-attr]
@@ -217,7 +224,22 @@ class EpisodeRunner:
         transitions = None
         if learns and s_list:
             transitions = self._transitions(s_list, a_list, r_list, s, outcome)
+            transitions["action"] = np.asarray(act_list, dtype=np.float64)
         return EpisodeResult(meta=meta, trace=arrays, transitions=transitions, reward_terms=reward_sums)
+
+    def _reward(self, p: Perception, s_next: np.ndarray, step: ControlStep, decision: AlphaDecision | None,
+                bounds: AlphaBounds, dt: float, collided: bool, weights: RewardWeights,
+                ) -> tuple[float, dict[str, float]]:
+        """r_k and its terms for the step into p, in the reward's configured forms (reward.progress,
+        reward.psi_input). Rows without alpha: alpha_dot 0, alpha at its bound, psi from h alone."""
+        r = self.cfg.reward
+        rho = route_speed(p.traj, p.x, self.cfg.robot.v_max) if r.progress == "speed" else float(s_next[_RHO])
+        c = step.cbf_constraint_wanted if r.psi_input == "wanted" else step.cbf_constraint
+        alpha_dot = decision.alpha_dot if decision is not None else 0.0
+        unclipped = float(decision.alpha_unclipped or 0.0) if decision is not None else float(s_next[_ALPHA])
+        return compute_reward(d_o=p.d_o, rho=rho, alpha_dot=alpha_dot, alpha_unclipped=unclipped, bounds=bounds,
+                              dt=dt, cbf_constraint=c if math.isfinite(c) else 0.0, h=p.h, collided=collided,
+                              weights=weights)
 
     # ------------------------------------------------------------------------------------------- records
     @staticmethod

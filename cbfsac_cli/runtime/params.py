@@ -122,7 +122,8 @@ def state_normalisation(cfg: Config, controller: str) -> StateNormalisation:
     b = cfg.alpha_bounds("mpc" if controller == "mpc" else "pd")
     r = cfg.robot
     return StateNormalisation(v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, d_max=cfg.sac.norm_d_max,
-                              alpha_min=b.alpha_min, alpha_max=b.alpha_max, h_scale=cfg.sac.norm_h_scale)
+                              alpha_min=b.alpha_min, alpha_max=b.alpha_max, h_scale=cfg.sac.norm_h_scale,
+                              relative_bearing=cfg.sac.relative_bearing)
 
 
 def sac_params(cfg: Config) -> SACParams:
@@ -134,7 +135,7 @@ def sac_params(cfg: Config) -> SACParams:
 def reward_weights(cfg: Config) -> RewardWeights:
     w = cfg.reward
     return RewardWeights(mu_d=w.mu_d, mu_rho=w.mu_rho, mu_r=w.mu_r, mu_b=w.mu_b, mu_h=w.mu_h,
-                         collision_reward=w.collision)
+                         collision_reward=w.collision, d_o_cap=w.d_o_cap)
 
 
 def dwa_footprint(cfg: Config) -> np.ndarray:
@@ -153,7 +154,7 @@ def dwa_params(cfg: Config) -> DWAParams:
         pdist_scale=d.pdist_scale, gdist_scale=d.gdist_scale, occdist_scale=d.occdist_scale,
         meter_scoring=d.meter_scoring, scale_occdist=d.scale_occdist, heading_lookahead=d.heading_lookahead,
         oscillation_reset_dist=d.oscillation_reset_dist, escape_reset_dist=d.escape_reset_dist,
-        escape_reset_theta=d.escape_reset_theta, sim_period=1.0 / d.controller_frequency,
+        escape_reset_theta=d.escape_reset_theta, sim_period=d.sim_period or 1.0 / d.controller_frequency,
         footprint=dwa_footprint(cfg),
     )
 
@@ -168,4 +169,6 @@ def move_base_params(cfg: Config) -> MoveBaseParams:
         planner_patience=d.planner_patience, recovery_behaviors=tuple(d.recovery_behaviors),
         conservative_reset_distance=d.conservative_reset_distance, prune_distance=d.prune_distance,
         rotate_granularity=d.rotate_granularity, rotate_tolerance=d.rotate_tolerance, costmap=costmap,
+        oscillation_timeout=d.oscillation_timeout, oscillation_distance=d.oscillation_distance,
+        mark_within_range=d.mark_within_range,
     )

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import dataclasses
 import os
 import signal
 import sys
@@ -114,7 +115,15 @@ class EpisodeWorker:
             return FixedAlpha(None, schedule=params.contact_time_schedule(cfg, job.controller))
         agent = self._agent(job.policy_version, job.policy_blob) if job.policy_version is not None else None
         rng = np.random.default_rng(job.seed)
-        return SacAlpha(agent, params.alpha_bounds(cfg, job.controller), job.explore, rng)  # type: ignore[arg-type]
+        # The unit action scales to alpha_dot with the rates the policy recorded (today's config for random
+        # actions or a policy without them): a `--set zcbf.*.alpha_dot_max` must not rescale what a trained
+        # actor emits, and the learner unscales each tuple with the same rates (learner.collection_rates).
+        bounds = params.alpha_bounds(cfg, job.controller)
+        recorded = getattr(agent, "alpha_bounds", None)
+        if recorded is not None:
+            bounds = dataclasses.replace(bounds, alpha_dot_min=recorded.alpha_dot_min,
+                                         alpha_dot_max=recorded.alpha_dot_max)
+        return SacAlpha(agent, bounds, job.explore, rng)  # type: ignore[arg-type]
 
     def run(self, job: Job) -> EpisodeResult:
         cfg = self.config(job.robot)

@@ -87,14 +87,15 @@ def episode_values(meta: Mapping[str, Any]) -> dict[str, Any]:
     return values
 
 
-def _transition_parts(transitions: Mapping[str, np.ndarray] | Sequence[np.ndarray]) -> list[np.ndarray]:
-    """The six arrays (s, a, r, s_next, done, truncated) from a mapping or a 6-sequence."""
+def _transition_parts(transitions: Mapping[str, np.ndarray] | Sequence[np.ndarray]) -> list[np.ndarray | None]:
+    """The six arrays (s, a, r, s_next, done, truncated) from a mapping or a 6-sequence, then the unit actions
+    (a mapping's optional "action", else None)."""
     if isinstance(transitions, Mapping):
-        return [transitions[key] for key in TRANSITION_PARTS]
+        return [*(transitions[key] for key in TRANSITION_PARTS), transitions.get("action")]
     parts = list(transitions)
     if len(parts) != len(TRANSITION_PARTS):
         raise ValueError(f"transitions must hold {TRANSITION_PARTS}, got {len(parts)} arrays")
-    return parts
+    return [*parts, None]
 
 
 def encode_trace(trace: Mapping[str, np.ndarray]) -> bytes:
@@ -124,7 +125,8 @@ def record_episode(
     """Write one finished episode, its T tuples (steps 0..T-1) and its trace in ONE transaction; its id.
 
     `transitions`: s (T, 9), a (T,), r (T,), s_next (T, 9), done (T,), truncated (T,), as a mapping with
-    those keys or a sequence in that order (see TRANSITION_PARTS). Everything is validated (ValueError)
+    those keys (and optionally "action" (T,), the actor's unit actions) or a sequence in that order (see
+    TRANSITION_PARTS). Everything is validated (ValueError)
     before the transaction starts, so a bad array never holds the write lock.
     """
     values = episode_values(meta)
@@ -171,3 +173,20 @@ def finished_keys(engine: Engine, run_id: int) -> set[EpisodeKey]:
     with engine.connect() as conn:
         rows = conn.execute(select(*columns).where(_E.c.run_id == run_id)).all()
     return {EpisodeKey(*row) for row in rows}
+
+
+
+def collection_sources(engine: Engine, episode_ids: Iterable[int]
+                       ) -> tuple[dict[int, tuple[int | None, int]], dict[int, dict[str, Any]]]:
+    """What episodes were collected with: ({episode id: (policy_version, None for random actions; run id)},
+    {run id: the run's stored config}), in one snapshot."""
+    wanted = sorted({int(i) for i in episode_ids})
+    sources: dict[int, tuple[int | None, int]] = {}
+    with read_scope(engine) as conn:
+        for k in range(0, len(wanted), 500):  # under SQLite's historical 999 bound parameters
+            query = select(_E.c.id, _E.c.policy_version, _E.c.run_id).where(_E.c.id.in_(wanted[k:k + 500]))
+            sources.update({int(i): (None if v is None else int(v), int(run)) for i, v, run in conn.execute(query)})
+        runs = sorted({run for _, run in sources.values()})
+        configs = {int(i): config or {} for i, config in
+                   conn.execute(select(_RUNS.c.id, _RUNS.c.config).where(_RUNS.c.id.in_(runs)))} if runs else {}
+    return sources, configs

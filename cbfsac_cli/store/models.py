@@ -167,6 +167,9 @@ class Transition(Base):
     next_h: Mapped[float] = mapped_column(Float)
     done: Mapped[bool] = mapped_column(Boolean, doc="d_t: s_{t+1} is terminal (collision or goal)")
     truncated: Mapped[bool] = mapped_column(Boolean, doc="episode cut by timeout (bootstrap)")
+    action: Mapped[float | None] = mapped_column(
+        Float, nullable=True, doc="the actor's unit action in [-1, 1] that alpha_dot was scaled from (NULL: stored "
+        "before revision 0003)")
 
 
 class Policy(Base):

@@ -37,9 +37,10 @@ _INSERT_COLUMNS: tuple[str, ...] = (
     *NEXT_STATE_FIELDS,
     "done",
     "truncated",
+    "action",
 )
-#: Rows per INSERT statement on SQLite: 40 x 24 = 960 parameters, under SQLite's historical 999 limit.
-_CHUNK_ROWS = 40
+#: Rows per INSERT statement on SQLite: 38 x 25 = 950 parameters, under SQLite's historical 999 limit.
+_CHUNK_ROWS = 38
 _SAMPLE_COLUMNS = [*[_T.c[n] for n in STATE_FIELDS], _T.c.alpha_dot, _T.c.reward]
 _SAMPLE_COLUMNS += [*[_T.c[n] for n in NEXT_STATE_FIELDS], _T.c.done]
 
@@ -76,8 +77,10 @@ def transition_rows(
     s_next: np.ndarray,
     done: np.ndarray,
     truncated: np.ndarray,
+    action: np.ndarray | None = None,
 ) -> list[tuple[Any, ...]]:
-    """Validated rows (s, a, r, s_next, done, truncated) as tuples; raises ValueError on bad shapes/values.
+    """Validated rows (s, a, r, s_next, done, truncated, action) as tuples; raises ValueError on bad
+    shapes/values. action: the actor's unit actions (T,), or None (stored NULL: the learner unscales a).
 
     Non-finite values are refused: SQLite stores NaN as NULL, which the NOT NULL columns reject anyway.
     """
@@ -91,8 +94,14 @@ def transition_rows(
     reals = np.column_stack([s, vectors[0].astype(np.float64), vectors[1].astype(np.float64), s_next])
     if not np.isfinite(reals).all():
         raise ValueError("transitions hold NaN or inf values")
-    flags = zip(vectors[2].astype(bool).tolist(), vectors[3].astype(bool).tolist(), strict=True)
-    return [(*row, d, tr) for row, (d, tr) in zip(reals.tolist(), flags, strict=True)]
+    units: list[float | None] = [None] * n
+    if action is not None:
+        unit = np.asarray(action, dtype=np.float64).reshape(-1)
+        if unit.shape != (n,) or not np.isfinite(unit).all():
+            raise ValueError(f"action must be ({n},) finite values, got {unit.shape}")
+        units = unit.tolist()
+    flags = zip(vectors[2].astype(bool).tolist(), vectors[3].astype(bool).tolist(), units, strict=True)
+    return [(*row, d, tr, u) for row, (d, tr, u) in zip(reals.tolist(), flags, strict=True)]
 
 
 @lru_cache(maxsize=8)
@@ -128,28 +137,46 @@ def insert_rows(conn: Connection, episode_id: int, first_step: int, rows: list[t
         conn.exec_driver_sql(_values_sql(len(params) - whole), tuple(chain.from_iterable(params[whole:])))
 
 
-_COPY_SQL = f"COPY transitions ({', '.join(_INSERT_COLUMNS)}) FROM STDIN (FORMAT BINARY)"
+def _copy_sql(columns: tuple[str, ...]) -> str:
+    return f"COPY transitions ({', '.join(columns)}) FROM STDIN (FORMAT BINARY)"
+
+
 #: PostgreSQL's binary COPY: signature, flags, header extension length; a field count of -1 ends the data.
 _COPY_HEADER = b"PGCOPY\n\xff\r\n\x00" + bytes(8)
 _COPY_TRAILER = b"\xff\xff"
-#: One COPY row: a field count, then each column's length and big-endian value (int4 ids, float8, bool).
-_COPY_WIRE = [(">i4", 4), (">i4", 4), *[(">f8", 8)] * (2 * N_STATE + 2), ("u1", 1), ("u1", 1)]
-_COPY_ROW = np.dtype([("fields", ">i2"), *[item for i, (kind, _) in enumerate(_COPY_WIRE)
-                                           for item in ((f"len{i}", ">i4"), (f"val{i}", kind))]])
+#: One COPY row: a field count, then each column's length and big-endian value (int4 ids, float8, bool, float8
+#: action). A NULL has length -1 and no value, which a fixed-width row cannot hold: rows without actions (all of
+#: an episode's, or none) go without the action column, which then defaults to NULL.
+_COPY_WIRE = [(">i4", 4), (">i4", 4), *[(">f8", 8)] * (2 * N_STATE + 2), ("u1", 1), ("u1", 1), (">f8", 8)]
+
+
+def _copy_row(wire: list[tuple[str, int]]) -> np.dtype:
+    return np.dtype([("fields", ">i2"), *[item for i, (kind, _) in enumerate(wire)
+                                          for item in ((f"len{i}", ">i4"), (f"val{i}", kind))]])
+
+
+_COPY_ROWS = {True: _copy_row(_COPY_WIRE), False: _copy_row(_COPY_WIRE[:-1])}
 
 
 def _copy_rows(conn: Connection, params: list[tuple[Any, ...]]) -> None:
     """The rows as one binary COPY FROM STDIN, built by numpy, on the connection's own DBAPI cursor (so inside
     its transaction). psycopg's row-by-row write_row cost ~30 us per 24-column row, as slow as executemany."""
+    with_action = all(row[-1] is not None for row in params)
+    if not with_action:
+        if any(row[-1] is not None for row in params):
+            raise ValueError("an episode's transitions carry an action each, or none")
+        params = [row[:-1] for row in params]
+    wire = _COPY_WIRE if with_action else _COPY_WIRE[:-1]
     values = np.asarray(params, dtype=np.float64)
-    block = np.empty(len(params), dtype=_COPY_ROW)
-    block["fields"] = len(_COPY_WIRE)
-    for i, (_, size) in enumerate(_COPY_WIRE):
+    block = np.empty(len(params), dtype=_COPY_ROWS[with_action])
+    block["fields"] = len(wire)
+    for i, (_, size) in enumerate(wire):
         block[f"len{i}"] = size
         block[f"val{i}"] = values[:, i]
     cursor = conn.connection.dbapi_connection.cursor()  # type: ignore[union-attr]
+    columns = _INSERT_COLUMNS if with_action else _INSERT_COLUMNS[:-1]
     try:
-        with cursor.copy(_COPY_SQL) as copy:
+        with cursor.copy(_copy_sql(columns)) as copy:
             copy.write(_COPY_HEADER + block.tobytes() + _COPY_TRAILER)
     finally:
         cursor.close()
@@ -164,13 +191,14 @@ def insert_episode_transitions(
     s_next: np.ndarray,
     done: np.ndarray,
     truncated: np.ndarray,
+    action: np.ndarray | None = None,
 ) -> int:
     """Append T tuples to an existing episode in ONE transaction; returns T.
 
     Steps are numbered from the episode's current `n_transitions`, which grows by T in the same transaction.
     Prefer `record_episode`, which writes the episode row, its tuples and its trace together.
     """
-    rows = transition_rows(s, a, r, s_next, done, truncated)
+    rows = transition_rows(s, a, r, s_next, done, truncated, action)
     with write_scope(engine) as conn:
         offset = conn.execute(select(_E.c.n_transitions).where(_E.c.id == episode_id)).scalar_one_or_none()
         if offset is None:
@@ -331,7 +359,8 @@ def episode_transitions(engine: Engine, episode_id: int) -> EpisodeTransitions:
 
 
 class RecentWindow(NamedTuple):
-    """The newest tuples of one controller's episodes, oldest first: ids (n,), then Batch fields."""
+    """The newest tuples of one controller's episodes, oldest first: ids (n,), then Batch fields, then the
+    episode each tuple belongs to (n,) (what it was collected with: episodes.policy_version, run_id)."""
 
     ids: np.ndarray
     s: np.ndarray
@@ -339,28 +368,64 @@ class RecentWindow(NamedTuple):
     r: np.ndarray
     s_next: np.ndarray
     done: np.ndarray
+    episode_id: np.ndarray = np.zeros(0, np.int64)
+    action: np.ndarray = np.zeros(0)  # the actor's unit action, NaN where none was stored (before revision 0003)
+
+
+def _placeholder(paramstyle: str, k: int) -> str:
+    """The DBAPI driver's marker for the k-th (0-based) bound parameter."""
+    if paramstyle == "qmark":
+        return "?"
+    if paramstyle in ("format", "pyformat"):
+        return "%s"
+    if paramstyle == "numeric":
+        return f":{k + 1}"
+    raise UsageError(f"unsupported DBAPI paramstyle {paramstyle!r}")
+
+
+def _recent_sql(paramstyle: str, newest: int, controller: str | None, robot: str | None) -> tuple[str, list[str]]:
+    """The window query and its bound parameters: the newest `newest` ids (of the matching episodes), newest first.
+
+    The strings are bound, never inlined; the only literal is the integer limit."""
+    names = ", ".join(f"t.{column.name}" for column in (_T.c.id, *_SAMPLE_COLUMNS, _T.c.episode_id))
+    names += ", CASE WHEN t.action IS NULL THEN 1 ELSE 0 END, COALESCE(t.action, 0.0)"  # no NaN in SQLite
+    sql = f"SELECT {names} FROM transitions AS t"
+    filters, values = [], []
+    for column, value in (("controller", controller), ("robot", robot)):
+        if value is not None:
+            filters.append(f"e.{column} = {_placeholder(paramstyle, len(values))}")
+            values.append(value)
+    if filters:
+        sql += " JOIN episodes AS e ON e.id = t.episode_id WHERE " + " AND ".join(filters)
+    return sql + f" ORDER BY t.id DESC LIMIT {int(newest)}", values
 
 
 def load_recent(engine: Engine, newest: int, controller: str | None = None, robot: str | None = None) -> RecentWindow:
-    """The newest `newest` (N_d) tuples, optionally only those of episodes run with `controller` / `robot`.
+    """The newest `newest` (N_d) tuples, optionally only those of episodes run with `controller` / `robot`, with
+    each one's episode id.
 
-    One indexed query per training round (~0.3 s for 50,000 rows); the trainer then draws its mini-batches
-    uniformly from this window in memory, so the tuples it sees are exactly the newest N_d of that controller.
+    One indexed query per training round; the trainer then draws its mini-batches uniformly from this window in
+    memory, so the tuples it sees are exactly the newest N_d of that controller. It reads the DBAPI cursor's
+    plain tuples straight into one float64 array: going through SQLAlchemy's Row objects cost about as much
+    again as the query (np.asarray over Rows probes each for the array protocol; bench/store.py times both).
     """
-    query = select(_T.c.id, *_SAMPLE_COLUMNS).order_by(_T.c.id.desc()).limit(int(newest))
-    if controller is not None or robot is not None:
-        query = query.join(_E, _E.c.id == _T.c.episode_id)
-        if controller is not None:
-            query = query.where(_E.c.controller == controller)
-        if robot is not None:
-            query = query.where(_E.c.robot == robot)
+    width = 4 + len(_SAMPLE_COLUMNS)
     with engine.connect() as conn:
-        rows = conn.execute(query).all()
+        sql, values = _recent_sql(conn.dialect.paramstyle, newest, controller, robot)
+        cursor = conn.connection.cursor()
+        try:
+            cursor.execute(sql, tuple(values))
+            rows = cursor.fetchall()
+        finally:
+            cursor.close()
     if not rows:
         return RecentWindow(np.zeros(0, np.int64), np.zeros((0, N_STATE)), np.zeros(0), np.zeros(0),
                             np.zeros((0, N_STATE)), np.zeros(0, bool))
-    data = np.asarray(rows[::-1], dtype=np.float64)
+    data = np.fromiter(chain.from_iterable(reversed(rows)), dtype=np.float64, count=len(rows) * width)
+    data = data.reshape(len(rows), width)
     ids = data[:, 0].astype(np.int64)
     body = data[:, 1:]
     return RecentWindow(ids=ids, s=body[:, :N_STATE], a=body[:, N_STATE], r=body[:, N_STATE + 1],
-                        s_next=body[:, N_STATE + 2: 2 * N_STATE + 2], done=body[:, 2 * N_STATE + 2] > 0.5)
+                        s_next=body[:, N_STATE + 2: 2 * N_STATE + 2], done=body[:, 2 * N_STATE + 2] > 0.5,
+                        episode_id=body[:, 2 * N_STATE + 3].astype(np.int64),
+                        action=np.where(body[:, 2 * N_STATE + 4] > 0.5, np.nan, body[:, 2 * N_STATE + 5]))

@@ -21,7 +21,16 @@ from cbfsac_cli.cli.main import app
 from cbfsac_cli.cli.state import carry_db
 from cbfsac_cli.errors import PolicyBlobError, StoreError
 from cbfsac_cli.geometry.world import World
-from cbfsac_cli.store import list_runs, make_engine, open_store, record_episode, save_policy, save_world_set, start_run
+from cbfsac_cli.store import (
+    head_revision,
+    list_runs,
+    make_engine,
+    open_store,
+    record_episode,
+    save_policy,
+    save_world_set,
+    start_run,
+)
 from cbfsac_cli.store.engine import POSTGRES_EXTRA, store_error
 from cbfsac_cli.store.policies import load_readable_policy
 from cbfsac_cli.store.replay import count_transitions
@@ -188,7 +197,7 @@ def test_a_store_without_its_version_row_is_stamped_as_the_hint_says(tmp_path: P
     upgrade = _one_line_error(_run(url, "db", "upgrade"), 3)  # was: CommandError "table runs already exists"
     assert "no schema version" in upgrade and "already exists" not in upgrade
     fix = _hint(stats, "stamp")
-    assert fix == ["--db", url, "db", "stamp", "0002"]
+    assert fix == ["--db", url, "db", "stamp", head_revision()]
     assert runner.invoke(app, fix).exit_code == 0
     assert _run(url, "db", "stats").exit_code == 0
 
@@ -212,7 +221,7 @@ def test_stamp_refuses_a_revision_the_tables_do_not_match(tmp_path: Path) -> Non
     assert "already" in _one_line_error(_run(url, "db", "stamp", "0001"), 2)
     with make_engine(url).begin() as conn:
         conn.execute(text("DELETE FROM alembic_version"))
-    assert "they match 0002" in _one_line_error(_run(url, "db", "stamp", "0001"), 2)
+    assert f"they match {head_revision()}" in _one_line_error(_run(url, "db", "stamp", "0001"), 2)
     assert "unknown revision" in _one_line_error(_run(url, "db", "stamp", "abc"), 2)
 
 

@@ -122,14 +122,16 @@ def _stored(url: str) -> tuple[list[tuple], list[bytes]]:
 
 @pytest.mark.timeout(600)
 def test_parallel_collection_is_reproducible(tmp_path: Path) -> None:
-    """`collect --workers 2` twice: identical transitions in identical order, identical policies (the episodes
-    were stored, and fed the replay window, in completion order: 448 and 449 transitions, other tensors)."""
+    """`collect --workers 2 --protocol sync` twice: identical transitions in identical order, identical policies
+    (the episodes were stored, and fed the replay window, in completion order: 448 and 449 transitions, other
+    tensors). The asynchronous protocol is not reproducible (test_collect_async.py)."""
     results = []
     for name in ("a", "b"):
         url = f"sqlite:///{tmp_path / f'{name}.db'}"
         out = runner.invoke(app, ["--db", url, *FAST, "--set", "episode.timeout_s=6.0", "collect", "--controller",
                                   "pd", "--worlds", "7,14,21,28", "--episodes-per-world", "1",
-                                  "--updates-per-episode", "3", "--policy", "random", "--workers", "2"])
+                                  "--updates-per-episode", "3", "--policy", "random", "--workers", "2",
+                                  "--protocol", "sync"])
         assert out.exit_code == 0, out.output
         results.append(_stored(url))
     (rows_a, blobs_a), (rows_b, blobs_b) = results

@@ -3,6 +3,8 @@ unfiltered PD drives into; DWA reaches the goal on an easy world; transitions ar
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -84,3 +86,20 @@ def test_sac_collection_logs_whole_transitions(worker: EpisodeWorker) -> None:
     alpha, bounds = tr["s"][:, 7], load_config().zcbf.pd
     assert alpha.min() >= bounds.alpha_min - 1e-9 and alpha.max() <= bounds.alpha_max + 1e-9
     assert alpha[0] == bounds.alpha_max
+
+
+def test_the_default_reward_ranks_a_run_to_the_goal_above_a_wait_at_a_wall(worker: EpisodeWorker) -> None:
+    """Each episode logs its discounted return under the configured reward. With the defaults (progress as
+    speed along the route, psi at the input the tracker wanted) the PD that reaches the goal returns more than
+    the filtered PD held at rest before a wall, which the paper's reward ranked the other way round (+mu_d d_o
+    every step while nothing moves); the wall's psi term fires because the nominal keeps pushing into it."""
+    goal = worker.run(Job(world=empty_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.0))
+    wait = worker.run(Job(world=wall_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.0))
+    assert (goal.meta["outcome"], wait.meta["outcome"]) == ("success", "timeout")
+    assert goal.meta["extra"]["return"] > wait.meta["extra"]["return"]
+    assert wait.meta["extra"]["reward_terms"]["r_psi"] < 0.0 and goal.meta["extra"]["reward_terms"]["r_rho"] > 0.0
+    paper = EpisodeWorker(WorkerSetup.of(load_config([Path("paper")], overrides=["episode.timeout_s=12.0"])))
+    goal_p = paper.run(Job(world=empty_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.0))
+    wait_p = paper.run(Job(world=wall_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.0))
+    assert abs(wait_p.meta["extra"]["reward_terms"]["r_psi"]) < 0.01  # at the applied input psi all but never fires
+    assert wait_p.meta["extra"]["return"] > 0.5 * goal_p.meta["extra"]["return"]  # a wait earns like a run

@@ -127,3 +127,63 @@ def test_head_renders_for_postgresql_offline(capsys: pytest.CaptureFixture[str])
     assert "CREATE TABLE transitions" in sql and "id BIGSERIAL NOT NULL" in sql
     assert "weights BYTEA NOT NULL" in sql and "config JSON NOT NULL" in sql
     assert "theta FLOAT NOT NULL" in sql and "done BOOLEAN NOT NULL" in sql
+
+
+def test_0003_keeps_a_filled_store_and_trains_its_old_rows_with_the_rates_they_were_collected_with(
+        any_url: str) -> None:
+    """Revision 0003 adds transitions.action on a store full of rows stored without it: every row stays, their
+    action reads NULL (NaN in the window), new rows store theirs (SQLite VALUES, PostgreSQL COPY), and the
+    learner trains on the old ones by unscaling alpha_dot with the collecting run's rates, so a changed
+    --set of the alpha_dot range afterwards trains identically."""
+    import numpy as np
+    import torch
+    from sqlalchemy import func, select
+
+    from cbfsac_cli.config import load_config
+    from cbfsac_cli.rl.state import STATE_FIELDS
+    from cbfsac_cli.runtime import learner
+    from cbfsac_cli.store import record_episode, start_run
+    from cbfsac_cli.store.models import Transition
+    from cbfsac_cli.store.replay import load_recent
+
+    cfg = load_config(overrides=["sac.batch_size=16", "sac.hidden=[16, 16]"])
+    engine = make_engine(any_url)
+    upgrade(engine)
+    run = start_run(engine, "collect", "test", cfg.to_json(), "test")
+    rng = np.random.default_rng(0)
+
+    def episode(world: int, with_action: bool) -> dict[str, np.ndarray]:
+        n = 30
+        unit = rng.uniform(-1, 1, n)
+        parts = {"s": rng.normal(size=(n, len(STATE_FIELDS))), "a": unit * 3.0, "r": rng.normal(size=n),
+                 "s_next": rng.normal(size=(n, len(STATE_FIELDS))), "done": np.eye(1, n, n - 1, dtype=bool)[0],
+                 "truncated": np.zeros(n, bool)}  # PD's alpha_dot range is +-3.0 in the run's config
+        if with_action:
+            parts["action"] = unit
+        meta = {"world_set": "own", "world_id": world, "controller": "pd", "cbf_mode": "sac", "outcome": "success"}
+        record_episode(engine, run, meta, parts)
+        return parts
+
+    old = [episode(w, with_action=False) for w in (1, 2)]
+    downgrade(engine, "0002")  # the store as the code before 0003 left it, its rows without the column
+    assert "action" not in {c["name"] for c in inspect(engine).get_columns("transitions")}
+    assert upgrade(engine) == ("0002", head_revision())
+    new = episode(3, with_action=True)
+    with engine.connect() as conn:
+        assert conn.execute(select(func.count()).select_from(Transition)).scalar_one() == 90
+    window = load_recent(engine, 1000, controller="pd")
+    assert np.isnan(window.action[:60]).all()
+    np.testing.assert_array_equal(window.action[60:], new["action"])
+    np.testing.assert_array_equal(window.a[:60], np.concatenate([p["a"] for p in old]))
+
+    trained = []
+    for overrides in ([], ["zcbf.pd.alpha_dot_min=-1.0", "zcbf.pd.alpha_dot_max=1.0"]):
+        now = load_config(overrides=["sac.batch_size=16", "sac.hidden=[16, 16]", *overrides])
+        agent = learner.new_agent(cfg, "pd", seed=0)
+        rates = learner.collection_rates(engine, window, now, "pd")
+        np.testing.assert_allclose(learner.window_batch(window, now, "pd", rates).a.numpy()[:, 0],
+                                   np.concatenate([*(p["a"] / 3.0 for p in old), new["action"]]), atol=1e-6)
+        assert learner.train_round(engine, agent, now, "pd", 4, np.random.default_rng(1)).updates == 4
+        trained.append(agent.actor.state_dict())
+    for key, value in trained[0].items():
+        assert torch.equal(value, trained[1][key]), key

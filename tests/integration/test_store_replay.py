@@ -26,6 +26,7 @@ from cbfsac_cli.store import (
     transitions_since,
 )
 from cbfsac_cli.store.models import Episode, Transition
+from cbfsac_cli.store.replay import load_recent
 
 META = {"world_set": "train", "world_id": 1, "controller": "mpc", "cbf_mode": "sac", "outcome": "success"}
 
@@ -135,6 +136,36 @@ def test_sampling_refuses_an_empty_or_too_small_buffer(engine: Engine) -> None:
         sample_batch(engine, 64, 100, rng)
     with pytest.raises(UsageError, match="fewer than a batch"):
         sample_batch(engine, 40, 30, rng)  # capacity 30 < batch 40
+
+
+def test_load_recent_is_the_newest_window_of_one_controller_oldest_first(engine: Engine) -> None:
+    """A training round's window, read from the raw DBAPI cursor: every value exact, only the newest `newest`
+    tuples of episodes matching controller (and robot), ascending ids; a name with a quote is bound, not inlined."""
+    run = start_run(engine, "collect", "test", {}, "test")
+    kinds = [("mpc", None), ("pd", "jackal"), ("mpc", "o'hare"), ("mpc", None), ("pd", None), ("mpc", "o'hare")]
+    recorded = []  # (kind, tuples) in insertion (id) order
+    for trial, (controller, robot) in enumerate(kinds):
+        data = arrays(40 + trial, 1000 * trial, seed=trial)
+        record_episode(engine, run, META | {"trial": trial, "controller": controller, "robot": robot}, data)
+        recorded.append(((controller, robot), data))
+
+    def expected(keep: list[tuple[str, str | None]], newest: int) -> dict[str, np.ndarray]:
+        parts = [data for kind, data in recorded if kind in keep]
+        return {key: np.concatenate([d[key] for d in parts])[-newest:] for key in ("s", "a", "r", "s_next", "done")}
+
+    cases = [(dict(controller="mpc"), [("mpc", None), ("mpc", "o'hare")], 100),
+             (dict(controller="mpc", robot="o'hare"), [("mpc", "o'hare")], 10_000),
+             (dict(controller="pd"), [("pd", "jackal"), ("pd", None)], 30),
+             (dict(), kinds, 120)]
+    for filters, keep, newest in cases:
+        window = load_recent(engine, newest, **filters)
+        want = expected(keep, newest)
+        assert window.ids.dtype == np.int64 and np.all(np.diff(window.ids) > 0)
+        for key in ("s", "a", "r", "s_next", "done"):
+            np.testing.assert_array_equal(getattr(window, key), want[key], err_msg=f"{filters} {key}")
+        assert window.done.dtype == bool
+    empty = load_recent(engine, 50, controller="none")
+    assert empty.ids.size == 0 and empty.s.shape == (0, len(STATE_FIELDS))
 
 
 def test_bookmarks_for_the_asynchronous_trainer(engine: Engine) -> None:

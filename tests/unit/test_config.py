@@ -32,7 +32,9 @@ def test_defaults_hold_the_papers_values() -> None:
     assert (cfg.sac.tau, cfg.sac.batch_size, cfg.sac.replay_capacity) == (0.005, 512, 50_000)
     assert cfg.sac.updates_per_episode == 500 and cfg.sac.target_entropy == -1.0
     r = cfg.reward
-    assert (r.mu_d, r.mu_rho, r.mu_r, r.mu_b, r.mu_h, r.collision) == (5, 12, 0.1, 20, 10, -100)
+    # the paper's weights; the collision reward (no number in the paper) and the terms' forms are ours,
+    # configs/paper.toml restores the paper's forms (test_a_shipped_overlay_is_reachable_by_name)
+    assert (r.mu_d, r.mu_rho, r.mu_r, r.mu_b, r.mu_h) == (5, 12, 0.1, 20, 10) and r.collision < 0
     e = cfg.episode
     assert (e.start_x, e.start_y, e.goal_distance, e.success_radius, e.timeout_s) == (-2.25, 3.0, 10, 1, 100)
 
@@ -97,3 +99,16 @@ def test_bad_set_names_the_override() -> None:
 def test_missing_file() -> None:
     with pytest.raises(ConfigError, match="not found"):
         load_config([Path("/definitely/not/here.toml")])
+
+
+def test_a_shipped_overlay_is_reachable_by_name() -> None:
+    """`--config paper` is the shipped configs/paper.toml (the paper's state and reward) wherever cbfsac runs;
+    the defaults depart from it only in the values it sets."""
+    paper, default = load_config([Path("paper")]), load_config()
+    assert (paper.reward.progress, paper.reward.d_o_cap, paper.reward.psi_input) == ("trajectory", 0.0, "applied")
+    assert paper.reward.collision == -100.0 and default.reward.collision < paper.reward.collision
+    assert paper.sac.relative_bearing is False
+    assert paper.zcbf.mpc.alpha_dot_max == 1.8 and paper.zcbf.pd.alpha_dot_max == 1.4
+    assert paper.zcbf.mpc.alpha_min == default.zcbf.mpc.alpha_min  # the barrier stays ours
+    with pytest.raises(ConfigError, match="not found"):
+        load_config([Path("no-such-overlay")])

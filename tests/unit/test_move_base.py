@@ -1,5 +1,6 @@
 """move_base around the DWA on hand-built grids, closed loop on an ideal unicycle: the recovery ladder in a room
-it cannot leave, a clearing recovery that frees a route, a corridor it must pass and a wall it must not touch."""
+it cannot leave, a clearing recovery that frees a route, a corridor it must pass and a wall it must not touch, the
+spin before a narrow gap and the oscillation watchdog there, and obstacles marked only within obstacle_range."""
 
 from __future__ import annotations
 
@@ -108,3 +109,81 @@ def test_goes_round_a_wall_without_touching_it() -> None:
     poses, _ = drive(MoveBase(PARAMS, DWA_PARAMS), world, np.array([2.0, 1.0, math.pi / 2]), goal, 60.0)
     assert np.linalg.norm(poses[-1][:2] - goal) < 0.3
     assert not any(touches(p, world) for p in poses)
+
+
+def gap_wall(gap: float) -> cm.SensedMap:
+    """A 0.3 m thick wall across the map at y = 3 m with an opening `gap` [m] wide between occupied cell centres
+    around x = 2.5 m: open space before it, as before most BARN fields."""
+    half = 0.5 * gap
+    return grid((100, 140), [(0.0, 3.0, 2.5 - half, 3.3), (2.5 + half, 3.0, 5.0, 3.3)])
+
+
+def test_rotates_in_place_before_a_narrow_gap_reached_through_open_space() -> None:
+    # With BARN's weights, entering a gap whose walls put the footprint's outline on inflated cells costs more
+    # than the metre a 2 s rollout gains, and a rotation in open space costs nothing: the robot stops at the
+    # mouth and turns there; a gap wide enough for a cost-free outline (> 1.13 m) it drives through.
+    start, goal = np.array([2.5, 1.0, math.pi / 2]), np.array([2.5, 6.0])
+    poses, kinds = drive(MoveBase(PARAMS, DWA_PARAMS), gap_wall(0.95), start, goal, 20.0)
+    assert kinds.count("rotate") > 100 and poses[-1][1] < 2.6
+    poses, kinds = drive(MoveBase(PARAMS, DWA_PARAMS), gap_wall(1.25), start, goal, 20.0)
+    assert np.linalg.norm(poses[-1][:2] - goal) < 0.3 and "rotate" not in kinds
+
+
+def test_oscillation_watchdog_starts_the_ladder_while_the_robot_spins_and_only_if_enabled() -> None:
+    start, goal = np.array([2.5, 1.0, math.pi / 2]), np.array([2.5, 6.0])
+    _, kinds = drive(MoveBase(PARAMS, DWA_PARAMS), gap_wall(0.95), start, goal, 20.0)
+    assert set(kinds) <= {"forward", "rotate"}  # BARN's oscillation_timeout 0: legal spinning never recovers
+    mb = MoveBase(replace(PARAMS, oscillation_timeout=5.0), DWA_PARAMS)
+    poses, kinds = drive(mb, gap_wall(0.95), start, goal, 30.0)
+    watch, since = start[:2], 0  # the cycle the robot last got 0.5 m from where the watch started
+    for k, pose in enumerate(poses[:-1]):
+        if np.linalg.norm(pose[:2] - watch) >= 0.5:
+            watch, since = pose[:2], k
+    first = kinds.index("conservative_reset")
+    # more than 5 s (50 cycles) into the watch the state turns CLEARING (that cycle's rotation still goes out),
+    # and the next cycle runs the first behaviour
+    assert first == since + 52 and kinds[first - 1] == "rotate"
+    recoveries = [k for k in runs(kinds) if k not in ("forward", "rotate", "stop")]
+    assert recoveries == ["conservative_reset", "rotate_recovery", "aggressive_reset", "rotate_recovery"]
+    assert mb.trigger == "oscillation"
+    # each behaviour restarts the watch: the next one comes 5 s of spinning later, the spin outlives the ladder
+    starts = [k for k in range(1, len(kinds)) if kinds[k] != kinds[k - 1] and kinds[k] in recoveries]
+    assert all(b - a > 50 for a, b in zip(starts, starts[1:], strict=False))
+    assert max(p[1] for p in poses) < 2.6
+
+
+def test_oscillation_watchdog_stays_quiet_while_the_robot_makes_progress() -> None:
+    world = grid((80, 120), [(1.475, 0.3, 1.475, 3.5), (2.525, 0.3, 2.525, 3.5)])
+    mb = MoveBase(replace(PARAMS, oscillation_timeout=3.0), DWA_PARAMS)
+    goal = np.array([2.0, 5.0])
+    poses, _ = drive(mb, world, np.array([2.0, 0.6, math.pi / 2]), goal, 40.0)
+    assert np.linalg.norm(poses[-1][:2] - goal) < 0.3 and mb.counters.recoveries == 0
+
+
+def test_moving_oscillation_distance_resets_a_ladder_the_watchdog_started() -> None:
+    mb = MoveBase(replace(PARAMS, oscillation_timeout=5.0), DWA_PARAMS)
+    mb.oscillation_xy, mb.last_oscillation_reset = np.array([1.0, 1.0]), 0.0
+    mb.trigger, mb.recovery_index = "oscillation", 2
+    mb._watch_oscillation(np.array([1.0, 1.45, 0.0]), 7.0)  # 0.45 m: the watch goes on
+    assert mb.recovery_index == 2 and mb.last_oscillation_reset == 0.0
+    mb._watch_oscillation(np.array([1.0, 1.5, 0.0]), 8.0)
+    assert mb.recovery_index == 0 and mb.last_oscillation_reset == 8.0
+    assert np.allclose(mb.oscillation_xy, [1.0, 1.5])
+    mb.trigger, mb.recovery_index = "controlling", 2  # another trigger's ladder is not the watchdog's to reset
+    mb._watch_oscillation(np.array([1.0, 2.1, 0.0]), 9.0)
+    assert mb.recovery_index == 2
+
+
+def test_obstacles_enter_the_costmaps_only_within_obstacle_range_and_leave_with_the_sensed_map() -> None:
+    world = grid((100, 160), [(0.0, 5.0, 5.0, 5.05)])  # a wall 4 m ahead of the robot
+    mb = MoveBase(replace(PARAMS, mark_within_range=True), DWA_PARAMS)
+    wall = (slice(0, 100), slice(100, 101))
+    assert not (mb._costmap(world, np.array([2.5, 1.0, 0.0]))[wall] == cm.LETHAL).any()
+    near = mb._costmap(world, np.array([2.5, 3.0, 0.0]))  # 2 m from the wall: its cells within 2.5 m are marked
+    assert (near[40:60, 100] == cm.LETHAL).all() and not (near[:5, 100] == cm.LETHAL).any()
+    far = mb._costmap(world, np.array([2.5, 1.0, 0.0]))  # marks stay when the robot leaves
+    assert (far[40:60, 100] == cm.LETHAL).all()
+    gone = cm.SensedMap(np.zeros_like(world.occupied), world.closed, world.origin, world.resolution)
+    assert not (mb._costmap(gone, np.array([2.5, 3.0, 0.0])) == cm.LETHAL).any()
+    every = MoveBase(PARAMS, DWA_PARAMS)._costmap(world, np.array([2.5, 1.0, 0.0]))
+    assert (every[:, 100] == cm.LETHAL).all()

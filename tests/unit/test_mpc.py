@@ -37,7 +37,10 @@ def _params(**changes: object) -> MPCParams:
         barrier_form="continuous",
         sqp_iterations=1,
         sqp_step_tol=0.0,
-        time_budget_ms=50.0,
+        # A wall-clock budget (Clarabel's time limit too) that a loaded test machine never hits: these tests check
+        # what the solves answer, not how fast (a run beside two busy cores fell back at 50 ms);
+        # test_time_over_budget_falls_back_and_reports_elapsed_time sets its own.
+        time_budget_ms=10_000.0,
         slack_weight=1.0e5,
     )
     return replace(base, **changes)
@@ -425,7 +428,7 @@ def test_infeasible_speed_bound_falls_back_to_braking_then_to_the_shifted_plan()
 
 def test_time_over_budget_falls_back_and_reports_elapsed_time() -> None:
     ticks = iter(np.arange(0.0, 100.0, 1.0))  # every clock read is 1 s later: always over a 50 ms budget
-    mpc = TrackingMPC(_params())
+    mpc = TrackingMPC(_params(time_budget_ms=50.0))
     ref = sample_reference(Line(v=1.0), 0.0, DT, N)
     u, info = mpc.solve(np.array([0.0, 0.0, 0.0, 1.0]), ref, None, None, clock=lambda: float(next(ticks)))
     assert info.status == "fallback_brake" and info.reason == "time budget exceeded"

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbfsac_cli.planning.planner import GridView, Planner
-from cbfsac_cli.planning.progress import progress, t_star
+from cbfsac_cli.planning.progress import progress, route_speed, t_star
 from cbfsac_cli.planning.search import build_search_grid, coarsen
 from cbfsac_cli.planning.smoothing import truncate_polyline
 from cbfsac_cli.planning.trajectory import SpeedLimits, Trajectory, speed_profile
@@ -149,6 +149,24 @@ def test_progress_is_clamped_to_the_trajectory() -> None:
     traj = _straight()
     assert progress(traj, np.array([-3.0, 0.5])) == 0.0
     assert progress(traj, np.array([9.0, -0.5])) == 1.0
+
+
+@settings(max_examples=100, deadline=None)
+@given(v=st.floats(-2.0, 2.0), theta=st.floats(-math.pi, math.pi), y=st.floats(-1.0, 1.0))
+def test_route_speed_is_the_speed_along_the_reference(v: float, theta: float, y: float) -> None:
+    """The reward's progress rate: v cos(theta - theta_r) / v_max on a straight reference along +x, beside it
+    too; 0 at rest or across the route, negative backwards, never beyond [-1, 1]."""
+    rate = route_speed(_straight(), np.array([1.5, y, theta, v]), v_max=2.0)
+    assert rate == pytest.approx(v * math.cos(theta) / 2.0, abs=1e-9)
+    assert -1.0 <= rate <= 1.0
+
+
+def test_route_speed_follows_a_curve() -> None:
+    t = np.linspace(0.0, math.pi, 200)
+    traj = Trajectory.from_samples(0.0, t, np.column_stack([np.cos(t), np.sin(t)]))  # half circle, 1 rad/s
+    # at the top of the circle the route heads -x: driving -x at 1 m/s is full progress, +x is backwards
+    assert route_speed(traj, np.array([0.0, 1.1, math.pi, 1.0]), v_max=1.0) == pytest.approx(1.0, abs=1e-3)
+    assert route_speed(traj, np.array([0.0, 1.1, 0.0, 1.0]), v_max=1.0) == pytest.approx(-1.0, abs=1e-3)
 
 
 def test_t_star_on_a_curve_finds_the_closest_point() -> None:

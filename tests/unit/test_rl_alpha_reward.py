@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbfsac_cli.rl.alpha_update import (
@@ -16,7 +18,14 @@ from cbfsac_cli.rl.alpha_update import (
     rescale_action,
     step_alpha,
 )
-from cbfsac_cli.rl.reward import RewardWeights, bound_violation, cbf_violation, compute_reward
+from cbfsac_cli.rl.reward import (
+    RewardWeights,
+    bound_violation,
+    cbf_violation,
+    compute_reward,
+    discounted_return,
+    distance_term,
+)
 
 MPC = AlphaBounds(alpha_min=0.025, alpha_max=0.5, alpha_dot_min=-0.3, alpha_dot_max=0.3)
 PD = AlphaBounds(alpha_min=1.5, alpha_max=8.0, alpha_dot_min=-4.0, alpha_dot_max=4.0)
@@ -108,3 +117,32 @@ def test_reward_bound_and_collision_terms() -> None:
     # the d_o term is replaced by -100; rho, alpha_dot and psi terms still count
     assert terms["r_d"] == -100.0
     assert crashed == pytest.approx(-100.0 + 6.0 - 0.004 - 10.0 * 0.3)
+
+
+def test_capped_distance_term_never_pays_for_standing_still() -> None:
+    capped = dataclasses.replace(WEIGHTS, d_o_cap=0.5)
+    assert distance_term(2.0, capped) == 0.0  # in the open: nothing for merely existing
+    assert distance_term(0.5, capped) == 0.0
+    assert distance_term(0.3, capped) == pytest.approx(5.0 * (0.3 - 0.5))  # the paper's slope near obstacles
+    assert distance_term(0.3, WEIGHTS) == pytest.approx(1.5)  # the paper's form, uncapped and positive
+    # same slope below the cap: the gradient the paper gives d_o survives the shift
+    assert distance_term(0.4, capped) - distance_term(0.2, capped) == pytest.approx(
+        distance_term(0.4, WEIGHTS) - distance_term(0.2, WEIGHTS))
+
+
+@settings(max_examples=200, deadline=None)
+@given(d_o=st.floats(0.0, 5.0), rho=st.floats(-1.0, 1.0))
+def test_capped_reward_at_rest_in_the_open_is_not_positive(d_o: float, rho: float) -> None:
+    """At rest (progress 0) with the condition met, the capped reward is <= 0 whatever d_o: an endless stall
+    cannot out-earn a run to the goal, which the paper's +mu_d d_o per step let it (issue 13)."""
+    capped = dataclasses.replace(WEIGHTS, d_o_cap=0.5)
+    reward, _ = _reward(d_o=d_o, rho=0.0, alpha_dot=0.0, cbf_constraint=1.0, weights=capped)
+    assert reward <= 1e-12
+    moving, _ = _reward(d_o=d_o, rho=abs(rho), alpha_dot=0.0, cbf_constraint=1.0, weights=capped)
+    assert moving >= reward
+
+
+def test_discounted_return_hand_computed() -> None:
+    assert discounted_return([1.0, 1.0, 1.0], 0.5) == pytest.approx(1.75)
+    assert discounted_return([], 0.99) == 0.0
+    assert discounted_return([0.0, 0.0, -100.0], 0.9) == pytest.approx(-81.0)

@@ -1,7 +1,9 @@
-"""SAC networks, update, checkpoint bytes and the torch.export actor (rl/networks.py, sac.py, serialize.py)."""
+"""SAC networks, update, checkpoint bytes and the torch.export actor (rl/networks.py, sac.py, serialize.py); the
+fast update against the plain reference (bench/sac_reference.py), and checkpoints of the two-critic layout."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import logging
 import math
@@ -11,17 +13,27 @@ import textwrap
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from torch.distributions import Normal, TransformedDistribution
 from torch.distributions.transforms import TanhTransform
 
 from cbfsac_cli.rl.alpha_update import AlphaBounds, alpha_dot_from_action
-from cbfsac_cli.rl.networks import LOG_STD_MAX, Actor
+from cbfsac_cli.rl.networks import (
+    LOG_STD_MAX,
+    Actor,
+    TwinQNetwork,
+    single_critic_keys,
+    stack_critic_tensors,
+    twin_keys,
+)
 from cbfsac_cli.rl.sac import Batch, SACAgent, SACParams, polyak_update
-from cbfsac_cli.rl.serialize import ACTOR_FORMAT, export_actor, load_actor
+from cbfsac_cli.rl.serialize import ACTOR_FORMAT, checkpoint_from_bytes, export_actor, load_actor
 from cbfsac_cli.rl.state import StateNormalisation
 
 # small networks keep the suite fast; the class is the same one the trainer uses at (256, 256)
@@ -60,7 +72,7 @@ def make_agent(seed: int = 0) -> SACAgent:
 
 
 def all_tensors(agent: SACAgent) -> list[torch.Tensor]:
-    nets = [agent.actor, agent.qf1, agent.qf2, agent.qf1_target, agent.qf2_target]
+    nets = [agent.actor, agent.critic, agent.critic_target]
     return [t for net in nets for t in net.state_dict().values()] + [agent.log_beta]
 
 
@@ -234,3 +246,193 @@ def test_exported_actor_runs_with_torch_alone(tmp_path: Path) -> None:
     np.testing.assert_allclose(result["values"], expected, rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(result["single"], expected[:1], rtol=1e-5, atol=1e-7)
     assert "warn" not in out.stderr.lower() and "deprecat" not in out.stderr.lower(), out.stderr
+
+
+# ------------------------------------------------------------------ the fast update against the plain reference
+DATA = Path(__file__).parent / "data"
+
+
+def reference_module() -> ModuleType:
+    """bench/sac_reference.py (the pre-issue-13 update, kept outside the package for bench/sac.py)."""
+    path = Path(__file__).resolve().parents[2] / "bench" / "sac_reference.py"
+    spec = importlib.util.spec_from_file_location("sac_reference", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+REF = reference_module()
+
+
+def critic_pair(obs_dim: int, act_dim: int, hidden: tuple[int, ...], seed: int) -> tuple[TwinQNetwork, list]:
+    """Two separate reference critics with random weights, and a TwinQNetwork holding exactly those weights."""
+    torch.manual_seed(seed)
+    singles = [REF.QNetwork(obs_dim, act_dim, hidden) for _ in range(2)]
+    twin = TwinQNetwork(obs_dim, act_dim, hidden)
+    keys = single_critic_keys(len(hidden) + 1)
+    stacked = stack_critic_tensors([[q.state_dict()[k] for k in keys] for q in singles])
+    twin.load_state_dict(dict(zip(twin.state_dict(), stacked, strict=True)))
+    return twin, singles
+
+
+@settings(max_examples=40, deadline=None)
+@given(hidden=st.lists(st.integers(1, 48), min_size=1, max_size=3), batch=st.integers(1, 70),
+       obs_dim=st.integers(1, 9), act_dim=st.integers(1, 3), seed=st.integers(0, 2**31 - 1))
+def test_twin_critic_computes_what_two_separate_critics_compute(hidden: list[int], batch: int, obs_dim: int,
+                                                                act_dim: int, seed: int) -> None:
+    twin, (q1, q2) = critic_pair(obs_dim, act_dim, tuple(hidden), seed)
+    gen = torch.Generator().manual_seed(seed)
+    obs = torch.randn(batch, obs_dim, generator=gen)
+    action = (torch.rand(batch, act_dim, generator=gen) * 2 - 1).requires_grad_()
+    q = twin(obs, action)
+    assert q.shape == (2, batch)
+    torch.testing.assert_close(q, torch.stack([q1(obs, action), q2(obs, action)]), rtol=1e-5, atol=1e-6)
+    # gradients: into the weights (critic loss) and, weights detached, into the action (actor step)
+    y = torch.randn(batch, generator=gen)
+    (q - y).pow(2).mean(dim=1).sum().backward()
+    (q1(obs, action) - y).pow(2).mean().add((q2(obs, action) - y).pow(2).mean()).backward()
+    for j, single in enumerate((q1, q2)):
+        got = twin.critic_state_dict(j)
+        for key, param in single.named_parameters():
+            torch.testing.assert_close(got[key], param.detach(), rtol=0, atol=0)
+    keys = single_critic_keys(len(hidden) + 1)
+    grads = stack_critic_tensors([[dict(q.named_parameters())[k].grad for k in keys] for q in (q1, q2)])
+    for param, grad in zip(twin.parameters(), grads, strict=True):
+        torch.testing.assert_close(param.grad, grad, rtol=1e-4, atol=1e-6)
+    # detached: the actor step's dQ/da through the min, and the weights are constants of that graph
+    a = action.detach().requires_grad_()
+    q_min = twin(obs, a, detached=True).amin(dim=0).sum()
+    assert all(g is None for g in torch.autograd.grad(q_min, list(twin.parameters()), retain_graph=True,
+                                                      allow_unused=True))
+    (g_twin,) = torch.autograd.grad(q_min, a)
+    (g_ref,) = torch.autograd.grad(torch.min(q1(obs, a), q2(obs, a)).sum(), a)
+    torch.testing.assert_close(g_twin, g_ref, rtol=1e-4, atol=1e-6)
+
+
+def reference_agent(seed: int = 0, params: SACParams = PARAMS):  # noqa: ANN201 - REF.ReferenceSAC
+    return REF.ReferenceSAC(9, 1, params, seed, NORM)
+
+
+def reference_tensors(ref) -> dict[str, torch.Tensor]:  # noqa: ANN001
+    """The reference's weights in the new agent's naming (critics stacked as TwinQNetwork holds them)."""
+    keys, names = single_critic_keys(len(ref.params.hidden_sizes) + 1), twin_keys(len(ref.params.hidden_sizes) + 1)
+    out = {f"actor.{k}": v for k, v in ref.actor.state_dict().items()}
+    for prefix, (a, b) in (("critic", (ref.qf1, ref.qf2)), ("critic_target", (ref.qf1_target, ref.qf2_target))):
+        stacked = stack_critic_tensors([[a.state_dict()[k] for k in keys], [b.state_dict()[k] for k in keys]])
+        out |= {f"{prefix}.{n}": t for n, t in zip(names, stacked, strict=True)}
+    return out | {"log_beta": ref.log_beta.detach()}
+
+
+def agent_tensors(agent: SACAgent) -> dict[str, torch.Tensor]:
+    out = {f"actor.{k}": v for k, v in agent.actor.state_dict().items()}
+    out |= {f"critic.{k}": v for k, v in agent.critic.state_dict().items()}
+    out |= {f"critic_target.{k}": v for k, v in agent.critic_target.state_dict().items()}
+    return out | {"log_beta": agent.log_beta.detach()}
+
+
+def assert_same_state(agent: SACAgent, ref, rtol: float, atol: float) -> None:  # noqa: ANN001
+    mine, theirs = agent_tensors(agent), reference_tensors(ref)
+    assert mine.keys() == theirs.keys()
+    for key in mine:
+        torch.testing.assert_close(mine[key], theirs[key], rtol=rtol, atol=atol, msg=key)
+
+
+def test_same_seed_draws_the_reference_initial_weights_exactly() -> None:
+    assert_same_state(make_agent(3), reference_agent(3), rtol=0.0, atol=0.0)
+
+
+@pytest.mark.parametrize("hidden", [(64, 64), (256, 256), (32, 16, 8)])
+def test_one_update_equals_the_reference_update(hidden: tuple[int, ...]) -> None:
+    """Same seed, same batch: the same losses and the same resulting actor, critics, targets and temperature."""
+    params = SACParams(hidden_sizes=hidden, lr=3e-4, gamma=0.99, tau=0.005, target_entropy=-1.0, initial_beta=1.0)
+    agent = SACAgent(9, 1, params, 11, normalisation=NORM, alpha_bounds=BOUNDS)
+    ref = reference_agent(11, params)
+    batch = make_batch(np.random.default_rng(12), 512)
+    mine, theirs = agent.update(batch), ref.update(batch)
+    assert mine.keys() == theirs.keys()
+    for key in mine:
+        assert mine[key] == pytest.approx(theirs[key], rel=1e-5, abs=1e-6), key
+    assert_same_state(agent, ref, rtol=1e-5, atol=1e-6)
+    # the parameters did move (an update that changed nothing would pass the comparison too)
+    assert not torch.equal(agent.actor.trunk[0].weight, reference_agent(11, params).actor.trunk[0].weight)
+
+
+def test_twenty_updates_track_the_reference() -> None:
+    """Float rounding differs (batched products, fused Adam) but stays rounding: after 20 updates on changing
+    batches the two trajectories still agree to 1e-4."""
+    agent, ref, rng = make_agent(5), reference_agent(5), np.random.default_rng(6)
+    for _ in range(20):
+        batch = make_batch(rng, 128)
+        mine, theirs = agent.update(batch), ref.update(batch)
+    for key in mine:
+        assert mine[key] == pytest.approx(theirs[key], rel=1e-4, abs=1e-5), key
+    assert_same_state(agent, ref, rtol=1e-4, atol=1e-5)
+
+
+def test_polyak_update_moves_every_target_tensor() -> None:
+    agent = make_agent()
+    with torch.no_grad():
+        for p in agent.critic.parameters():
+            p.add_(1.0)
+    before = [t.clone() for t in agent.critic_target.parameters()]
+    polyak_update(list(agent.critic.parameters()), list(agent.critic_target.parameters()), 0.5)
+    for b, t, p in zip(before, agent.critic_target.parameters(), agent.critic.parameters(), strict=True):
+        torch.testing.assert_close(t, 0.5 * b + 0.5 * p)
+
+
+def test_adam_is_fused_and_stays_fused_after_loading() -> None:
+    agent = SACAgent.from_bytes(make_agent().state_dict_bytes())
+    for opt in (agent.actor_optimizer, agent.q_optimizer, agent.beta_optimizer):
+        assert opt.param_groups[0]["fused"] or opt.param_groups[0]["foreach"]
+
+
+# ------------------------------------------------------------ checkpoints of the two-critic layout still load
+def old_checkpoint() -> bytes:
+    """A full checkpoint written by the pre-issue-13 SACAgent (qf1, qf2, their targets; (16, 16) networks after 3
+    updates), and what that code computed on its next update (see data/README.md)."""
+    return (DATA / "sac_checkpoint_twin_v1.pt").read_bytes()
+
+
+def test_two_critic_checkpoint_loads_into_the_twin_layout() -> None:
+    blob = old_checkpoint()
+    ckpt = checkpoint_from_bytes(blob)
+    assert ckpt["format"] == "cbfsac-sac-checkpoint/1" and "qf1" in ckpt and "critic" not in ckpt
+    agent = SACAgent.from_bytes(blob)
+    assert agent.trainable and agent.n_updates == 3
+    for j, name in enumerate(("qf1", "qf2")):
+        for key, value in agent.critic.critic_state_dict(j).items():
+            torch.testing.assert_close(value, ckpt[name][key], rtol=0, atol=0)
+    for j, name in enumerate(("qf1_target", "qf2_target")):
+        for key, value in agent.critic_target.critic_state_dict(j).items():
+            torch.testing.assert_close(value, ckpt[name][key], rtol=0, atol=0)
+    # Adam's moments and step count carried over too: the next update is the one the old code made
+    expected = json.loads((DATA / "sac_checkpoint_twin_v1_next.json").read_text())
+    arrays = np.load(DATA / "sac_checkpoint_twin_v1_next.npz")
+    losses = agent.update(Batch(*(arrays[k] for k in Batch._fields)))
+    for key, value in expected["losses"].items():
+        assert losses[key] == pytest.approx(value, rel=1e-5, abs=1e-6), key
+    for key, value in agent.critic.critic_state_dict(1).items():
+        np.testing.assert_allclose(value.numpy(), np.asarray(expected["qf2_after"][key]), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(agent.actor.mean_head.bias.detach().numpy(), expected["actor_bias_after"],
+                               rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(agent.act(np.full(9, 0.1), True), expected["act_deterministic_0.1"],
+                               rtol=1e-5, atol=1e-6)
+    # and it saves in the new layout, which loads back exactly
+    again = SACAgent.from_bytes(agent.state_dict_bytes())
+    assert "critic" in checkpoint_from_bytes(agent.state_dict_bytes())
+    for x, y in zip(all_tensors(agent), all_tensors(again), strict=True):
+        assert torch.equal(x, y)
+
+
+def test_two_critic_checkpoint_slims_to_an_acting_one() -> None:
+    slim = SACAgent.acting_blob(old_checkpoint())
+    assert slim is not None and SACAgent.acting_blob(slim) is None
+    agent = SACAgent.from_bytes(slim)
+    assert not agent.trainable
+    full = SACAgent.from_bytes(old_checkpoint())
+    s = raw_states(np.random.default_rng(8), 5)
+    np.testing.assert_array_equal(agent.act(s, True), full.act(s, True))
+    module, _ = load_actor(export_actor(full))
+    np.testing.assert_allclose(module(torch.as_tensor(s, dtype=torch.float32)).numpy(),
+                               alpha_dot_from_action(full.act(s, True), BOUNDS), rtol=1e-5, atol=1e-7)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import FrozenInstanceError
 
 import numpy as np
 import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
 
 from cbfsac_cli.rl.state import (
     STATE_DIM,
@@ -80,3 +83,29 @@ def test_normalisation_validates() -> None:
         StateNormalisation(0.0, 3.0, 2.0, 5.0, 0.025, 0.5, 1.0)
     with pytest.raises(ValueError, match="alpha_max"):
         StateNormalisation(2.0, 3.0, 2.0, 5.0, 0.5, 0.5, 1.0)
+
+
+@given(theta=st.floats(-math.pi, math.pi), gamma_d=st.floats(-math.pi, math.pi))
+def test_relative_bearing_is_the_obstacle_seen_from_the_heading(theta: float, gamma_d: float) -> None:
+    """With relative_bearing the networks see wrap(gamma_d - theta) / pi where gamma_d was: the same input for
+    the same obstacle relative to the robot at any absolute heading; every other entry is the paper's."""
+    bearing = wrap_angle(gamma_d - theta)
+    assume(abs(bearing) < math.pi - 1e-3)  # off the wrap point, where -pi and pi are one direction
+    relative = dataclasses.replace(NORM, relative_bearing=True)
+    s = np.array([theta, 1.0, 0.5, 0.2, 1.0, gamma_d, 0.3, 0.2, 0.4])
+    z, z_paper = normalise_state(s, relative), normalise_state(s, NORM)
+    assert float(z[5]) == pytest.approx(bearing / math.pi, abs=1e-5)
+    others = [k for k in range(STATE_DIM) if k != 5]
+    np.testing.assert_allclose(z[others], z_paper[others], atol=1e-6)
+    turned = s.copy()
+    turned[0], turned[5] = wrap_angle(theta + 1.0), wrap_angle(gamma_d + 1.0)  # the whole scene rotated
+    assert float(normalise_state(turned, relative)[5]) == pytest.approx(float(z[5]), abs=1e-5)
+
+
+def test_normalisation_of_an_older_checkpoint_reads_the_papers_bearing() -> None:
+    """A checkpoint written before relative_bearing existed has no such key: it must load as gamma_d itself,
+    the input its networks were trained on."""
+    old = {k: v for k, v in NORM.to_dict().items() if k != "relative_bearing"}
+    assert StateNormalisation.from_dict(old).relative_bearing is False
+    new = dataclasses.replace(NORM, relative_bearing=True)
+    assert StateNormalisation.from_dict(new.to_dict()) == new

@@ -293,6 +293,19 @@ class Reward(_Section):
     psi_input: Literal["applied", "wanted"]
 
 
+class Unstick(_Section):
+    """The way out of a deadlock at rest on the ZCBF's boundary (control.unstick), MPC and PD with a ZCBF."""
+
+    enabled: bool
+    after_s: Pos = Field(description="s at rest, held by the barrier, before a manoeuvre")
+    rest_speed: Pos = Field(description="m/s, below this the robot counts as at rest")
+    speed: Annotated[float, Field(gt=0, le=1, description="m/s, back-up and creep speed")]
+    turn_rate: Pos = Field(description="rad/s, turn rate of the manoeuvre, within robot.omega_max")
+    duration_s: Pos = Field(description="s each motion is held")
+    turn_s: Pos = Field(description="s, the longest turn toward the route after it")
+    lookahead: Pos = Field(description="m along the reference to the point the robot should face")
+
+
 class Train(_Section):
     """Training protocol."""
 
@@ -324,6 +337,7 @@ class Config(_Section):
     pd: PD
     dwa: DWA
     planner: Planner
+    unstick: Unstick
     sac: SAC
     reward: Reward
     train: Train

@@ -25,8 +25,10 @@ from cbfsac_cli.geometry.field import DistanceField
 LINEARISATIONS = 2
 BISECTIONS = 8
 #: [m]: an input that misses the target by less than this meets it (round-off: a robot at rest on the boundary,
-#: turning, was otherwise infeasible on alternate cycles, 233 in one episode, each short by < 1e-7 m).
-TOLERANCE = 1e-6
+#: turning, was otherwise infeasible on alternate cycles, 233 in one episode, each short by < 1e-7 m; at rest
+#: outside C the simulator's v of about -1e-5 m/s made standing still miss "h must not fall" by 1-5e-6 m, 537
+#: cycles of one MPC episode at alpha 0.3).
+TOLERANCE = 1e-5
 
 
 @dataclass(frozen=True)

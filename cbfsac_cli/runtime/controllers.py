@@ -7,6 +7,7 @@ Each adapter answers two questions per control cycle:
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Protocol
@@ -20,6 +21,7 @@ from cbfsac_cli.control.mpc_reference import sample_reference
 from cbfsac_cli.control.one_step import OneStepCertificate
 from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds
 from cbfsac_cli.control.unicycle import InputBounds, clip_input
+from cbfsac_cli.control.unstick import H_TOLERANCE, choose, route_target
 from cbfsac_cli.geometry.field import DistanceField
 from cbfsac_cli.planning.costmap import SensedMap
 from cbfsac_cli.planning.trajectory import Trajectory
@@ -55,7 +57,8 @@ class ControlStep:
     cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (the one-step certificate of the PD and the
     MPC: (h(x_k+1) - target) / dt on the prediction model; an uncertified MPC: minus the first stage's slack);
     cbf_constraint_wanted: the same condition at u_Lambda, the input the controller wanted before the barrier
-    [m/s] (reward.psi_input = "wanted"; nan where no barrier acts)."""
+    [m/s] (reward.psi_input = "wanted"; nan where no barrier acts); v_floor: the least speed this step may reach
+    [m/s] where it is below robot.v_min (a deadlock manoeuvre backing up), else None."""
 
     u: np.ndarray
     intervened: bool = False
@@ -64,6 +67,7 @@ class ControlStep:
     solve_ms: float = float("nan")
     cbf_constraint: float = float("nan")
     cbf_constraint_wanted: float = float("nan")
+    v_floor: float | None = None
 
 
 def wanted_constraint(certificate: OneStepCertificate, p: Perception, u_wanted: np.ndarray, alpha: float,
@@ -202,11 +206,90 @@ class MPCController:
                            solve_ms=solve_ms, cbf_constraint=constraint)
 
 
+class Unstuck:
+    """A tracker (MPC or PD) with the way out of a deadlock at rest on the ZCBF's boundary (control.unstick).
+
+    Once the barrier has held the robot at rest for unstick.after_s while u_Lambda asks it to move, the
+    manoeuvre `choose` finds is driven one command per cycle, each checked on the prediction model against the
+    floor min(h, 0) (a step that would go below it ends the manoeuvre). The tracker still runs every cycle (its
+    warm start and u_Lambda stay current; its input is what the episode records as wanted) and is reset when the
+    manoeuvre ends. Only a manoeuvre's steps may reverse (ControlStep.v_floor).
+    """
+
+    def __init__(self, inner: Controller, cfg: Config) -> None:
+        self.inner, self.name = inner, inner.name
+        self.params = params.unstick_params(cfg)
+        self.barrier = params.barrier(cfg)
+        self.bounds = params.input_bounds(cfg)
+        self.dt = cfg.rates.control_dt
+        self.manoeuvres = 0
+        self._held = 0
+        self._plan: np.ndarray | None = None
+        self._k = 0
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.manoeuvres, self._held, self._plan, self._k = 0, 0, None, 0
+
+    def nominal(self, p: Perception) -> np.ndarray:
+        return self.inner.nominal(p)
+
+    def diagnostics(self) -> dict[str, object]:
+        """The episode's count of manoeuvres."""
+        return {"unstick_manoeuvres": self.manoeuvres}
+
+    def act(self, p: Perception, u_nominal: np.ndarray, alpha: float | None) -> ControlStep:
+        step = self.inner.act(p, u_nominal, alpha)
+        if alpha is None:
+            return step
+        if self._plan is None and self._deadlocked(p, u_nominal, step):
+            target = route_target(p.traj.positions, p.x[:2], self.params.lookahead)
+            plan = choose(p.x, p.h, target, lambda states: self.barrier.linearise(states, p.field)[0],
+                          self.params, self.dt)
+            if plan is not None:
+                self._plan, self._k = plan.commands, 0
+                self.manoeuvres += 1
+        if self._plan is not None:
+            manoeuvre = self._manoeuvre_step(p, step)
+            if manoeuvre is not None:
+                return manoeuvre
+        return step
+
+    def _deadlocked(self, p: Perception, u_nominal: np.ndarray, step: ControlStep) -> bool:
+        """Count the cycles the robot stays at rest while u_Lambda asks it to move (the barrier holds it: the PD's
+        filter or the MPC's own rows, which its certificate then need not correct); True once they reach after_s
+        (the count then restarts)."""
+        asks = u_nominal[0] > 0.5 or abs(float(u_nominal[1])) > 0.3
+        held = abs(float(p.x[3])) < self.params.rest_speed and asks and not np.allclose(step.u, u_nominal, atol=0.1)
+        self._held = self._held + 1 if held else 0
+        if self._held * self.dt < self.params.after_s:
+            return False
+        self._held = 0
+        return True
+
+    def _manoeuvre_step(self, p: Perception, step: ControlStep) -> ControlStep | None:
+        """The manoeuvre's next command as [a, omega], or None (manoeuvre over) where it would lower h below the
+        floor on the model."""
+        v_cmd, omega = self._plan[self._k]
+        self._k += 1
+        b = self.bounds
+        u = np.array([min(max((v_cmd - float(p.x[3])) / self.dt, b.a_min), b.a_max), omega])
+        floor = min(p.h, 0.0)
+        margin = float(self.barrier.h_after(p.x, u, p.field, self.dt)) - floor
+        if self._k >= self._plan.shape[0] or margin < -H_TOLERANCE:
+            self._plan = None
+            self.inner.reset()  # the tracker's warm start belongs to the pose before the manoeuvre
+            if margin < -H_TOLERANCE:
+                return None
+        return dataclasses.replace(step, u=u, intervened=True, infeasible=False, cbf_constraint=margin / self.dt,
+                                   v_floor=-self.params.speed)
+
+
 def make_controller(name: str, cfg: Config) -> Controller:
-    if name == "pd":
-        return PDController(cfg)
-    if name == "mpc":
-        return MPCController(cfg)
+    """The controller `name` (mpc, pd, dwa); the MPC and PD with the deadlock manoeuvre where unstick.enabled."""
+    if name in ("pd", "mpc"):
+        inner: Controller = PDController(cfg) if name == "pd" else MPCController(cfg)
+        return Unstuck(inner, cfg) if cfg.unstick.enabled else inner
     if name == "dwa":
         from cbfsac_cli.runtime.dwa_adapter import DWAController
 

@@ -180,7 +180,7 @@ class EpisodeRunner:
                 alpha_now = decision.alpha if decision is not None else None
                 step = controller.act(p, u_nom, alpha_now)
                 steps.append(step)
-                obs = sim.step(step.u)
+                obs = sim.step(step.u, step.v_floor)
                 self._trace(trace, p, s, u_nom, step, alpha_now, obs)
                 p = self._perceive(obs, grid, planner, obs.time, outside, esdf)
                 path_length += float(np.linalg.norm(p.x[:2] - last_xy))

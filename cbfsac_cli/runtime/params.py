@@ -13,6 +13,7 @@ from cbfsac_cli.control.mpc import MPCParams
 from cbfsac_cli.control.pd import PDGains
 from cbfsac_cli.control.qp_filter import FilterParams
 from cbfsac_cli.control.unicycle import InputBounds
+from cbfsac_cli.control.unstick import UnstickParams
 from cbfsac_cli.geometry.occupancy import MapParams
 from cbfsac_cli.planning.costmap import CostmapParams, padded_footprint
 from cbfsac_cli.planning.planner import PlannerParams
@@ -26,7 +27,8 @@ from cbfsac_cli.sim.robot import RobotProfile
 
 
 def robot_profile(cfg: Config, controller: str = "mpc") -> RobotProfile:
-    """The simulated body and its limits; the DWA alone may reverse, down to dwa.escape_vel."""
+    """The simulated body and its limits; the DWA alone may reverse, down to dwa.escape_vel (the MPC and PD only
+    in a deadlock manoeuvre, per step: ControlStep.v_floor)."""
     r = cfg.robot
     v_min = min(r.v_min, cfg.dwa.escape_vel) if controller == "dwa" else r.v_min
     return RobotProfile(
@@ -35,6 +37,13 @@ def robot_profile(cfg: Config, controller: str = "mpc") -> RobotProfile:
         v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, wheel_torque_limit=r.wheel_torque_limit,
         effective_track_factor=r.effective_track_factor, omega_accel_max=r.omega_accel_max,
     )
+
+
+def unstick_params(cfg: Config) -> UnstickParams:
+    u = cfg.unstick
+    return UnstickParams(after_s=u.after_s, rest_speed=u.rest_speed, speed=u.speed,
+                         turn_rate=min(u.turn_rate, cfg.robot.omega_max), duration_s=u.duration_s, turn_s=u.turn_s,
+                         lookahead=u.lookahead)
 
 
 def lidar_params(cfg: Config) -> LidarParams:

@@ -153,8 +153,9 @@ class JackalSim:
         """Simulated time since reset [s]."""
         return self._steps / self.params.physics_hz
 
-    def step(self, u: np.ndarray) -> StepResult:
-        """Apply u = [a [m/s^2], omega [rad/s]] (clipped to the profile's bounds) for one control cycle."""
+    def step(self, u: np.ndarray, v_floor: float | None = None) -> StepResult:
+        """Apply u = [a [m/s^2], omega [rad/s]] (clipped to the profile's bounds) for one control cycle.
+        v_floor [m/s]: a lower speed limit than the profile's for this cycle (a manoeuvre backing up)."""
         if self._body is None:
             raise RuntimeError("call reset(seed) before step()")
         if self._status is not Status.RUNNING:
@@ -163,7 +164,8 @@ class JackalSim:
         a = float(np.clip(u[0], -prof.a_max, prof.a_max))
         omega = float(np.clip(u[1], -prof.omega_max, prof.omega_max))
         dt_control = 1.0 / self.params.control_hz
-        v_cmd = float(np.clip(self._body.state()[3] + a * dt_control, prof.v_min, prof.v_max))
+        v_min = prof.v_min if v_floor is None else min(prof.v_min, v_floor)
+        v_cmd = float(np.clip(self._body.state()[3] + a * dt_control, v_min, prof.v_max))
         contact = False
         dt = 1.0 / self.params.physics_hz
         for _ in range(self._substeps):

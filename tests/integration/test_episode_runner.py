@@ -10,6 +10,7 @@ import pytest
 
 from cbfsac_cli import worldset
 from cbfsac_cli.config import load_config
+from cbfsac_cli.control.one_step import TOLERANCE
 from cbfsac_cli.geometry.generator import configuration_space
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup
@@ -98,8 +99,14 @@ def test_the_default_reward_ranks_a_run_to_the_goal_above_a_wait_at_a_wall(worke
     assert (goal.meta["outcome"], wait.meta["outcome"]) == ("success", "timeout")
     assert goal.meta["extra"]["return"] > wait.meta["extra"]["return"]
     assert wait.meta["extra"]["reward_terms"]["r_psi"] < 0.0 and goal.meta["extra"]["reward_terms"]["r_rho"] > 0.0
-    paper = EpisodeWorker(WorkerSetup.of(load_config([Path("paper")], overrides=["episode.timeout_s=12.0"])))
+    # the paper's loop, held at the wall (no deadlock manoeuvre: its steps meet their own floor, not the row)
+    paper = EpisodeWorker(WorkerSetup.of(load_config([Path("paper")], overrides=["episode.timeout_s=12.0",
+                                                                                 "unstick.enabled=false"])))
     goal_p = paper.run(Job(world=empty_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.0))
     wait_p = paper.run(Job(world=wall_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.0))
-    assert abs(wait_p.meta["extra"]["reward_terms"]["r_psi"]) < 0.01  # at the applied input psi all but never fires
+    # at the applied input psi fires only on the certificate's round-off (inputs within TOLERANCE of the target)
+    cfg_p = paper.config("jackal")
+    round_off = cfg_p.reward.mu_h * wait_p.meta["steps"] * TOLERANCE / cfg_p.rates.control_dt
+    assert abs(wait_p.meta["extra"]["reward_terms"]["r_psi"]) <= round_off
+    assert abs(wait_p.meta["extra"]["reward_terms"]["r_psi"]) < 0.01 * abs(wait.meta["extra"]["reward_terms"]["r_psi"])
     assert wait_p.meta["extra"]["return"] > 0.5 * goal_p.meta["extra"]["return"]  # a wait earns like a run

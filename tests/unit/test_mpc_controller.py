@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbfsac_cli.config import load_config
+from cbfsac_cli.control.one_step import TOLERANCE
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime.controllers import MPCController, Perception
 from cbfsac_cli.runtime.params import barrier
@@ -44,7 +45,7 @@ def test_mpc_first_input_meets_the_one_step_condition_on_the_model(seed: int, he
     step = mpc.act(p, mpc.nominal(p), alpha)
     if not step.infeasible:
         target = mpc.certificate.target(p.h, alpha, float(x[3]))
-        assert mpc.certificate.h_after(x, step.u, field) >= target - 1e-6
+        assert mpc.certificate.h_after(x, step.u, field) >= target - TOLERANCE
 
 
 def test_mpc_uncertified_keeps_the_plans_first_input_and_the_slack_as_its_verdict() -> None:

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
+from cbfsac_cli.control.one_step import TOLERANCE
 from cbfsac_cli.control.pd import ReferencePoint, pd_control, reference_point, tracking_errors
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime.controllers import PDController, Perception
@@ -139,7 +140,7 @@ def test_pd_one_step_row_holds_on_the_prediction_model(seed: int, a: float, w: f
         return
     x1 = unicycle.predict_step(x, step.u, DT)
     h1 = pd.barrier.linearise(x1[None], field)[0][0]
-    assert h1 >= pd.barrier.one_step_target(p.h, alpha, x[3], DT) - 1e-6, (p.h, h1, step.u)  # the round-off allowed
+    assert h1 >= pd.barrier.one_step_target(p.h, alpha, x[3], DT) - TOLERANCE, (p.h, h1, step.u)  # round-off
 
 
 def test_pd_held_at_the_boundary_is_feasible_where_braking_meets_the_row_on_the_model() -> None:
@@ -151,7 +152,7 @@ def test_pd_held_at_the_boundary_is_feasible_where_braking_meets_the_row_on_the_
     assert p.h < 0.0
     step = pd.act(p, np.array([3.0, 0.0]), 1.5)
     assert not step.infeasible and step.u[0] <= 0.0
-    assert pd.barrier.h_after(p.x, step.u, p.field, DT) >= pd.barrier.one_step_target(p.h, 1.5, p.x[3], DT)
+    assert pd.barrier.h_after(p.x, step.u, p.field, DT) >= pd.barrier.one_step_target(p.h, 1.5, p.x[3], DT) - TOLERANCE
 
 
 def test_pd_discrete_row_needs_alpha_dt_at_most_one_and_leaves_the_paper_form_its_recovery() -> None:
@@ -177,7 +178,7 @@ def test_pd_one_step_answer_passing_u_lambda_after_a_second_tangent_is_checked_o
     assert pd.barrier.h_after(x, u_lambda, field, DT) < target - 0.1
     step = pd.act(p, u_lambda, alpha)
     assert step.intervened and not step.infeasible and step.u[0] < u_lambda[0]
-    assert pd.barrier.h_after(x, step.u, field, DT) >= target - 1e-6
+    assert pd.barrier.h_after(x, step.u, field, DT) >= target - TOLERANCE
 
 
 @settings(max_examples=1500, deadline=None)
@@ -196,4 +197,4 @@ def test_pd_one_step_row_holds_on_the_model_driving_fast_into_clutter(seed: int,
         return
     step = pd.act(p, np.array([a, w]), alpha)
     if not step.infeasible:
-        assert pd.barrier.h_after(x, step.u, field, DT) >= pd.barrier.one_step_target(p.h, alpha, x[3], DT) - 1e-6
+        assert pd.barrier.h_after(x, step.u, field, DT) >= pd.barrier.one_step_target(p.h, alpha, x[3], DT) - TOLERANCE

@@ -1,0 +1,136 @@
+"""Leaving a deadlock at rest on the ZCBF's boundary: a short manoeuvre at walking pace that never lowers h.
+
+Traced on the alpha sweeps (test worlds x 3 trials, both trackers, every alpha): the timeouts end with the robot at
+rest for 80-97 s, h within 0.07 m of 0, and u_Lambda (a ~ 3 m/s^2, |omega| ~ 1.8 rad/s) pointing into the obstacle.
+The capsule footprint's ends swing toward the obstacle when it turns in place, so the barrier admits neither the
+drive nor the turn the tracker asks for, and with v_min = 0 the tracker never asks to back away. A person would
+reverse a little, turn toward the route and go on; move_base does the same with its recovery behaviours.
+
+`choose` searches a few constant (v, omega) motions (back up straight, turn in place, creep forward, each held
+for a second), each followed by a turn in place toward a point `lookahead` metres along the reference, and keeps the one
+that leaves the robot best aligned with that point, admitting only motions along which h never falls below
+min(h_now, 0): inside C the robot stays in C, outside it gains or keeps its distance. The ZCBF stays in force
+during the manoeuvre (the episode loop checks every step against the same floor on the prediction model).
+
+Pure: numpy only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from cbfsac_cli.control.unicycle import wrap_angle
+
+#: [m]: h may fall by this much below the floor (round-off of the ESDF interpolation).
+H_TOLERANCE = 1e-4
+#: [rad]: a manoeuvre must improve the alignment with the route by at least this much to be worth driving.
+MIN_GAIN = 0.1
+
+#: h of many states (n, 4) [x, y, theta, v] -> (n,) [m].
+HOfStates = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class UnstickParams:
+    """after_s: time [s] held at rest (|v| < rest_speed [m/s]) by the barrier, with the tracker asking to move,
+    before a manoeuvre; speed [m/s] and turn_rate [rad/s]: the manoeuvre's back-up / creep speed and turn rate;
+    duration_s: how long each motion is held [s]; turn_s: the longest turn toward the route after it [s];
+    lookahead: distance along the reference to the point the robot should face [m]."""
+
+    after_s: float = 2.0
+    rest_speed: float = 0.05
+    speed: float = 0.25
+    turn_rate: float = 1.0
+    duration_s: float = 1.0
+    turn_s: float = 2.0
+    lookahead: float = 1.0
+
+
+@dataclass(frozen=True)
+class Manoeuvre:
+    """Commands (n, 2) [v m/s, omega rad/s], one per control period, and the alignment error [rad] it ends at."""
+
+    commands: np.ndarray
+    error: float
+
+
+def route_target(route: np.ndarray, xy: np.ndarray, lookahead: float) -> np.ndarray:
+    """The point `lookahead` [m] along the polyline `route` (n, 2) [m] past its point nearest xy (2,)."""
+    start = int(np.argmin(np.sum((route - xy) ** 2, axis=1)))
+    rest = route[start:]
+    if rest.shape[0] < 2:
+        return rest[-1].copy()
+    seg = np.linalg.norm(np.diff(rest, axis=0), axis=1)
+    run = np.concatenate([[0.0], np.cumsum(seg)])
+    if run[-1] <= lookahead:
+        return rest[-1].copy()
+    i = int(np.searchsorted(run, lookahead)) - 1
+    frac = (lookahead - run[i]) / max(seg[i], 1e-12)
+    return rest[i] + frac * (rest[i + 1] - rest[i])
+
+
+def rollout(x: np.ndarray, v: float, omega: float, steps: int, dt: float) -> np.ndarray:
+    """States (steps, 4) [x, y, theta, v] after each of `steps` periods dt [s] of (v, omega) held (exact arcs)."""
+    k = np.arange(1, steps + 1) * dt
+    theta = x[2] + omega * k
+    if abs(omega) > 1e-9:
+        px = x[0] + v / omega * (np.sin(theta) - math.sin(x[2]))
+        py = x[1] - v / omega * (np.cos(theta) - math.cos(x[2]))
+    else:
+        px, py = x[0] + v * k * math.cos(x[2]), x[1] + v * k * math.sin(x[2])
+    return np.stack([px, py, theta, np.full(steps, v)], axis=1)
+
+
+def _bearing_error(state: np.ndarray, target: np.ndarray) -> float:
+    """|heading - bearing to target| [rad] at one state."""
+    bearing = math.atan2(target[1] - state[1], target[0] - state[0])
+    return abs(float(wrap_angle(bearing - state[2])))
+
+
+def _turn_toward(end: np.ndarray, target: np.ndarray, h_of: HOfStates, floor: float, p: UnstickParams,
+                 dt: float) -> tuple[np.ndarray, float]:
+    """The admissible part of a turn in place from `end` toward target: (commands (m, 2), error [rad] after it)."""
+    bearing = math.atan2(target[1] - end[1], target[0] - end[0])
+    gap = float(wrap_angle(bearing - end[2]))
+    steps = min(int(math.ceil(abs(gap) / (p.turn_rate * dt))), int(round(p.turn_s / dt)))
+    if steps == 0:
+        return np.zeros((0, 2)), abs(gap)
+    rate = math.copysign(min(p.turn_rate, abs(gap) / (steps * dt)), gap)
+    states = rollout(np.array([end[0], end[1], end[2], 0.0]), 0.0, rate, steps, dt)
+    ok = h_of(states) >= floor - H_TOLERANCE
+    n = steps if ok.all() else int(np.argmin(ok))  # the turn stops before its first inadmissible step
+    error = _bearing_error(states[n - 1], target) if n else abs(gap)
+    return np.tile([0.0, rate], (n, 1)), error
+
+
+def candidates(p: UnstickParams) -> list[tuple[float, float]]:
+    """The (v, omega) motions tried: back up straight, turn in place, creep forward straight or turning. Backing
+    stays on the line the robot came in by: the LiDAR sees 270 degrees, so a turning reverse swings the rear into
+    space it may never have sensed (traced: a rear corner reversing at 0.5 rad/s touched a wall the map lacked)."""
+    turns = (-p.turn_rate, -0.5 * p.turn_rate, 0.0, 0.5 * p.turn_rate, p.turn_rate)
+    return [(-p.speed, 0.0)] + [(0.0, w) for w in turns if w != 0.0] + [(p.speed, w) for w in turns]
+
+
+def choose(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: UnstickParams,
+           dt: float) -> Manoeuvre | None:
+    """The manoeuvre from x [x, y, theta, v] (at rest) that best faces `target` (2,) [m], h never below
+    min(h_now, 0); None where none improves the alignment by MIN_GAIN."""
+    floor = min(float(h_now), 0.0)
+    here = np.array([x[0], x[1], x[2], 0.0])
+    stay_turn, stay_error = _turn_toward(here, target, h_of, floor, p, dt)
+    best = Manoeuvre(stay_turn, stay_error)
+    steps = max(1, int(round(p.duration_s / dt)))
+    for v, w in candidates(p):
+        states = rollout(here, v, w, steps, dt)
+        if (h_of(states) < floor - H_TOLERANCE).any():
+            continue
+        turn, error = _turn_toward(states[-1], target, h_of, floor, p, dt)
+        if error < best.error - 1e-6:
+            best = Manoeuvre(np.vstack([np.tile([v, w], (steps, 1)), turn]), error)
+    if best.commands.shape[0] == 0 or best.error > _bearing_error(here, target) - MIN_GAIN:
+        return None
+    return best

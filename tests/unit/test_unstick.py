@@ -1,0 +1,128 @@
+"""The deadlock manoeuvre (control.unstick) and its wrapper around the trackers (runtime.controllers.Unstuck)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from _control_helpers import WallField
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cbfsac_cli.config import load_config
+from cbfsac_cli.control import unicycle
+from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, rollout, route_target
+from cbfsac_cli.planning.trajectory import Trajectory
+from cbfsac_cli.runtime.controllers import Perception, Unstuck, make_controller
+from cbfsac_cli.runtime.params import barrier
+
+DT = 0.1
+PARAMS = UnstickParams()
+#: A wall above, y >= 2 (d_o = 2 - y).
+WALL = WallField(np.array([0.0, -1.0]), -2.0)
+
+
+def _h_of(field):
+    b = barrier(load_config())
+    return lambda states: b.linearise(states, field)[0]
+
+
+def _nosed_in(heading: float) -> np.ndarray:
+    """At rest below WALL, heading [rad] toward it, the capsule's front end on the barrier's boundary (h = 0)."""
+    b = barrier(load_config())
+    lo, hi = 0.0, 2.0  # bisect the distance of the centre from the wall
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        x = np.array([0.0, 2.0 - mid, heading, 0.0])
+        lo, hi = (lo, mid) if b.linearise(x[None], WALL)[0][0] > 0.0 else (mid, hi)
+    return np.array([0.0, 2.0 - hi, heading, 0.0])
+
+
+@settings(max_examples=60, deadline=None)
+@given(v=st.floats(-0.5, 0.5), w=st.floats(-1.5, 1.5), theta=st.floats(-math.pi, math.pi))
+def test_rollout_is_the_unicycle_held_at_v_and_omega(v: float, w: float, theta: float) -> None:
+    """Exact arcs: the same poses as integrating the unicycle finely with the speed held."""
+    x = np.array([0.3, -0.2, theta, v])
+    poses = rollout(x, v, w, 10, DT)
+    fine = x.copy()
+    for _ in range(100):
+        fine = unicycle.step(fine, np.array([0.0, w]), DT / 10)
+    np.testing.assert_allclose(poses[-1, :2], fine[:2], atol=1e-6)
+    assert math.isclose(poses[-1, 2], theta + w * 1.0, abs_tol=1e-9) and np.all(poses[:, 3] == v)
+
+
+def test_route_target_walks_the_lookahead_along_the_route_from_the_nearest_point() -> None:
+    route = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]])
+    np.testing.assert_allclose(route_target(route, np.array([0.1, 0.3]), 1.5), [1.0, 0.5])
+    np.testing.assert_allclose(route_target(route, np.array([0.9, -0.1]), 0.5), [1.0, 0.5])
+    np.testing.assert_allclose(route_target(route, np.array([0.0, 0.0]), 10.0), [1.0, 2.0])  # the route's end
+
+
+def test_nosed_into_a_wall_it_backs_out_then_turns_to_the_route_and_h_never_falls() -> None:
+    """The deadlock the sweeps traced: at rest with the capsule's nose on the boundary, the route off to the
+    left along the wall. Turning there in place swings the nose into the wall (the short way passes through
+    the wall's normal), so a filter holds the robot still; the manoeuvre backs away first, then turns."""
+    x = _nosed_in(math.radians(60.0))
+    h_of = _h_of(WALL)
+    h_now = float(h_of(x[None])[0])
+    target = np.array([-5.0, x[1]])
+    turned = rollout(x, 0.0, 1.0, 12, DT)  # the short way toward the target, in place
+    assert h_of(turned).min() < -0.01  # blocked: why the tracker is stuck
+    m = choose(x, h_now, target, h_of, PARAMS, DT)
+    assert m is not None and m.commands[0, 0] < 0.0  # backs up first
+    assert m.error < 0.1  # and ends facing the target
+    states, pose = [], np.array([x[0], x[1], x[2], 0.0])
+    for v, w in m.commands:
+        pose = rollout(pose, v, w, 1, DT)[0]
+        states.append(pose)
+    assert h_of(np.array(states)).min() >= min(h_now, 0.0) - H_TOLERANCE
+
+
+def test_wedged_where_every_motion_lowers_h_it_stays() -> None:
+    """A corridor exactly as wide as the capsule: every turn swings an end into a wall and the route lies
+    behind, so no manoeuvre is admissible and none is offered (the barrier keeps the robot where it is)."""
+    b = barrier(load_config())
+    half = b.r_v  # walls at y = +-r_v: h = 0 with the capsule along the corridor
+
+    class Corridor:
+        def sample(self, px: float, py: float):
+            return (WallField(np.array([0.0, -1.0]), -half) if py > 0 else
+                    WallField(np.array([0.0, 1.0]), -half)).sample(px, py)
+
+    x = np.array([0.0, 0.0, 0.0, 0.0])
+    h_of = _h_of(Corridor())
+    assert choose(x, float(h_of(x[None])[0]), np.array([-3.0, 0.0]), h_of, PARAMS, DT) is None
+
+
+def _perception(x: np.ndarray) -> Perception:
+    cfg = load_config()
+    sample = WALL.sample(float(x[0]), float(x[1]))
+    h, lf, lg = barrier(cfg).evaluate(x, WALL, sample)
+    t = np.linspace(0.0, 5.0, 101)
+    route = Trajectory.from_samples(0.0, t, np.column_stack([x[0] - t, np.full_like(t, x[1])]))
+    return Perception(x=x, field=WALL, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=route, t=0.0,
+                      goal=np.array([-5.0, x[1]]))
+
+
+def test_the_wrapped_pd_manoeuvres_only_after_being_held_at_rest_for_after_s_and_only_then_reverses() -> None:
+    cfg = load_config()
+    controller = make_controller("pd", cfg)
+    assert isinstance(controller, Unstuck)
+    p = _perception(_nosed_in(math.radians(60.0)))
+    held = int(round(cfg.unstick.after_s / cfg.rates.control_dt))
+    pushing = np.array([3.0, 1.8])  # the tracker asks to drive and turn into the wall
+    for _ in range(held - 1):
+        step = controller.act(p, pushing, 1.0)
+        assert step.v_floor is None and step.u[0] <= 1e-9  # held: the barrier's step, forward only
+    step = controller.act(p, pushing, 1.0)
+    assert step.v_floor == -cfg.unstick.speed and step.u[0] < 0.0 and step.intervened  # backing out
+    assert controller.diagnostics() == {"unstick_manoeuvres": 1}
+    controller.reset()
+    for _ in range(2 * held):
+        assert controller.act(p, pushing, None).v_floor is None  # no ZCBF: nothing holds it, no manoeuvre
+
+
+def test_disabled_in_config_the_trackers_are_bare() -> None:
+    cfg = load_config(overrides=["unstick.enabled=false"])
+    assert not isinstance(make_controller("pd", cfg), Unstuck)
+    assert not isinstance(make_controller("mpc", cfg), Unstuck)

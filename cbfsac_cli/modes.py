@@ -1,0 +1,59 @@
+"""The names every layer shares: controllers, ZCBF modes, outcomes, and the field lists of the state and trace.
+
+One home, so that a new controller or mode is one line here and the CLI's choices, the store's checks and the
+report's tables follow. Pure: no imports beyond the standard library.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+class ControllerName(StrEnum):
+    """The low-level controller: tracking MPC (VI-A), PD + ZCBF-QP (VI-B), or the DWA baseline (no ZCBF)."""
+
+    mpc = "mpc"
+    pd = "pd"
+    dwa = "dwa"
+
+
+class CbfMode(StrEnum):
+    """How alpha is chosen: no ZCBF, one constant, the hand schedule, or the SAC policy."""
+
+    none = "none"
+    const = "const"
+    schedule = "schedule"
+    sac = "sac"
+
+
+class Outcome(StrEnum):
+    """How an episode ends: goal reached, contact with an obstacle, or the time limit."""
+
+    success = "success"
+    collision = "collision"
+    timeout = "timeout"
+
+
+CONTROLLERS: tuple[str, ...] = tuple(c.value for c in ControllerName)
+#: The controllers that carry a ZCBF (and so an alpha to adapt).
+ZCBF_CONTROLLERS: tuple[str, ...] = (ControllerName.mpc.value, ControllerName.pd.value)
+CBF_MODES: tuple[str, ...] = tuple(m.value for m in CbfMode)
+OUTCOMES: tuple[str, ...] = tuple(o.value for o in Outcome)
+#: Outcomes that end an episode as a terminal state (d_t = 1); a timeout is a truncation.
+TERMINAL_OUTCOMES: tuple[str, ...] = (Outcome.success.value, Outcome.collision.value)
+
+#: The paper's state s_t = [theta v a omega d_o gamma_d rho alpha h] (Sec. V-C), in this order everywhere.
+STATE_FIELDS: tuple[str, ...] = ("theta", "v", "a", "omega", "d_o", "gamma_d", "rho", "alpha", "h")
+STATE_DIM: int = len(STATE_FIELDS)
+#: Column names of s_{t+1} in the store's transitions.
+NEXT_STATE_FIELDS: tuple[str, ...] = tuple(f"next_{name}" for name in STATE_FIELDS)
+#: Order of the arrays in a transitions tuple zeta_k = (s, a, r, s_next, done, truncated).
+TRANSITION_PARTS: tuple[str, ...] = ("s", "a", "r", "s_next", "done", "truncated")
+
+#: Trace channels the episode loop keeps per control cycle: t [s], x y [m], theta [rad], v [m/s], omega [rad/s],
+#: alpha [1/s], h [m], d_o [m], rho [-], a_nom [m/s^2], omega_nom [rad/s], a_cmd [m/s^2], omega_cmd [rad/s],
+#: clearance [m], intervened [0/1], solve_ms [ms]. The store accepts any 1-D arrays beside them.
+TRACE_FIELDS: tuple[str, ...] = (
+    "t", "x", "y", "theta", "v", "omega", "alpha", "h", "d_o", "rho", "a_nom", "omega_nom", "a_cmd", "omega_cmd",
+    "clearance", "intervened", "solve_ms",
+)

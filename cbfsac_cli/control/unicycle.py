@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cbfsac_cli.geometry.angles import wrap_angle  # the one wrap; control modules import it from here
+
 STATE_DIM = 4
 INPUT_DIM = 2
 
@@ -69,11 +71,6 @@ def speed_limited_accel(v: float, a: float, dt: float, bounds: InputBounds) -> f
     """The acceleration [m/s^2] that keeps v + a dt inside [v_min, v_max] (so the robot never reverses)."""
     # min(max()) as np.clip does, on floats: the MPC's rollout calls this per stage
     return min(max(float(a), (bounds.v_min - v) / dt), (bounds.v_max - v) / dt)
-
-
-def wrap_angle(theta: float | np.ndarray) -> float | np.ndarray:
-    """Angle wrapped to [-pi, pi) [rad]."""
-    return (np.asarray(theta) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def step(x: np.ndarray, u: np.ndarray, dt: float, method: str = "rk4") -> np.ndarray:

@@ -39,14 +39,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from cbfsac_cli.geometry.angles import wrap_angle
+
 STATE_FIELDS: tuple[str, ...] = ("theta", "v", "a", "omega", "d_o", "gamma_d", "rho", "alpha", "h")
 STATE_DIM: int = len(STATE_FIELDS)
 _THETA, _GAMMA_D = STATE_FIELDS.index("theta"), STATE_FIELDS.index("gamma_d")
-
-
-def wrap_angle(angle: float) -> float:
-    """Angle [rad] wrapped to [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def build_state(
@@ -66,7 +63,7 @@ def build_state(
     """
     grad = np.asarray(grad_d_o, dtype=np.float64).reshape(2)
     gamma_d = math.atan2(float(grad[1]), float(grad[0]))
-    values = (wrap_angle(theta), v, a, omega, d_o, gamma_d, rho, alpha, h)
+    values = (float(wrap_angle(theta)), v, a, omega, d_o, gamma_d, rho, alpha, h)
     state = np.array(values, dtype=np.float64)
     if not np.all(np.isfinite(state)):
         raise ValueError(f"non-finite state component: {dict(zip(STATE_FIELDS, values, strict=True))}")

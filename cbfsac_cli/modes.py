@@ -42,6 +42,23 @@ OUTCOMES: tuple[str, ...] = tuple(o.value for o in Outcome)
 #: Outcomes that end an episode as a terminal state (d_t = 1); a timeout is a truncation.
 TERMINAL_OUTCOMES: tuple[str, ...] = (Outcome.success.value, Outcome.collision.value)
 
+#: How a table, a progress bar or a summary names each ZCBF mode after its controller ("MPC const alpha").
+CBF_MODE_LABELS: dict[str, str] = {
+    CbfMode.none.value: "no ZCBF", CbfMode.const.value: "const alpha", CbfMode.schedule.value: "schedule",
+    CbfMode.sac.value: "SAC",
+}
+
+
+def row_label(controller: str, cbf_mode: str, robot: str | None = None) -> str:
+    """Display name of a (controller, ZCBF mode) row: "DWA" (it has no ZCBF to name), "MPC SAC", "PD const
+    alpha"; with `robot`, "MPC SAC (spot)". A mode not in CBF_MODE_LABELS is shown as it is."""
+    if controller == ControllerName.dwa:
+        name = "DWA"
+    else:
+        name = f"{controller.upper()} {CBF_MODE_LABELS.get(cbf_mode, cbf_mode)}"
+    return name if robot is None else f"{name} ({robot})"
+
+
 #: The paper's state s_t = [theta v a omega d_o gamma_d rho alpha h] (Sec. V-C), in this order everywhere.
 STATE_FIELDS: tuple[str, ...] = ("theta", "v", "a", "omega", "d_o", "gamma_d", "rho", "alpha", "h")
 STATE_DIM: int = len(STATE_FIELDS)

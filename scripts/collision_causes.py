@@ -33,6 +33,7 @@ from cbfsac_cli import worldset  # noqa: E402
 from cbfsac_cli.config import load_config  # noqa: E402
 from cbfsac_cli.geometry import barn  # noqa: E402
 from cbfsac_cli.geometry.clearance import FootprintClearance  # noqa: E402
+from cbfsac_cli.modes import CbfMode, ControllerName, Outcome  # noqa: E402
 from cbfsac_cli.planning.planner import Planner  # noqa: E402
 from cbfsac_cli.runtime import episode as episode_mod  # noqa: E402
 from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup, episode_seed  # noqa: E402
@@ -98,8 +99,8 @@ def causes(trace: dict[str, np.ndarray], log: list[tuple[float, object]], footpr
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--controller", default="mpc")
-    parser.add_argument("--cbf", default="none")
+    parser.add_argument("--controller", default=ControllerName.mpc.value)
+    parser.add_argument("--cbf", default=CbfMode.none.value)
     parser.add_argument("--alpha", type=float, default=None)
     parser.add_argument("--worlds", default="test", help="own world spec: test, train, all or ids")
     parser.add_argument("--trial", type=int, default=0)
@@ -119,7 +120,7 @@ def main() -> None:
                   seed=episode_seed(0, world, args.trial), alpha=args.alpha)
         result = worker.run(job)
         episodes += 1
-        if result.meta["outcome"] != "collision":
+        if result.meta["outcome"] != Outcome.collision:
             continue
         collisions += 1
         footprint = FootprintClearance(cfg.robot.length, cfg.robot.width, barn.world_geometry(world.grid))

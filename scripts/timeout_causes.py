@@ -24,6 +24,7 @@ from sqlalchemy import create_engine, select
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from cbfsac_cli.modes import Outcome  # noqa: E402
 from cbfsac_cli.store.episodes import load_trace  # noqa: E402
 from cbfsac_cli.store.models import Episode  # noqa: E402
 
@@ -57,7 +58,7 @@ def main() -> None:
         if not rows:
             sys.exit(f"error: run {run} has no episodes in {args.db}")
         kinds = Counter(classify(load_trace(engine, eid), args.window) for eid, outcome in rows
-                        if outcome == "timeout")
+                        if outcome == Outcome.timeout)
         n = len(rows)
         figures[run] = {"episodes": n, **{k: kinds.get(k, 0) for k in KINDS}}
         print(f"run {run}: {n} episodes, {sum(kinds.values())} timeouts: "

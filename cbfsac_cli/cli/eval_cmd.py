@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-from enum import StrEnum
 
 import typer
 from rich import box
@@ -24,22 +23,10 @@ from cbfsac_cli.cli.state import (
 )
 from cbfsac_cli.config_paths import available_robots
 from cbfsac_cli.errors import PolicyBlobError, UsageError
+from cbfsac_cli.modes import ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome
 
 # The store (SQLAlchemy, pandas), the worlds (scipy) and the episode machinery (PyBullet, torch) are imported
 # inside the commands: `cbfsac --help` and `cbfsac eval --help` stay fast.
-
-
-class ControllerName(StrEnum):
-    mpc = "mpc"
-    pd = "pd"
-    dwa = "dwa"
-
-
-class CbfMode(StrEnum):
-    none = "none"
-    const = "const"
-    schedule = "schedule"
-    sac = "sac"
 
 
 def resolve_policy(engine, spec: str | None, controller: str) -> tuple[int, bytes]:  # noqa: ANN001 - an Engine
@@ -141,18 +128,19 @@ def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, spec, re
     console = Console(stderr=as_json)
     rows: list = []
     blobs: dict[int, bytes] = {}
-    for ctrl in ("mpc", "pd"):
-        rows += [evaluate.EvalRow(ctrl, "none"), evaluate.EvalRow(ctrl, "const"), evaluate.EvalRow(ctrl, "schedule")]
+    for ctrl in ZCBF_CONTROLLERS:
+        rows += [evaluate.EvalRow(ctrl, mode) for mode in (CbfMode.none.value, CbfMode.const.value,
+                                                           CbfMode.schedule.value)]
         try:
             version, blob = resolve_policy(engine, None, ctrl)
         except (UsageError, PolicyBlobError) as exc:  # the other rows still run
             console.print(Text(hint(ctx, f"skipping {ctrl.upper()} SAC rows: {exc}"), style="yellow"))
             continue
         blobs[version] = blob
-        rows.append(evaluate.EvalRow(ctrl, "sac", policy_version=version))
-        if ctrl == "mpc":
-            rows.append(evaluate.EvalRow("mpc", "sac", robot="spot", policy_version=version))
-    rows.append(evaluate.EvalRow("dwa", "none"))
+        rows.append(evaluate.EvalRow(ctrl, CbfMode.sac.value, policy_version=version))
+        if ctrl == ControllerName.mpc:
+            rows.append(evaluate.EvalRow(ctrl, CbfMode.sac.value, robot="spot", policy_version=version))
+    rows.append(evaluate.EvalRow(ControllerName.dwa.value, CbfMode.none.value))
     run_rows(state, engine, rows, world_list, trials, seed, spec, resume, as_json, gui, blobs,
              state.config.to_json())
 
@@ -192,7 +180,7 @@ def run_plan(engine, plan, executor, console: Console, labels, totals, before) -
         try:
             evaluate.execute(engine, plan, executor,
                              lambda job, meta: progress.advance(labels[(job.controller, job.cbf, job.robot)],
-                                                                meta["outcome"] == "success"))
+                                                                meta["outcome"] == Outcome.success))
         except KeyboardInterrupt:
             progress.progress.stop()
             console.print(f"interrupted: finished episodes are kept in eval run {plan.run_id}; "
@@ -208,7 +196,7 @@ def _done_before(engine, run_id: int, labels) -> dict[str, tuple[int, int]]:  # 
     for (ctrl, mode, robot), group in frame.groupby(["controller", "cbf_mode", "robot"]):
         label = labels.get((ctrl, mode, robot))
         if label is not None:
-            out[label] = (int((group["outcome"] == "success").sum()), len(group))
+            out[label] = (int((group["outcome"] == Outcome.success).sum()), len(group))
     return out
 
 

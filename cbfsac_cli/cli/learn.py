@@ -12,7 +12,6 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from cbfsac_cli import __version__
-from cbfsac_cli.cli.eval_cmd import ControllerName
 from cbfsac_cli.cli.state import (
     AppState,
     ExecutorName,
@@ -23,6 +22,7 @@ from cbfsac_cli.cli.state import (
 )
 from cbfsac_cli.config_paths import available_robots
 from cbfsac_cli.errors import UsageError
+from cbfsac_cli.modes import ControllerName, Outcome
 
 # The store (SQLAlchemy), the worlds (scipy), torch and the episode machinery are imported inside the commands:
 # `cbfsac --help` stays fast.
@@ -142,7 +142,7 @@ def _collect_run(engine, cfg, setup, plan, pool, name: str) -> None:  # noqa: AN
     asynchronous = plan.protocol == "async" and plan.updates > 0
     with EpisodeProgress(console, {label: total}) as progress:
         try:
-            on_episode = lambda job, meta: progress.advance(label, meta["outcome"] == "success")  # noqa: E731
+            on_episode = lambda job, meta: progress.advance(label, meta["outcome"] == Outcome.success)  # noqa: E731
             final = collect(engine, cfg, setup, plan, run_id, executor=pool, on_episode=on_episode,
                             on_round=lambda version, result: progress.progress.console.print(
                                 f"policy v{version}: {result.updates} updates on {result.window} tuples, "

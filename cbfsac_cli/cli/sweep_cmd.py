@@ -21,12 +21,11 @@ from cbfsac_cli.cli.state import (
     workers_option,
 )
 from cbfsac_cli.errors import UsageError
+from cbfsac_cli.modes import ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome
 
 # The store (SQLAlchemy, pandas), the worlds (scipy), the report tables and the episode machinery (PyBullet,
 # torch) are imported inside the command: `cbfsac --help` stays fast.
 
-#: Controllers with a ZCBF, hence an alpha to sweep.
-SWEEP_CONTROLLERS: tuple[str, ...] = ("mpc", "pd")
 #: Significant digits of the alphas `--steps` generates (0.0559 rather than 0.05590169943749474).
 STEP_DIGITS: int = 4
 #: The robot profile a sweep runs on.
@@ -97,7 +96,7 @@ def _plan_alpha(engine, evaluate, controller: str, alpha: float, label: str, wor
     """Jobs and signature of one alpha; with `resume`, the newest eval run of the same sweep signature."""
     from cbfsac_cli.store import episodes as episode_store
 
-    row = evaluate.EvalRow(controller, "const", robot=ROBOT, alpha=alpha)
+    row = evaluate.EvalRow(controller, CbfMode.const.value, robot=ROBOT, alpha=alpha)
     jobs = evaluate.plan_jobs([row], world_list, trials, seed)
     # "sweep" in the signature: a sweep resumes only a sweep's run of this alpha (whose notes carry the mark).
     sig = {**evaluate.signature([row], world_list, trials, seed), "sweep": True}
@@ -107,13 +106,13 @@ def _plan_alpha(engine, evaluate, controller: str, alpha: float, label: str, wor
     if run_id is not None:
         done = episode_store.finished_keys(engine, run_id)
         frame = episode_store.episodes_frame(engine, [run_id])
-        before = (int((frame["outcome"] == "success").sum()), len(frame))
+        before = (int((frame["outcome"] == Outcome.success).sum()), len(frame))
     return _AlphaPlan(alpha, label, jobs, sig, run_id, done, before)
 
 
 def sweep_command(
     ctx: typer.Context,
-    controller: str = typer.Option("mpc", "--controller", metavar="mpc|pd",
+    controller: str = typer.Option(ControllerName.mpc.value, "--controller", metavar="mpc|pd",
                                    help="Low-level controller with a ZCBF (dwa has none)."),
     alphas: str | None = typer.Option(None, "--alphas", metavar="A,B,...",
                                       help="Comma-separated alphas [1/s], e.g. 0.025,0.05,0.1."),
@@ -152,8 +151,8 @@ def sweep_command(
       cbfsac report --out report/        # the "alpha sweep" figure and alpha_sweep.csv
     """
     state: AppState = ctx.obj
-    if controller not in SWEEP_CONTROLLERS:
-        reason = "has no ZCBF, so no alpha to sweep" if controller == "dwa" else "is not a controller"
+    if controller not in ZCBF_CONTROLLERS:  # a ZCBF, hence an alpha to sweep
+        reason = "has no ZCBF, so no alpha to sweep" if controller == ControllerName.dwa else "is not a controller"
         raise UsageError(f"--controller {controller} {reason}: use mpc or pd")
     if (alphas is None) == (steps is None):
         raise UsageError("give exactly one of --alphas A,B,... (the alphas) or --steps N (N alphas from "
@@ -212,7 +211,8 @@ def _run_alphas(engine, controller: str, alphas: list[float], world_list, trials
             run_ids[plan.alpha] = eval_plan.run_id
             try:
                 evaluate.execute(engine, eval_plan, executor,
-                                 lambda job, meta, label=plan.label: bars.advance(label, meta["outcome"] == "success"))
+                                 lambda job, meta, label=plan.label: bars.advance(label,
+                                                                                  meta["outcome"] == Outcome.success))
             except KeyboardInterrupt:
                 bars.progress.stop()
                 console.print(f"interrupted at {plan.label}: finished episodes are kept (eval runs "

@@ -23,7 +23,8 @@ from matplotlib.patches import Circle, Patch
 from matplotlib.ticker import FuncFormatter, NullFormatter
 
 from cbfsac_cli.geometry.world import WorldGeometry
-from cbfsac_cli.report.tables import TraceEvents
+from cbfsac_cli.modes import CbfMode, ControllerName, Outcome
+from cbfsac_cli.report.tables import DEFAULT_ROBOT, TraceEvents
 
 #: Resolution of every PNG [dots per inch]: sharp in a browser, small enough to embed as base64.
 DPI: int = 110
@@ -51,11 +52,11 @@ def success_diff_png(diffs: pd.DataFrame, out: Path) -> Path:
     labels = [f"{s}:{w}" for s, w in zip(diffs["world_set"], diffs["world_id"], strict=True)]
     fig = _figure(max(4.0, 0.35 * len(diffs) + 2.0), 3.2)
     ax = fig.subplots()
-    colours = {"mpc": "tab:blue", "pd": "tab:orange"}
+    colours = {ControllerName.mpc.value: "tab:blue", ControllerName.pd.value: "tab:orange"}
     x = np.arange(len(diffs))
     for (controller, robot), idx in diffs.groupby(["controller", "robot"], sort=False).groups.items():
         positions = [diffs.index.get_loc(i) for i in idx]
-        name = controller.upper() if robot == "jackal" else f"{controller.upper()} ({robot})"
+        name = controller.upper() if robot == DEFAULT_ROBOT else f"{controller.upper()} ({robot})"
         ax.bar(x[positions], diffs.loc[idx, "difference"], color=colours.get(controller, "tab:gray"), label=name)
     ax.axhline(0.0, color="0.3", lw=0.8)
     ax.set_xticks(x, labels, rotation=90, fontsize=7)
@@ -233,12 +234,13 @@ def _boxes(ax: Axes, data: Mapping[str, np.ndarray], log: bool) -> None:
 
 
 #: Line styles of the varying-alpha rows drawn over an alpha sweep, by cbf_mode.
-_REFERENCE_STYLES: dict[str, tuple[str, str]] = {"sac": ("tab:red", "--"), "schedule": ("tab:purple", "-.")}
+_REFERENCE_STYLES: dict[str, tuple[str, str]] = {CbfMode.sac.value: ("tab:red", "--"),
+                                                  CbfMode.schedule.value: ("tab:purple", "-.")}
 #: The outcome panels of the alpha-sweep figure: (rate column, Wilson bound prefix, title, colour).
 _SWEEP_PANELS: tuple[tuple[str, str, str, str], ...] = (
-    ("success", "ci", "success rate", "tab:green"),
-    ("collision", "collision_ci", "collision rate", "tab:orange"),
-    ("timeout", "timeout_ci", "timeout rate (deadlock)", "tab:blue"),
+    (Outcome.success.value, "ci", "success rate", "tab:green"),
+    (Outcome.collision.value, "collision_ci", "collision rate", "tab:orange"),
+    (Outcome.timeout.value, "timeout_ci", "timeout rate (deadlock)", "tab:blue"),
 )
 
 

@@ -14,6 +14,8 @@ import numpy as np
 import pandas as pd
 
 from cbfsac_cli.geometry import barn
+from cbfsac_cli.modes import OUTCOMES, ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome
+from cbfsac_cli.modes import row_label as _row_label
 
 #: Two-sided 95 % standard-normal quantile.
 Z_95: float = 1.959963984540054
@@ -21,29 +23,38 @@ Z_95: float = 1.959963984540054
 #: Robot of an episode recorded without one (episodes before the robot column was filled).
 DEFAULT_ROBOT: str = "jackal"
 
-#: Table I rows in the paper's order: (controller, cbf_mode, robot) -> (label, paper success rate or None).
-TABLE_ONE_ROWS: dict[tuple[str, str, str], tuple[str, float | None]] = {
-    ("dwa", "none", "jackal"): ("DWA", 0.59),
-    ("mpc", "none", "jackal"): ("MPC no ZCBF", 0.71),
-    ("mpc", "const", "jackal"): ("MPC const alpha", 0.78),
-    ("mpc", "schedule", "jackal"): ("MPC schedule", None),
-    ("mpc", "sac", "jackal"): ("MPC SAC", 0.98),
-    ("pd", "none", "jackal"): ("PD no ZCBF", 0.65),
-    ("pd", "const", "jackal"): ("PD const alpha", 0.68),
-    ("pd", "schedule", "jackal"): ("PD schedule", None),
-    ("pd", "sac", "jackal"): ("PD SAC", 0.72),
-    ("mpc", "sac", "spot"): ("MPC SAC (spot)", None),
-}
+
+def row_label(controller: str, cbf_mode: str, robot: str = DEFAULT_ROBOT) -> str:
+    """Display name of a Table I row, e.g. "MPC SAC" or "PD const alpha (spot)"."""
+    return _row_label(controller, cbf_mode, None if robot == DEFAULT_ROBOT else robot)
+
+
+def _paper_row(controller: ControllerName, cbf_mode: CbfMode, success: float | None, robot: str = DEFAULT_ROBOT
+               ) -> tuple[tuple[str, str, str], tuple[str, float | None]]:
+    key = (controller.value, cbf_mode.value, robot)
+    return key, (row_label(*key), success)
+
+
+_MPC, _PD, _DWA = ControllerName.mpc, ControllerName.pd, ControllerName.dwa
+#: Table I rows in the paper's order: (controller, cbf_mode, robot) -> (label, paper success rate or None). The
+#: schedule rows (`cbfsac eval --cbf schedule`, the hand schedule) are ours beside the paper's.
+TABLE_ONE_ROWS: dict[tuple[str, str, str], tuple[str, float | None]] = dict([
+    _paper_row(_DWA, CbfMode.none, 0.59),
+    _paper_row(_MPC, CbfMode.none, 0.71),
+    _paper_row(_MPC, CbfMode.const, 0.78),
+    _paper_row(_MPC, CbfMode.schedule, None),
+    _paper_row(_MPC, CbfMode.sac, 0.98),
+    _paper_row(_PD, CbfMode.none, 0.65),
+    _paper_row(_PD, CbfMode.const, 0.68),
+    _paper_row(_PD, CbfMode.schedule, None),
+    _paper_row(_PD, CbfMode.sac, 0.72),
+    _paper_row(_MPC, CbfMode.sac, None, robot="spot"),
+])
 
 #: Columns that identify a Table I row.
 ROW_KEY: list[str] = ["controller", "cbf_mode", "robot"]
 #: Columns that identify a world.
 WORLD_KEY: list[str] = ["world_set", "world_id"]
-
-# "schedule": the hand schedule (`cbfsac eval --cbf schedule`), our row beside the paper's Table I.
-_MODE_NAMES = {"none": "no ZCBF", "const": "const alpha", "sac": "SAC", "schedule": "schedule"}
-#: Episode outcomes, in the order the report shows their rates.
-OUTCOMES: tuple[str, ...] = ("success", "collision", "timeout")
 
 
 def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
@@ -66,15 +77,6 @@ def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, flo
     low = 0.0 if successes == 0 else max(0.0, centre - half)
     high = 1.0 if successes == n else min(1.0, centre + half)
     return (low, high)
-
-
-def row_label(controller: str, cbf_mode: str, robot: str = DEFAULT_ROBOT) -> str:
-    """Display name of a Table I row, e.g. "MPC SAC" or "PD const alpha (spot)"."""
-    known = TABLE_ONE_ROWS.get((controller, cbf_mode, robot))
-    if known is not None:
-        return known[0]
-    name = "DWA" if controller == "dwa" else f"{controller.upper()} {_MODE_NAMES.get(cbf_mode, cbf_mode)}"
-    return name if robot == DEFAULT_ROBOT else f"{name} ({robot})"
 
 
 def normalise(episodes: pd.DataFrame) -> pd.DataFrame:
@@ -107,7 +109,7 @@ def _row_stats(group: pd.DataFrame) -> dict[str, object]:
     """Counts, rates, Wilson bounds and BARN mean of one row's episodes."""
     n = len(group)
     outcome = group["outcome"]
-    successes = int((outcome == "success").sum())
+    successes = int((outcome == Outcome.success).sum())
     low, high = wilson_interval(successes, n)
     return {
         "episodes": n,
@@ -116,8 +118,8 @@ def _row_stats(group: pd.DataFrame) -> dict[str, object]:
         "success_rate": successes / n,
         "ci_low": low,
         "ci_high": high,
-        "collision_rate": float((outcome == "collision").mean()),
-        "timeout_rate": float((outcome == "timeout").mean()),
+        "collision_rate": float((outcome == Outcome.collision).mean()),
+        "timeout_rate": float((outcome == Outcome.timeout).mean()),
         "mean_barn_score": barn_mean(group),
         "mean_barn_score_4ot": barn_mean(group, barn.FASTEST_OT_2022),
         "runs": ", ".join(str(r) for r in sorted(group["run_id"].astype(int).unique())),
@@ -151,10 +153,10 @@ def missing_rows(table: pd.DataFrame) -> list[tuple[str, str]]:
         if (controller, mode, robot) in present:
             continue
         command = f"cbfsac eval --controller {controller}"
-        command += "" if controller == "dwa" else f" --cbf {mode}"
+        command += "" if controller == ControllerName.dwa else f" --cbf {mode}"
         command += "" if robot == DEFAULT_ROBOT else f" --robot {robot}"
         command += " --worlds test --trials 5"
-        if mode == "sac":  # an eval of SAC needs a policy: the command that trains one comes first
+        if mode == CbfMode.sac:  # an eval of SAC needs a policy: the command that trains one comes first
             command = f"cbfsac collect --controller {controller} && {command}"
         hints.append((label, command))
     return hints
@@ -169,9 +171,9 @@ PER_WORLD_COLUMNS: list[str] = [
 def per_world(episodes: pd.DataFrame) -> pd.DataFrame:
     """One row per (Table I row, world): episodes, successes and rates, BARN mean, smallest clearance [m]."""
     frame = normalise(episodes)
-    frame["is_success"] = frame["outcome"] == "success"
-    frame["is_collision"] = frame["outcome"] == "collision"
-    frame["is_timeout"] = frame["outcome"] == "timeout"
+    frame["is_success"] = frame["outcome"] == Outcome.success
+    frame["is_collision"] = frame["outcome"] == Outcome.collision
+    frame["is_timeout"] = frame["outcome"] == Outcome.timeout
     frame["min_clearance"] = pd.to_numeric(frame["min_clearance"], errors="coerce")
     frame["barn_score"] = pd.to_numeric(frame["barn_score"], errors="coerce")
     frame["barn_score_4ot"] = frame["barn_score"].clip(upper=1.0 / barn.FASTEST_OT_2022)
@@ -200,8 +202,8 @@ def success_differences(worlds: pd.DataFrame, nonzero_only: bool = True) -> pd.D
     having both rows; only the worlds both rows visited, and (by default) only where the difference is non-zero."""
     parts = []
     for (controller, robot), group in worlds.groupby(["controller", "robot"], sort=False):
-        sac = group[group["cbf_mode"] == "sac"].set_index(WORLD_KEY)
-        const = group[group["cbf_mode"] == "const"].set_index(WORLD_KEY)
+        sac = group[group["cbf_mode"] == CbfMode.sac].set_index(WORLD_KEY)
+        const = group[group["cbf_mode"] == CbfMode.const].set_index(WORLD_KEY)
         common = sac.index.intersection(const.index)
         if sac.empty or const.empty or common.empty:
             continue
@@ -266,26 +268,27 @@ def world_hardness(episodes: pd.DataFrame) -> pd.Series:
     these controllers is what the report is about, and it needs no world geometry.
     """
     frame = normalise(episodes)
-    return 1.0 - (frame["outcome"] == "success").groupby([frame["world_set"], frame["world_id"]]).mean()
+    return 1.0 - (frame["outcome"] == Outcome.success).groupby([frame["world_set"], frame["world_id"]]).mean()
 
 
 def representative_candidates(episodes: pd.DataFrame) -> list[int]:
     """Episode ids ranked as the example for Fig. 3(e)/4(f): SAC before const, MPC before PD, Jackal first,
     successes first, then the hardest world (where the const row failed most), then the lowest id."""
     frame = normalise(episodes)
-    frame = frame[frame["cbf_mode"].isin(["sac", "const"]) & frame["controller"].isin(["mpc", "pd"])].copy()
+    frame = frame[frame["cbf_mode"].isin([CbfMode.sac.value, CbfMode.const.value])
+                  & frame["controller"].isin(list(ZCBF_CONTROLLERS))].copy()
     if frame.empty:
         return []
     hardness = world_hardness(episodes)
-    const = frame[frame["cbf_mode"] == "const"]
-    const_fail = 1.0 - (const["outcome"] == "success").groupby([const["world_set"], const["world_id"]]).mean()
+    const = frame[frame["cbf_mode"] == CbfMode.const]
+    const_fail = 1.0 - (const["outcome"] == Outcome.success).groupby([const["world_set"], const["world_id"]]).mean()
     keys = list(zip(frame["world_set"], frame["world_id"], strict=True))
     frame["_hard"] = [float(hardness.get(key, 0.0)) for key in keys]
     frame["_const_fail"] = [float(const_fail.get(key, 0.0)) for key in keys]
-    frame["_mode"] = (frame["cbf_mode"] != "sac").astype(int)
-    frame["_ctrl"] = (frame["controller"] != "mpc").astype(int)
+    frame["_mode"] = (frame["cbf_mode"] != CbfMode.sac).astype(int)
+    frame["_ctrl"] = (frame["controller"] != ControllerName.mpc).astype(int)
     frame["_robot"] = (frame["robot"] != DEFAULT_ROBOT).astype(int)
-    frame["_fail"] = (frame["outcome"] != "success").astype(int)
+    frame["_fail"] = (frame["outcome"] != Outcome.success).astype(int)
     frame = frame.sort_values(["_mode", "_ctrl", "_robot", "_fail", "_const_fail", "_hard", "id"],
                               ascending=[True, True, True, True, False, False, True], kind="stable")
     return [int(i) for i in frame["id"]]
@@ -300,7 +303,7 @@ def companion_candidates(episodes: pd.DataFrame, episode_id: int) -> list[int]:
     row = chosen.iloc[0]
     same = frame[(frame["controller"] == row["controller"]) & (frame["robot"] == row["robot"])
                  & (frame["world_set"] == row["world_set"]) & (frame["world_id"] == row["world_id"])
-                 & (frame["cbf_mode"] == "const") & (frame["id"] != episode_id)].copy()
+                 & (frame["cbf_mode"] == CbfMode.const) & (frame["id"] != episode_id)].copy()
     same["_other_trial"] = (same["trial"] != row["trial"]).astype(int)
     return [int(i) for i in same.sort_values(["_other_trial", "id"], kind="stable")["id"]]
 
@@ -340,13 +343,13 @@ def outcome_rates(episodes: pd.DataFrame) -> dict[str, object]:
     the mean time to goal of the successes [s] and the infeasible control cycles per episode. NaN where n = 0."""
     n = len(episodes)
     outcome = episodes["outcome"]
-    out: dict[str, object] = {"episodes": n, "successes": int((outcome == "success").sum())}
+    out: dict[str, object] = {"episodes": n, "successes": int((outcome == Outcome.success).sum())}
     for name in OUTCOMES:
         count = int((outcome == name).sum())
         low, high = wilson_interval(count, n)
-        prefix = "ci" if name == "success" else f"{name}_ci"
+        prefix = "ci" if name == Outcome.success else f"{name}_ci"
         out |= {f"{name}_rate": count / n if n else math.nan, f"{prefix}_low": low, f"{prefix}_high": high}
-    times = pd.to_numeric(episodes.loc[outcome == "success", "sim_time"], errors="coerce").dropna()
+    times = pd.to_numeric(episodes.loc[outcome == Outcome.success, "sim_time"], errors="coerce").dropna()
     out["mean_sim_time_success"] = float(times.mean()) if len(times) else math.nan
     # Cycles where the ZCBF constraints could not all be met, per episode (episodes that recorded the count).
     infeasible = pd.to_numeric(episodes["infeasible"], errors="coerce").dropna()
@@ -373,7 +376,7 @@ def sweep_table(episodes: pd.DataFrame, run_alphas: Mapping[int, float]) -> pd.D
     `run_alphas` (eval run id -> the alpha it ran), with outcome_rates; ordered by controller, robot, alpha.
     Runs of the same alpha are pooled (`runs` lists them)."""
     frame = normalise(episodes)
-    frame = frame[frame["run_id"].astype(int).isin(list(run_alphas)) & (frame["cbf_mode"] == "const")].copy()
+    frame = frame[frame["run_id"].astype(int).isin(list(run_alphas)) & (frame["cbf_mode"] == CbfMode.const)].copy()
     frame["alpha"] = [float(run_alphas[int(r)]) for r in frame["run_id"]]
     rows = []
     for (controller, robot, alpha), group in frame.groupby(["controller", "robot", "alpha"], sort=True):
@@ -383,7 +386,8 @@ def sweep_table(episodes: pd.DataFrame, run_alphas: Mapping[int, float]) -> pd.D
     return pd.DataFrame(rows, columns=SWEEP_COLUMNS)
 
 
-def reference_rows(episodes: pd.DataFrame, modes: tuple[str, ...] = ("sac", "schedule")) -> pd.DataFrame:
+def reference_rows(episodes: pd.DataFrame,
+                   modes: tuple[str, ...] = (CbfMode.sac.value, CbfMode.schedule.value)) -> pd.DataFrame:
     """Rows with a varying alpha to set beside a sweep: one per (controller, cbf_mode in `modes`, robot)."""
     frame = normalise(episodes)
     frame = frame[frame["cbf_mode"].isin(modes)]

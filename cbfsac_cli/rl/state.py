@@ -40,9 +40,8 @@ import torch
 from torch import nn
 
 from cbfsac_cli.geometry.angles import wrap_angle
+from cbfsac_cli.modes import STATE_DIM, STATE_FIELDS
 
-STATE_FIELDS: tuple[str, ...] = ("theta", "v", "a", "omega", "d_o", "gamma_d", "rho", "alpha", "h")
-STATE_DIM: int = len(STATE_FIELDS)
 _THETA, _GAMMA_D = STATE_FIELDS.index("theta"), STATE_FIELDS.index("gamma_d")
 
 

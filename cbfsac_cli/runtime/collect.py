@@ -28,6 +28,7 @@ from sqlalchemy.engine import Engine
 from cbfsac_cli.config import Config
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.geometry.world import World
+from cbfsac_cli.modes import CbfMode
 from cbfsac_cli.rl.sac import SACAgent
 from cbfsac_cli.runtime import learner
 from cbfsac_cli.runtime.executor import EpisodeExecutor, LocalExecutor
@@ -95,7 +96,7 @@ def _start(engine: Engine, cfg: Config, plan: CollectPlan, run_id: int) -> Colle
 
 
 def _jobs(plan: CollectPlan, state: CollectState, wave: Sequence[tuple[World, int]]) -> list[Job]:
-    return [Job(world=w, controller=plan.controller, cbf="sac", trial=e, seed=episode_seed(plan.seed, w, e),
+    return [Job(world=w, controller=plan.controller, cbf=CbfMode.sac.value, trial=e, seed=episode_seed(plan.seed, w, e),
                 robot=plan.robot, policy_version=state.version, explore=True,
                 policy_blob=state.blob if state.version is not None else None) for w, e in wave]
 

@@ -12,6 +12,7 @@ from sqlalchemy.engine import Engine
 from cbfsac_cli import __version__
 from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.world import World
+from cbfsac_cli.modes import Outcome, row_label
 from cbfsac_cli.runtime.executor import EpisodeExecutor
 from cbfsac_cli.runtime.pool import Job, episode_seed
 from cbfsac_cli.store import episodes as episode_store
@@ -30,12 +31,8 @@ class EvalRow:
 
     @property
     def label(self) -> str:
-        if self.controller == "dwa":
-            name = "DWA"
-        else:
-            mode = {"none": "no ZCBF", "const": "const alpha", "schedule": "schedule", "sac": "SAC"}[self.cbf]
-            name = f"{self.controller.upper()} {mode}"
-        return name if self.robot == "jackal" else f"{name} ({self.robot})"
+        """The row's display name, e.g. "MPC const alpha", "DWA" or "MPC SAC (spot)" (robots but the Jackal named)."""
+        return row_label(self.controller, self.cbf, None if self.robot == "jackal" else self.robot)
 
 
 def plan_jobs(rows: Sequence[EvalRow], worlds: Sequence[World], trials: int, seed: int) -> list[Job]:
@@ -118,12 +115,12 @@ def summarise(frame: pd.DataFrame) -> dict[str, object]:
     # BARN averages the score per world first, then across worlds.
     per_world = frame.groupby(["world_set", "world_id"])["barn_score"].mean()
     per_world_4ot = barn.rescore(frame["barn_score"]).groupby([frame["world_set"], frame["world_id"]]).mean()
-    success = frame[outcome == "success"]
+    success = frame[outcome == Outcome.success]
     return {
         "episodes": n,
-        "success_rate": float((outcome == "success").mean()),
-        "collision_rate": float((outcome == "collision").mean()),
-        "timeout_rate": float((outcome == "timeout").mean()),
+        "success_rate": float((outcome == Outcome.success).mean()),
+        "collision_rate": float((outcome == Outcome.collision).mean()),
+        "timeout_rate": float((outcome == Outcome.timeout).mean()),
         "mean_barn_score": float(per_world.mean()),
         "mean_barn_score_4ot": float(per_world_4ot.mean()),  # the 2022-2023 clip at 4 OT: at most 0.25
         "mean_sim_time_success": float(success["sim_time"].mean()) if len(success) else None,

@@ -25,6 +25,7 @@ import numpy as np
 
 from cbfsac_cli.geometry.clearance import FootprintClearance
 from cbfsac_cli.geometry.world import WorldGeometry
+from cbfsac_cli.modes import Outcome
 from cbfsac_cli.sim._pybullet import p
 from cbfsac_cli.sim.lidar import Lidar, LidarParams, Scan
 from cbfsac_cli.sim.robot import RobotProfile, SkidSteerBody
@@ -45,10 +46,12 @@ class SimParams:
 
 
 class Status(enum.StrEnum):
+    """Where an episode stands after a step: still running, or ended with one of the outcomes (modes.Outcome)."""
+
     RUNNING = "running"
-    SUCCESS = "success"
-    COLLISION = "collision"
-    TIMEOUT = "timeout"
+    SUCCESS = Outcome.success.value
+    COLLISION = Outcome.collision.value
+    TIMEOUT = Outcome.timeout.value
 
 
 @dataclass(frozen=True)

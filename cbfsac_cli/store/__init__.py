@@ -4,19 +4,16 @@ I/O module: every function takes an Engine (`make_engine(url)` / `open_store(url
 dicts or small dataclasses, and returns the same; ORM rows never leave this package.
 """
 
+# The names the store checks and the columns it is laid out by: re-exported from their one home, cbfsac_cli.modes.
+from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, NEXT_STATE_FIELDS, OUTCOMES, STATE_FIELDS, TRACE_FIELDS
 from cbfsac_cli.store.engine import make_engine, read_scope, write_scope
 from cbfsac_cli.store.episodes import (
-    CBF_MODES,
-    CONTROLLERS,
-    OUTCOMES,
-    TRACE_FIELDS,
     EpisodeKey,
     episodes_frame,
     finished_keys,
     load_trace,
     record_episode,
 )
-from cbfsac_cli.store.models import NEXT_STATE_FIELDS, STATE_FIELDS
 from cbfsac_cli.store.policies import PolicyMeta, latest_policy, list_policies, load_policy, save_policy
 from cbfsac_cli.store.replay import (
     Batch,

@@ -18,6 +18,7 @@ from sqlalchemy import Engine, select
 from sqlalchemy.exc import IntegrityError
 
 from cbfsac_cli.errors import UsageError
+from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, OUTCOMES, TRANSITION_PARTS
 from cbfsac_cli.store._json import jsonable
 from cbfsac_cli.store.engine import read_scope, write_scope
 from cbfsac_cli.store.models import Episode, EpisodeTrace, Run
@@ -27,20 +28,13 @@ _E = Episode.__table__
 _TR = EpisodeTrace.__table__
 _RUNS = Run.__table__
 
-CONTROLLERS: tuple[str, ...] = ("mpc", "pd", "dwa")
-CBF_MODES: tuple[str, ...] = ("none", "const", "schedule", "sac")
-OUTCOMES: tuple[str, ...] = ("success", "collision", "timeout")
-#: Suggested per-step trace arrays (any 1-D arrays are accepted): time [s], pose [m, m, rad], v [m/s],
-#: omega [rad/s], alpha [1/s], h, d_o [m].
-TRACE_FIELDS: tuple[str, ...] = ("t", "x", "y", "theta", "v", "omega", "alpha", "h", "d_o")
-#: Order of the arrays in a transitions tuple given to `record_episode`.
-TRANSITION_PARTS: tuple[str, ...] = ("s", "a", "r", "s_next", "done", "truncated")
-
 _REQUIRED = ("world_set", "world_id", "controller", "cbf_mode", "outcome")
 _INT_FIELDS = ("world_id", "seed", "trial", "policy_version", "steps", "interventions", "infeasible")
 _REAL_FIELDS = ("sim_time", "path_length", "min_clearance", "barn_score", "wall_time")
 _REAL_FIELDS += ("solve_ms_median", "solve_ms_p99", "solve_ms_max")
 _TEXT_FIELDS = ("world_set", "controller", "cbf_mode", "robot", "outcome")
+#: The values a text column may hold (modes.py names them; a trace may hold any 1-D arrays, modes.TRACE_FIELDS
+#: are those the episode loop keeps).
 _CHOICES = {"controller": CONTROLLERS, "cbf_mode": CBF_MODES, "outcome": OUTCOMES}
 
 

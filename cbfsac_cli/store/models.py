@@ -26,10 +26,11 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-#: The paper's state s_t = [theta v a omega d_o gamma_d rho alpha h] (Sec. V-C), in this order everywhere.
-STATE_FIELDS: tuple[str, ...] = ("theta", "v", "a", "omega", "d_o", "gamma_d", "rho", "alpha", "h")
-#: Column names of s_{t+1} in `transitions`.
-NEXT_STATE_FIELDS: tuple[str, ...] = tuple(f"next_{name}" for name in STATE_FIELDS)
+# The state's columns are named as modes.STATE_FIELDS (s_t) and NEXT_STATE_FIELDS (s_{t+1}); re-exported here for
+# the modules that build queries from them.
+from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, OUTCOMES
+from cbfsac_cli.modes import NEXT_STATE_FIELDS as NEXT_STATE_FIELDS
+from cbfsac_cli.modes import STATE_FIELDS as STATE_FIELDS
 
 # SQLite only aliases the rowid (fast, monotone ids) for a column typed exactly INTEGER PRIMARY KEY;
 # elsewhere a 64-bit key leaves room for billions of transitions.
@@ -97,13 +98,13 @@ class Episode(Base):
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"))
     world_set: Mapped[str] = mapped_column(String(64))
     world_id: Mapped[int] = mapped_column(Integer)
-    controller: Mapped[str] = mapped_column(String(16), doc="mpc | pd | dwa")
-    cbf_mode: Mapped[str] = mapped_column(String(16), doc="none | const | schedule | sac")
+    controller: Mapped[str] = mapped_column(String(16), doc=" | ".join(CONTROLLERS))
+    cbf_mode: Mapped[str] = mapped_column(String(16), doc=" | ".join(CBF_MODES))
     robot: Mapped[str | None] = mapped_column(String(64), nullable=True, doc="robot profile name")
     seed: Mapped[int | None] = mapped_column(Integer, nullable=True)
     trial: Mapped[int] = mapped_column(Integer, doc="trial index within (world, config), from 0")
     policy_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    outcome: Mapped[str] = mapped_column(String(16), doc="success | collision | timeout")
+    outcome: Mapped[str] = mapped_column(String(16), doc=" | ".join(OUTCOMES))
     steps: Mapped[int | None] = mapped_column(Integer, nullable=True, doc="control cycles run")
     n_transitions: Mapped[int] = mapped_column(Integer, doc="transition rows recorded with it")
     sim_time: Mapped[float | None] = mapped_column(Float, nullable=True, doc="[s]")

@@ -10,6 +10,7 @@ from typing import Any, Literal
 from sqlalchemy import Engine, Row, select, update
 
 from cbfsac_cli.errors import UsageError
+from cbfsac_cli.modes import ControllerName
 from cbfsac_cli.store._json import jsonable
 from cbfsac_cli.store.engine import write_scope
 from cbfsac_cli.store.models import Policy
@@ -110,7 +111,7 @@ def _no_policy(engine: Engine, version: int | str, controller: str | None) -> Us
         held = f"version {versions[0]}" if len(versions) == 1 else f"versions {versions[0]} to {versions[-1]}"
         return UsageError(f"no policy {version} in the store (it holds {held}): `cbfsac policy list` shows them")
     which = f" for controller {controller!r}" if controller else ""
-    name = controller or "mpc"
+    name = controller or ControllerName.mpc.value
     train = f"`cbfsac train --controller {name}`"
     seen = count_transitions(engine, controller=name)
     if seen:  # experience is there already: a training round is enough

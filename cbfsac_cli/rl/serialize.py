@@ -14,17 +14,15 @@ from __future__ import annotations
 import copy
 import io
 import json
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import torch
 from torch import nn
 
 from cbfsac_cli.errors import PolicyBlobError
 from cbfsac_cli.rl.alpha_update import AlphaBounds, action_scale_offset
-from cbfsac_cli.rl.state import STATE_FIELDS, StateNormaliser
-
-if TYPE_CHECKING:
-    from cbfsac_cli.rl.sac import SACAgent
+from cbfsac_cli.rl.networks import Actor
+from cbfsac_cli.rl.state import STATE_FIELDS, StateNormalisation, StateNormaliser
 
 #: /2: the twin critics as one TwinQNetwork (`critic`, `critic_target`); /1 held them as `qf1`, `qf2`,
 #: `qf1_target`, `qf2_target` and still loads (SACAgent.from_checkpoint maps it). Acting-only checkpoints are
@@ -70,6 +68,18 @@ def check_policy_blob(blob: bytes, version: int) -> None:
                               "version (`cbfsac policy list`)") from None
 
 
+class ExportableAgent(Protocol):
+    """What the export reads of an agent; rl.sac.SACAgent is one. A protocol, not SACAgent itself: rl.sac imports
+    this module for its checkpoint bytes, and this one must not import it back."""
+
+    obs_dim: int
+    n_updates: int
+    actor: Actor
+    normaliser: StateNormaliser
+    normalisation: StateNormalisation | None
+    alpha_bounds: AlphaBounds | None
+
+
 class DeployedAlphaPolicy(nn.Module):
     """alpha_dot = scale * tanh(mean(normalise(s))) + offset, for raw states s (B, 9) (in process also (9,))."""
 
@@ -84,7 +94,7 @@ class DeployedAlphaPolicy(nn.Module):
         return unit_action * self.scale + self.offset
 
 
-def _export_bounds(agent: SACAgent, bounds: AlphaBounds | None) -> AlphaBounds:
+def _export_bounds(agent: ExportableAgent, bounds: AlphaBounds | None) -> AlphaBounds:
     """`bounds`, else the agent's own alpha_bounds; ValueError when neither is given."""
     resolved = bounds if bounds is not None else agent.alpha_bounds
     if resolved is None:
@@ -92,7 +102,7 @@ def _export_bounds(agent: SACAgent, bounds: AlphaBounds | None) -> AlphaBounds:
     return resolved
 
 
-def deployed_actor(agent: SACAgent, bounds: AlphaBounds | None = None) -> DeployedAlphaPolicy:
+def deployed_actor(agent: ExportableAgent, bounds: AlphaBounds | None = None) -> DeployedAlphaPolicy:
     """A detached copy of the agent's deterministic actor mapping raw state -> alpha_dot [unit/s].
 
     bounds: the alpha_dot range to rescale to; defaults to the agent's own alpha_bounds.
@@ -108,7 +118,7 @@ def deployed_actor(agent: SACAgent, bounds: AlphaBounds | None = None) -> Deploy
     return module
 
 
-def export_actor(agent: SACAgent, bounds: AlphaBounds | None = None) -> bytes:
+def export_actor(agent: ExportableAgent, bounds: AlphaBounds | None = None) -> bytes:
     """The bytes of a .pt2 archive: the deterministic actor as a torch.export program, raw states (B, 9) ->
     alpha_dot (B, 1) [unit/s] for any batch size B, with META_FILE beside it.
 

@@ -1,9 +1,7 @@
 """Tracking MPC with the ZCBF at every stage of the horizon (paper VI-A, eq:ocp_no_cbf).
 
-Prediction model: the second-order unicycle (eq:unicycle_dynamics) discretised with the midpoint rule
-    p_{k+1} = p_k + dt (v_k + a_k dt/2) e(theta_k + omega_k dt/2),  theta_{k+1} = theta_k + omega_k dt,
-    v_{k+1} = v_k + a_k dt,
-exact for straight motion at constant a and second-order accurate on arcs (forward Euler cuts corners at 1.8 rad/s).
+Prediction model: the midpoint-rule unicycle of control.mpc_model (with the parameters and the cost weights);
+the QP and its solver: control.mpc_qp.
 
 Cost: sum_{k=1}^{N-1} ||x_k - x_r,k||^2_Q + sum_{k=0}^{N-1} ||u_k - u_r,k||^2_P + ||x_N - x_r,N||^2_M, on the state
 augmented with the tracking errors of eq:track_err, y_e = n_r . (p - r) (n_r = [-sin theta_r, cos theta_r]) and
@@ -44,47 +42,24 @@ from typing import Literal
 import numpy as np
 
 from cbfsac_cli.control.barrier import CRAWL_SPEED, Barrier, PointBarrier
+from cbfsac_cli.control.mpc_model import (  # MPCParams and stage_weights: importable from here, as before
+    MPCParams,
+    aligned_reference_states,
+    feasible_accel,
+    rollout,
+    stage_weights,
+)
 from cbfsac_cli.control.mpc_qp import NU, NX, ClarabelQP, QPData, QPSolution
 from cbfsac_cli.control.mpc_reference import Reference
-from cbfsac_cli.control.unicycle import InputBounds, linearise_dynamics, speed_limited_accel
+from cbfsac_cli.control.unicycle import linearise_dynamics
 from cbfsac_cli.geometry.field import DistanceField, bounded_curvature, field_samples
 
-BarrierForm = Literal["discrete", "continuous"]
 MPCStatus = Literal["ok", "fallback_shift", "fallback_brake"]
 #: The first stage's slack costs this many times the others': the rows share h(x_1), and with equal weights the
 #: QP moved slack into the row the applied input must meet to ease the forecast rows (traced: "infeasible" cycles
 #: at rest, where u = 0 meets it).
 FIRST_ROW_WEIGHT = 1.0e3
 SLACK_TOL = 1e-5  # [m or m/s]: slacks below this are interior-point round-off, not a violation
-
-
-@dataclass(frozen=True)
-class MPCParams:
-    """Everything the tracking MPC needs (no defaults here: they live in configs/default.toml).
-
-    horizon: N prediction steps [-]. dt: sampling time [s].
-    q, m: stage / terminal weights on [x, y, theta, v, y_e, theta_e] [1/m^2, 1/m^2, 1/rad^2, s^2/m^2, 1/m^2, 1/rad^2].
-    p: input weights on [a - a_r, omega - omega_r] [s^4/m^2, s^2/rad^2].
-    bounds: input box and speed range. barrier: the ZCBF h(x) (control.barrier, built once from config).
-    barrier_form: "discrete" or "continuous", alpha in 1/s for both; see the module docstring.
-    sqp_iterations: most linearisations per cycle [-]. sqp_step_tol: fewer when a QP's plan lies within this of
-    the point it was linearised at, in position [m] and heading [rad] at every stage (relinearising there changes
-    the plan by the square of that). time_budget_ms: over this the cycle falls back [ms].
-    slack_weight: rho, penalty on the barrier slack [-].
-    """
-
-    horizon: int
-    dt: float
-    q: tuple[float, float, float, float, float, float]
-    p: tuple[float, float]
-    m: tuple[float, float, float, float, float, float]
-    bounds: InputBounds
-    barrier: Barrier
-    barrier_form: BarrierForm
-    sqp_iterations: int
-    sqp_step_tol: float
-    time_budget_ms: float
-    slack_weight: float
 
 
 @dataclass(frozen=True)
@@ -127,56 +102,6 @@ class MPCInfo:
         if self.field is None or self.barrier is None:
             return np.full(self.states.shape[0], np.nan)
         return self.barrier.linearise(self.states, self.field)[0]
-
-
-def feasible_accel(v: float, a: float, dt: float, bounds: InputBounds) -> float:
-    """a [m/s^2] kept in the speed range where the box allows; the box [a_min, a_max] wins when both cannot hold."""
-    # min(max()) on floats, as np.clip computes it: the rollout calls this per stage
-    return min(max(speed_limited_accel(v, a, dt, bounds), bounds.a_min), bounds.a_max)
-
-
-def rollout(
-    x0: np.ndarray, inputs: np.ndarray, dt: float, bounds: InputBounds
-) -> tuple[np.ndarray, np.ndarray]:
-    """(states (n+1, 4), inputs (n, 2)): inputs clipped to the box and to the speed range, then predicted."""
-    used = np.clip(np.asarray(inputs, dtype=float), bounds.lower, bounds.upper)
-    x, y, th, v = (float(c) for c in np.asarray(x0, dtype=float))
-    states = [(x, y, th, v)]
-    accel = used[:, 0].tolist()
-    omega = used[:, 1].tolist()
-    for k in range(used.shape[0]):  # plain floats: predict_step on one state costs ~20x more in numpy calls
-        a = feasible_accel(v, accel[k], dt, bounds)
-        accel[k] = a
-        speed, heading = v + 0.5 * dt * a, th + 0.5 * dt * omega[k]
-        x, y = x + dt * speed * math.cos(heading), y + dt * speed * math.sin(heading)
-        th, v = th + dt * omega[k], v + dt * a
-        states.append((x, y, th, v))
-    used[:, 0] = accel
-    return np.array(states), used
-
-
-# ----------------------------------------------------------------------------------------------- cost
-def stage_weights(params: MPCParams, theta_r: np.ndarray) -> np.ndarray:
-    """(N+1, 4, 4) W_k: Q (k = 1..N-1) or M (k = N) on [x, y, theta, v, y_e, theta_e] folded onto x; W_0 = 0.
-
-    y_e = n_r . (p - r) adds w_ye n_r n_r^T to the position block; theta_e = theta - theta_r adds to theta's weight.
-    """
-    n = params.horizon
-    weights = np.array([params.q] * (n - 1) + [params.m], dtype=float)  # rows k = 1..N
-    normal = np.column_stack([-np.sin(theta_r[1:]), np.cos(theta_r[1:])])
-    w = np.zeros((n + 1, NX, NX))
-    w[1:, 0, 0], w[1:, 1, 1] = weights[:, 0], weights[:, 1]
-    w[1:, :2, :2] += weights[:, 4, None, None] * np.einsum("ki,kj->kij", normal, normal)
-    w[1:, 2, 2] = weights[:, 2] + weights[:, 5]
-    w[1:, 3, 3] = weights[:, 3]
-    return w
-
-
-def aligned_reference_states(ref: Reference, theta0: float) -> np.ndarray:
-    """(N+1, 4) reference states with theta_r shifted by a multiple of 2 pi to lie within pi of theta0 at k=0."""
-    states = ref.states()
-    states[:, 2] += 2.0 * math.pi * round((theta0 - states[0, 2]) / (2.0 * math.pi))
-    return states
 
 
 # ----------------------------------------------------------------------------------------------- the controller

@@ -274,10 +274,3 @@ class QPFilter:
             self.certify = CvxpyFilter(params.slack_penalty).certify
         else:
             raise ValueError(f"unknown filter method {params.method!r} (closed_form, clarabel, cvxpy)")
-
-
-def certify(
-    u_Lambda: np.ndarray, lf: float, lg: np.ndarray, h: float, alpha: float, bounds: Bounds
-) -> tuple[np.ndarray, FilterInfo]:
-    """The hot path: `certify_closed_form`."""
-    return certify_closed_form(u_Lambda, lf, lg, h, alpha, bounds)

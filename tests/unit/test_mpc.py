@@ -10,12 +10,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from _control_helpers import D1, JACKAL_BOUNDS, R_V, DiscField, WallField
+from _cvxpy_qp import CvxpyQP
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbfsac_cli.control.barrier import Barrier, BrakingBarrier, PaperBarrier, make_barrier
 from cbfsac_cli.control.mpc import MPCParams, TrackingMPC, stage_weights
-from cbfsac_cli.control.mpc_qp import ClarabelQP, CvxpyQP, QPData, QPSolution
+from cbfsac_cli.control.mpc_qp import ClarabelQP, QPData, QPSolution
 from cbfsac_cli.control.mpc_reference import Reference, sample_reference
 from cbfsac_cli.control.unicycle import linearise_dynamics, predict_step
 from cbfsac_cli.geometry.field import FieldSample, bounded_curvature

@@ -1,12 +1,12 @@
-"""Experience-store figures: insert rate and mini-batch sampling latency, on SQLite and on PostgreSQL.
+"""Experience-store figures: insert rate, a training round's window and its mini-batches, on SQLite and PostgreSQL.
 
 Fills a store with `--rows` transitions through `record_episode` (one transaction per episode of
-`--episode-len` tuples, the collector's pattern), then times `sample_batch` of `--batch` tuples from the
-newest N_d = `--capacity` and from the whole table, and `load_recent` of the newest N_d (a training round's
-window) beside the SQLAlchemy Row-object form it replaced. SQLite: a temporary file (WAL, synchronous=NORMAL).
-PostgreSQL: a throwaway server on 127.0.0.1 (cbfsac_cli.local_services; its default durability, fsync and
-synchronous_commit on), inserts by binary COPY, skipped with the reason where no server binaries are
-installed. Prints a few lines, then exactly one JSON line (PostgreSQL's figures prefixed `postgresql_`).
+`--episode-len` tuples, the collector's pattern), then times `load_recent` of the newest N_d = `--capacity` (a
+training round's window) beside the SQLAlchemy Row-object form it replaced, and the learner's draws of
+`--batch` tuples from that window in memory (runtime.learner.train_round). SQLite: a temporary file (WAL,
+synchronous=NORMAL). PostgreSQL: a throwaway server on 127.0.0.1 (cbfsac_cli.local_services; its default
+durability, fsync and synchronous_commit on), inserts by binary COPY, skipped with the reason where no server
+binaries are installed. Prints a few lines, then exactly one JSON line (PostgreSQL's figures prefixed `postgresql_`).
 
     .venv/bin/python bench/store.py                  # 1,000,000 rows per backend, ~1-2 min on 2 cores
     .venv/bin/python bench/store.py --rows 100000    # quicker
@@ -22,11 +22,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 from sqlalchemy import Engine, select
 
+from cbfsac_cli.config import load_config
 from cbfsac_cli.local_services import postgres, postgres_unavailable
-from cbfsac_cli.store import open_store, record_episode, sample_batch, start_run
-from cbfsac_cli.store.replay import _E, _SAMPLE_COLUMNS, _T, load_recent
+from cbfsac_cli.rl.sac import Batch
+from cbfsac_cli.runtime.learner import window_batch
+from cbfsac_cli.store import open_store, record_episode, start_run
+from cbfsac_cli.store.replay import _E, _T, _WINDOW_COLUMNS, load_recent
 
 
 def _episode(rng: np.random.Generator, length: int) -> dict[str, np.ndarray]:
@@ -58,18 +62,28 @@ def fill(engine: Engine, rows: int, length: int, rng: np.random.Generator) -> tu
     return written / wall, written / cpu
 
 
-def sample_times(
+def draw_times(
     engine: Engine, batch: int, newest: int, repeats: int, rng: np.random.Generator
 ) -> np.ndarray:
-    """(wall, process CPU) time of each of `repeats` sample_batch calls [ms], after one warm-up call.
+    """(wall, process CPU) time of each of `repeats` mini-batch draws [ms], after one warm-up draw: `batch`
+    distinct tuples of the newest `newest` of the MPC's, drawn the way train_round draws them (the window read
+    once and converted by runtime.learner.window_batch, then rows gathered from its tensors).
 
     CPU time is reported too because the 2-core machines are shared: wall time includes waiting for a core.
     """
-    sample_batch(engine, batch, newest, rng)
+    window = load_recent(engine, newest, controller="mpc")
+    whole = window_batch(window, load_config(), "mpc")
+    n = window.ids.size
+
+    def draw() -> Batch:
+        rows = torch.from_numpy(rng.choice(n, size=batch, replace=False))
+        return Batch(*(part.index_select(0, rows) for part in whole))
+
+    draw()
     times = np.empty((2, repeats))
     for i in range(repeats):
         wall, cpu = time.perf_counter(), time.process_time()
-        sample_batch(engine, batch, newest, rng)
+        draw()
         times[:, i] = (time.perf_counter() - wall) * 1e3, (time.process_time() - cpu) * 1e3
     return times
 
@@ -77,7 +91,7 @@ def sample_times(
 def load_recent_rows(engine: Engine, newest: int, controller: str) -> np.ndarray:
     """The window the way load_recent read it before issue 13, kept for the comparison: a SQLAlchemy Core query
     whose Row objects go through np.asarray."""
-    query = select(_T.c.id, *_SAMPLE_COLUMNS).order_by(_T.c.id.desc()).limit(int(newest))
+    query = select(_T.c.id, *_WINDOW_COLUMNS).order_by(_T.c.id.desc()).limit(int(newest))
     query = query.join(_E, _E.c.id == _T.c.episode_id).where(_E.c.controller == controller)
     with engine.connect() as conn:
         rows = conn.execute(query).all()
@@ -118,29 +132,28 @@ def _summary(name: str, times: np.ndarray) -> dict[str, float]:
 
 
 def measure(url: str, args: argparse.Namespace) -> dict[str, float]:
-    """Fill the store at `url` and time its sampling; the figures of one backend."""
+    """Fill the store at `url` and time its reads; the figures of one backend."""
     rng = np.random.default_rng(0)
     engine = open_store(url, create=True)
     try:
         rate, cpu_rate = fill(engine, args.rows, args.episode_len, rng)
-        newest = sample_times(engine, args.batch, args.capacity, args.samples, rng)
-        whole = sample_times(engine, args.batch, args.rows, args.samples, rng)
         window = window_seconds(engine, args.capacity)
+        draws = draw_times(engine, args.batch, args.capacity, args.samples, rng)
     finally:
         engine.dispose()
     figures = {"insert_rows_per_s": round(rate), "insert_rows_per_cpu_s": round(cpu_rate)} | window
-    return figures | _summary("sample_512", newest) | _summary("sample_512_all_rows", whole)
+    return figures | _summary("minibatch", draws)
 
 
 def report(name: str, figures: dict[str, float], args: argparse.Namespace) -> None:
     print(f"{name}: insert {figures['insert_rows_per_s']:,} rows/s, {figures['insert_rows_per_cpu_s']:,} per CPU s "
           f"of this process ({args.episode_len} per transaction)")
-    print(f"{name}: sample {args.batch} of newest {args.capacity:,}: median {figures['sample_512_ms_median']} ms "
-          f"(CPU {figures['sample_512_cpu_ms_median']} ms), p95 {figures['sample_512_ms_p95']} ms; of all "
-          f"{args.rows:,}: median {figures['sample_512_all_rows_ms_median']} ms")
     print(f"{name}: a training round's window of {args.capacity:,} (load_recent): {figures['replay_window_s']} s "
           f"(CPU {figures['replay_window_cpu_s']} s); through SQLAlchemy Row objects as before: "
           f"{figures['replay_window_rows_s']} s (CPU {figures['replay_window_rows_cpu_s']} s)")
+    print(f"{name}: a mini-batch of {args.batch} drawn from that window in memory: median "
+          f"{figures['minibatch_ms_median']} ms (CPU {figures['minibatch_cpu_ms_median']} ms), "
+          f"p95 {figures['minibatch_ms_p95']} ms")
 
 
 def main() -> None:
@@ -149,8 +162,8 @@ def main() -> None:
     parser.add_argument("--rows", type=int, default=1_000_000, help="transitions to store")
     parser.add_argument("--episode-len", type=int, default=500, help="tuples per episode transaction")
     parser.add_argument("--batch", type=int, default=512, help="mini-batch size B")
-    parser.add_argument("--capacity", type=int, default=50_000, help="replay capacity N_d sampled from")
-    parser.add_argument("--samples", type=int, default=200, help="timed sample_batch calls")
+    parser.add_argument("--capacity", type=int, default=50_000, help="replay capacity N_d, the window read")
+    parser.add_argument("--samples", type=int, default=200, help="timed mini-batch draws")
     parser.add_argument("--backends", default="sqlite,postgresql", help="comma-separated: sqlite, postgresql")
     args = parser.parse_args()
     backends = args.backends.split(",")

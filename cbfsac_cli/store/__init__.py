@@ -16,15 +16,12 @@ from cbfsac_cli.store.episodes import (
 )
 from cbfsac_cli.store.policies import PolicyMeta, latest_policy, list_policies, load_policy, save_policy
 from cbfsac_cli.store.replay import (
-    Batch,
     EpisodeTransitions,
     count_transitions,
     episode_transitions,
     evict_older_than_newest,
     insert_episode_transitions,
     max_transition_id,
-    sample_batch,
-    sample_ids,
     transitions_since,
 )
 from cbfsac_cli.store.runs import (
@@ -64,7 +61,6 @@ __all__ = [
     "SPLITS",
     "STATE_FIELDS",
     "TRACE_FIELDS",
-    "Batch",
     "EpisodeKey",
     "EpisodeTransitions",
     "PolicyMeta",
@@ -96,8 +92,6 @@ __all__ = [
     "open_store",
     "read_scope",
     "record_episode",
-    "sample_batch",
-    "sample_ids",
     "save_policy",
     "save_world_set",
     "start_run",

@@ -1,14 +1,10 @@
-"""The replay buffer D: writing transition tuples and sampling SAC mini-batches from the newest N_d.
+"""The replay buffer D: writing transition tuples, and reading the newest N_d of them for the learner.
 
-Capacity N_d is enforced by what is sampled, not by deleting: `sample_batch(..., newest=N_d)` only draws
-from the id window (max_id - N_d, max_id]. Ids come from an autoincrement key and are dense within one
-SQLite store (AUTOINCREMENT never reuses an id, one writer at a time), so that window is exactly the newest
-N_d tuples. Where ids have gaps (rows deleted inside the window, PostgreSQL sequences after a rollback) the
-window holds fewer than N_d rows, and sampling stays uniform over the rows that exist (see `sample_ids`).
-`evict_older_than_newest` deletes what lies below the window, to bound disk use.
-
-No ORDER BY RANDOM(): it sorts the whole table (~150 ms on 1 M rows); drawing ids here and fetching them with
-`WHERE id IN (...)` costs a few index lookups.
+Capacity N_d is enforced by what is read, not by deleting: `load_recent(..., newest=N_d)` reads the newest N_d
+tuples (of one controller's episodes) in one indexed query, and the learner draws its mini-batches uniformly from
+that window in memory (runtime.learner.train_round). `evict_older_than_newest` deletes the tuples whose ids lie
+below the newest N_d ids, to bound disk use. Ids come from an autoincrement key (AUTOINCREMENT never reuses an
+id on SQLite, nor a sequence on PostgreSQL), so id order is insertion order.
 """
 
 from __future__ import annotations
@@ -41,21 +37,9 @@ _INSERT_COLUMNS: tuple[str, ...] = (
 )
 #: Rows per INSERT statement on SQLite: 38 x 25 = 950 parameters, under SQLite's historical 999 limit.
 _CHUNK_ROWS = 38
-_SAMPLE_COLUMNS = [*[_T.c[n] for n in STATE_FIELDS], _T.c.alpha_dot, _T.c.reward]
-_SAMPLE_COLUMNS += [*[_T.c[n] for n in NEXT_STATE_FIELDS], _T.c.done]
-
-
-class Batch(NamedTuple):
-    """A mini-batch of B tuples zeta = (s, a, r, s', d); float64 except `done`.
-
-    s, s_next: (B, 9) in STATE_FIELDS order; a: (B,) alpha_dot [1/s^2]; r: (B,); done: (B,) bool, d_t.
-    """
-
-    s: np.ndarray
-    a: np.ndarray
-    r: np.ndarray
-    s_next: np.ndarray
-    done: np.ndarray
+#: Columns of a window row after its id (load_recent): s, a, r, s_next, done.
+_WINDOW_COLUMNS = [*[_T.c[n] for n in STATE_FIELDS], _T.c.alpha_dot, _T.c.reward]
+_WINDOW_COLUMNS += [*[_T.c[n] for n in NEXT_STATE_FIELDS], _T.c.done]
 
 
 class EpisodeTransitions(NamedTuple):
@@ -208,100 +192,6 @@ def insert_episode_transitions(
     return len(rows)
 
 
-# Sampling talks to the DBAPI cursor directly: at 512 rows x 21 values, SQLAlchemy's statement and row
-# handling cost as much as SQLite's own lookups (measured ~8 -> ~4 ms CPU per batch). Only integer
-# literals are ever inlined into these statements, so nothing can be injected.
-_SAMPLE_NAMES = ", ".join(column.name for column in _SAMPLE_COLUMNS)
-_WINDOW_SQL = "SELECT (SELECT min(id) FROM transitions), (SELECT max(id) FROM transitions)"
-
-
-def _query(cursor: Any, sql: str) -> list[tuple[Any, ...]]:
-    """All rows of one statement, as tuples."""
-    cursor.execute(sql)
-    return [row if isinstance(row, tuple) else tuple(row) for row in cursor.fetchall()]
-
-
-def _id_window(cursor: Any, newest: int) -> tuple[int, int]:
-    """(lo, hi): the inclusive id range of the newest `newest` ids; raises UsageError when D is empty."""
-    first, last = _query(cursor, _WINDOW_SQL)[0]
-    if last is None:
-        raise UsageError("the replay buffer is empty: run `cbfsac collect` first")
-    return max(int(first), int(last) - int(newest) + 1), int(last)
-
-
-def _in_list(ids: np.ndarray) -> str:
-    """Ids as a comma-separated list of integer literals."""
-    return ",".join(str(i) for i in ids.astype(np.int64).tolist())
-
-
-def _sample_rows(
-    cursor: Any, names: str, batch_size: int, newest: int, rng: np.random.Generator
-) -> list[tuple[Any, ...]]:
-    """Rows of a uniform random `batch_size`-subset of the newest-id window, in no particular order.
-
-    `names` lists the columns to read. Fast path: draw distinct ids in the window, fetch them by
-    `WHERE id IN (...)`; with dense ids every drawn id exists and that is all.
-    """
-    if batch_size <= 0 or newest <= 0:
-        raise ValueError("batch_size and newest must be positive")
-    lo, hi = _id_window(cursor, newest)
-    width = hi - lo + 1
-    if width < batch_size:
-        raise UsageError(f"the replay buffer holds {width} transitions, fewer than a batch of {batch_size}")
-    drawn = lo + rng.choice(width, size=batch_size, replace=False)
-    rows = _query(cursor, f"SELECT {names} FROM transitions WHERE id IN ({_in_list(drawn)})")
-    if len(rows) == batch_size:
-        return rows
-    # Gaps: top up from the ids that exist. Drawn positions are exchangeable over the window, so the rows
-    # found are a uniform subset of the existing ids; a uniform top-up from the rest keeps the set uniform.
-    existing = np.asarray([row[0] for row in _query(cursor, f"SELECT id FROM transitions WHERE id >= {lo}")])
-    found = _query(cursor, f"SELECT id FROM transitions WHERE id IN ({_in_list(drawn)})")
-    rest = np.setdiff1d(existing, np.asarray([row[0] for row in found]))
-    missing = batch_size - len(rows)
-    if rest.size < missing:
-        raise UsageError(f"the replay buffer holds {existing.size} transitions, fewer than {batch_size}")
-    extra = rng.choice(rest, size=missing, replace=False)
-    return rows + _query(cursor, f"SELECT {names} FROM transitions WHERE id IN ({_in_list(extra)})")
-
-
-def _with_cursor(engine: Engine, names: str, batch_size: int, newest: int, rng: np.random.Generator) -> list:
-    """`_sample_rows` on a pooled connection's DBAPI cursor."""
-    with engine.connect() as conn:
-        cursor = conn.connection.cursor()
-        try:
-            return _sample_rows(cursor, names, batch_size, newest, rng)
-        finally:
-            cursor.close()
-
-
-def sample_ids(engine: Engine, batch_size: int, newest: int, rng: np.random.Generator) -> np.ndarray:
-    """Ids of `batch_size` distinct tuples drawn uniformly from the newest `newest` (N_d), ascending.
-
-    Same draw as `sample_batch` for the same generator state. Raises UsageError when fewer than
-    `batch_size` tuples are eligible (including an empty buffer).
-    """
-    rows = _with_cursor(engine, "id", batch_size, newest, rng)
-    return np.sort(np.asarray([row[0] for row in rows], dtype=np.int64))
-
-
-def sample_batch(engine: Engine, batch_size: int, newest: int, rng: np.random.Generator) -> Batch:
-    """A uniform mini-batch, without repeats, of the newest `newest` = N_d tuples (rows in no set order).
-
-    Raises UsageError when fewer than `batch_size` tuples are eligible (including an empty buffer).
-    """
-    rows = _with_cursor(engine, _SAMPLE_NAMES, batch_size, newest, rng)
-    width = len(_SAMPLE_COLUMNS)
-    data = np.fromiter(chain.from_iterable(rows), dtype=np.float64, count=len(rows) * width)
-    data = data.reshape(len(rows), width)
-    return Batch(
-        s=data[:, :N_STATE],
-        a=data[:, N_STATE],
-        r=data[:, N_STATE + 1],
-        s_next=data[:, N_STATE + 2 : 2 * N_STATE + 2],
-        done=data[:, -1].astype(bool),
-    )
-
-
 def count_transitions(engine: Engine, controller: str | None = None) -> int:
     """Number of stored tuples (of episodes run with `controller` when given: what its learner draws from)."""
     query = select(func.count()).select_from(_T)
@@ -325,7 +215,7 @@ def transitions_since(engine: Engine, after_id: int) -> int:
 
 
 def evict_older_than_newest(engine: Engine, keep: int) -> int:
-    """Delete tuples below the newest-`keep` id window (the one sampling uses); returns rows deleted.
+    """Delete the tuples with ids up to max_id - `keep` (below the newest-`keep` id window); returns rows deleted.
 
     Episode rows keep their `n_transitions` (what was recorded); only the buffer is trimmed.
     """
@@ -359,8 +249,9 @@ def episode_transitions(engine: Engine, episode_id: int) -> EpisodeTransitions:
 
 
 class RecentWindow(NamedTuple):
-    """The newest tuples of one controller's episodes, oldest first: ids (n,), then Batch fields, then the
-    episode each tuple belongs to (n,) (what it was collected with: episodes.policy_version, run_id)."""
+    """The newest tuples of one controller's episodes, oldest first: ids (n,); s, s_next (n, 9) in STATE_FIELDS
+    order; a (n,) alpha_dot [1/s^2]; r (n,); done (n,) bool, d_t; then the episode each tuple belongs to (n,)
+    (what it was collected with: episodes.policy_version, run_id)."""
 
     ids: np.ndarray
     s: np.ndarray
@@ -387,7 +278,7 @@ def _recent_sql(paramstyle: str, newest: int, controller: str | None, robot: str
     """The window query and its bound parameters: the newest `newest` ids (of the matching episodes), newest first.
 
     The strings are bound, never inlined; the only literal is the integer limit."""
-    names = ", ".join(f"t.{column.name}" for column in (_T.c.id, *_SAMPLE_COLUMNS, _T.c.episode_id))
+    names = ", ".join(f"t.{column.name}" for column in (_T.c.id, *_WINDOW_COLUMNS, _T.c.episode_id))
     names += ", CASE WHEN t.action IS NULL THEN 1 ELSE 0 END, COALESCE(t.action, 0.0)"  # no NaN in SQLite
     sql = f"SELECT {names} FROM transitions AS t"
     filters, values = [], []
@@ -409,7 +300,7 @@ def load_recent(engine: Engine, newest: int, controller: str | None = None, robo
     plain tuples straight into one float64 array: going through SQLAlchemy's Row objects cost about as much
     again as the query (np.asarray over Rows probes each for the array protocol; bench/store.py times both).
     """
-    width = 4 + len(_SAMPLE_COLUMNS)
+    width = 4 + len(_WINDOW_COLUMNS)
     with engine.connect() as conn:
         sql, values = _recent_sql(conn.dialect.paramstyle, newest, controller, robot)
         cursor = conn.connection.cursor()

@@ -1,4 +1,4 @@
-"""Replay buffer: exact round trips, uniform sampling from the newest N_d only, bookmarks, eviction; on SQLite
+"""Replay buffer: exact round trips, the newest-N_d window the learner reads, bookmarks, eviction; on SQLite
 and on a real PostgreSQL server."""
 
 from __future__ import annotations
@@ -7,8 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.stats import chisquare
-from sqlalchemy import Engine, delete
+from sqlalchemy import Engine
 
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.store import (
@@ -20,12 +19,10 @@ from cbfsac_cli.store import (
     max_transition_id,
     open_store,
     record_episode,
-    sample_batch,
-    sample_ids,
     start_run,
     transitions_since,
 )
-from cbfsac_cli.store.models import Episode, Transition
+from cbfsac_cli.store.models import Episode
 from cbfsac_cli.store.replay import load_recent
 
 META = {"world_set": "train", "world_id": 1, "controller": "mpc", "cbf_mode": "sac", "outcome": "success"}
@@ -68,74 +65,6 @@ def test_every_column_round_trips_exactly(engine: Engine) -> None:
     for name in ("s", "a", "r", "s_next", "done", "truncated"):
         np.testing.assert_array_equal(getattr(back, name), data[name], err_msg=name)
     assert back.done.dtype == bool and back.truncated.dtype == bool
-
-
-def test_sample_batch_returns_stored_tuples_without_repeats(engine: Engine) -> None:
-    fill(engine, 4, 300)
-    batch = sample_batch(engine, 512, 50_000, np.random.default_rng(1))
-    assert batch.s.shape == (512, 9) and batch.s_next.shape == (512, 9)
-    assert batch.a.shape == batch.r.shape == batch.done.shape == (512,)
-    index = batch.s[:, 0].astype(int)
-    assert len(set(index)) == 512
-    # each sampled row is exactly the stored tuple with that index
-    for k in np.unique(index // 300):
-        stored, rows = arrays(300, k * 300, seed=int(k)), index // 300 == k
-        local = index[rows] - k * 300
-        np.testing.assert_array_equal(batch.s[rows], stored["s"][local])
-        np.testing.assert_array_equal(batch.s_next[rows], stored["s_next"][local])
-        np.testing.assert_array_equal(batch.a[rows], stored["a"][local])
-        np.testing.assert_array_equal(batch.r[rows], stored["r"][local])
-        np.testing.assert_array_equal(batch.done[rows], stored["done"][local])
-
-
-def test_sampling_is_uniform_chi_square(engine: Engine) -> None:
-    fill(engine, 4, 500)  # 2000 tuples
-    rng = np.random.default_rng(2024)
-    counts = np.zeros(2000)
-    for _ in range(200):
-        np.add.at(counts, sample_batch(engine, 256, 2000, rng).s[:, 0].astype(int), 1)
-    assert counts.sum() == 200 * 256
-    assert chisquare(counts).pvalue > 0.001
-
-
-def test_sampling_draws_only_from_the_newest_capacity(engine: Engine) -> None:
-    fill(engine, 6, 500)  # 3000 tuples, ids 1..3000
-    rng = np.random.default_rng(5)
-    counts = np.zeros(3000)
-    for _ in range(150):
-        ids = sample_ids(engine, 200, 1000, rng)
-        assert len(np.unique(ids)) == 200
-        np.add.at(counts, ids - 1, 1)
-    assert counts[:2000].sum() == 0
-    assert chisquare(counts[2000:]).pvalue > 0.001
-
-
-def test_sampling_skips_deleted_rows_and_stays_uniform(engine: Engine) -> None:
-    fill(engine, 4, 500)
-    table = Transition.__table__
-    with engine.begin() as conn:  # punch holes in the window: every third id
-        conn.execute(delete(table).where((table.c.id % 3) == 0))
-    alive = np.array([i for i in range(1, 2001) if i % 3])
-    rng = np.random.default_rng(11)
-    counts = np.zeros(2001)
-    for _ in range(300):
-        batch = sample_batch(engine, 128, 2000, rng)
-        index = batch.s[:, 0].astype(int) + 1  # theta holds id - 1
-        assert len(set(index)) == 128
-        np.add.at(counts, index, 1)
-    assert counts[np.setdiff1d(np.arange(1, 2001), alive)].sum() == 0
-    assert chisquare(counts[alive]).pvalue > 0.001
-
-
-def test_sampling_refuses_an_empty_or_too_small_buffer(engine: Engine) -> None:
-    rng = np.random.default_rng(0)
-    with pytest.raises(UsageError, match="empty"):
-        sample_batch(engine, 8, 100, rng)
-    fill(engine, 1, 50)
-    with pytest.raises(UsageError, match="fewer than a batch of 64"):
-        sample_batch(engine, 64, 100, rng)
-    with pytest.raises(UsageError, match="fewer than a batch"):
-        sample_batch(engine, 40, 30, rng)  # capacity 30 < batch 40
 
 
 def test_load_recent_is_the_newest_window_of_one_controller_oldest_first(engine: Engine) -> None:
@@ -181,8 +110,7 @@ def test_evict_keeps_exactly_the_newest_and_ids_never_reused(engine: Engine) -> 
     fill(engine, 3, 100)
     assert evict_older_than_newest(engine, 120) == 180
     assert count_transitions(engine) == 120
-    ids = sample_ids(engine, 120, 120, np.random.default_rng(0))
-    np.testing.assert_array_equal(ids, np.arange(181, 301))
+    np.testing.assert_array_equal(load_recent(engine, 1000).ids, np.arange(181, 301))
     fill(engine, 1, 10)
     assert max_transition_id(engine) == 310
 

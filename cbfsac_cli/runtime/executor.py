@@ -15,6 +15,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
+from cbfsac_cli.runtime.recording import record
+
 # Light to import (the CLI builds an ExecutorSpec before the workers' fork server starts): the episode machinery
 # and the store are imported where used.
 if TYPE_CHECKING:
@@ -82,13 +84,6 @@ class LocalExecutor:
             if record_into is not None:
                 record(self._engine, record_into, result)
             yield job, result
-
-
-def record(engine: Engine, run_id: int, result: EpisodeResult) -> int:
-    """One finished episode into run `run_id` (episode row, tuples, trace in one transaction); its id."""
-    from cbfsac_cli.store import episodes as episode_store
-
-    return episode_store.record_episode(engine, run_id, result.meta, result.transitions, result.trace)
 
 
 def open_executor(spec: ExecutorSpec, setup: WorkerSetup, engine: Engine, store_url: str) -> EpisodeExecutor:

@@ -31,8 +31,8 @@ from sqlalchemy.engine import Engine
 from cbfsac_cli import __version__
 from cbfsac_cli.errors import CbfsacError, ClusterError, UsageError
 from cbfsac_cli.runtime.episode import EpisodeResult
-from cbfsac_cli.runtime.executor import record
 from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup, stream_results
+from cbfsac_cli.runtime.recording import record
 from cbfsac_cli.store.engine import make_engine, parse_url, user_errors
 
 #: [s] How long the cluster's address may take to accept a TCP connection before it is called unreachable.

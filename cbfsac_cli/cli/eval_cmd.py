@@ -29,26 +29,6 @@ from cbfsac_cli.modes import ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome
 # inside the commands: `cbfsac --help` and `cbfsac eval --help` stay fast.
 
 
-def resolve_policy(engine, spec: str | None, controller: str) -> tuple[int, bytes]:  # noqa: ANN001 - an Engine
-    """`latest` (for `controller`) or a version number -> (version, weights); UsageError when there is none."""
-    from cbfsac_cli.store import policies
-
-    if spec is None or spec == "latest":
-        if not any(m.controller == controller for m in policies.list_policies(engine)):
-            raise UsageError(f"the store holds no {controller} policy yet: train one with "
-                             f"`cbfsac collect --controller {controller}`")
-        version, blob, _ = policies.load_readable_policy(engine, "latest", controller=controller)
-        return version, blob
-    try:
-        number = int(spec)
-    except ValueError:
-        raise UsageError(f"--policy must be 'latest' or a version number, not {spec!r}") from None
-    version, blob, meta = policies.load_readable_policy(engine, number)
-    if meta.controller not in (None, controller):
-        raise UsageError(f"policy {version} was trained for {meta.controller}, not {controller}")
-    return version, blob
-
-
 def eval_command(
     ctx: typer.Context,
     controller: ControllerName | None = typer.Option(None, "--controller", help="Low-level controller [default: mpc]."),
@@ -106,7 +86,11 @@ def eval_command(
     blobs: dict[int, bytes] = {}
     version = None
     if cbf is CbfMode.sac:
-        version, blob = resolve_policy(engine, policy, controller.value)
+        from cbfsac_cli.runtime import policy as stored_policy
+
+        # To act with: a version recorded without a controller passes (its bounds travel with its weights).
+        version, blob, _ = stored_policy.resolve(engine, policy, controller.value, option="--policy",
+                                                 unrecorded_ok=True)
         blobs[version] = blob
     from cbfsac_cli.runtime import evaluate
 
@@ -119,6 +103,7 @@ def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, spec, re
                as_json: bool, gui: bool) -> None:
     """Table I: all rows on the same worlds and seeds, one eval run, one progress display."""
     from cbfsac_cli.runtime import evaluate
+    from cbfsac_cli.runtime import policy as stored_policy
     from cbfsac_cli.runtime import worlds as world_runtime
     from cbfsac_cli.store import schema
 
@@ -132,7 +117,7 @@ def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, spec, re
         rows += [evaluate.EvalRow(ctrl, mode) for mode in (CbfMode.none.value, CbfMode.const.value,
                                                            CbfMode.schedule.value)]
         try:
-            version, blob = resolve_policy(engine, None, ctrl)
+            version, blob, _ = stored_policy.resolve(engine, stored_policy.LATEST, ctrl)
         except (UsageError, PolicyBlobError) as exc:  # the other rows still run
             console.print(Text(hint(ctx, f"skipping {ctrl.upper()} SAC rows: {exc}"), style="yellow"))
             continue

@@ -204,9 +204,10 @@ def train_command(
     transitions have landed, until Ctrl-C; collectors with --policy latest pick up each new version.
     """
     from cbfsac_cli.runtime.learner import limit_threads
+    from cbfsac_cli.runtime.policy import LATEST, has_policy
     from cbfsac_cli.runtime.train import train_once
     from cbfsac_cli.runtime.train import watch as watch_loop
-    from cbfsac_cli.store import policies, runs, schema
+    from cbfsac_cli.store import runs, schema
     from cbfsac_cli.store.engine import display_url
 
     limit_threads(threads)
@@ -214,9 +215,9 @@ def train_command(
     state: AppState = ctx.obj
     name = _controller(controller)
     engine = schema.open_store(state.db_url)
-    if policy == "latest" and not any(m.controller == name for m in policies.list_policies(engine)):
+    if policy == LATEST and not has_policy(engine, name):
         policy = "new"  # the first round for this controller starts a fresh agent
-    if policy not in ("latest", "new"):
+    if policy not in (LATEST, "new"):
         policy = _policy_option(policy)
     cfg = state.config
     rounds_updates = updates or cfg.sac.updates_per_episode
@@ -292,7 +293,7 @@ def policy_export(
     """Write the deterministic actor as a torch.export program (.pt2) mapping raw states s_t, a (B, 9) float32
     batch, to alpha_dot (B, 1); it loads with torch alone: torch.export.load(FILE).module()."""
     from cbfsac_cli.rl.serialize import export_actor
-    from cbfsac_cli.runtime.learner import load_agent
+    from cbfsac_cli.runtime.policy import load_agent
     from cbfsac_cli.store import schema
 
     engine = schema.open_store(ctx.obj.db_url)

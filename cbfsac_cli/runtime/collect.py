@@ -26,12 +26,12 @@ import numpy as np
 from sqlalchemy.engine import Engine
 
 from cbfsac_cli.config import Config
-from cbfsac_cli.errors import UsageError
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.modes import CbfMode
 from cbfsac_cli.rl.sac import SACAgent
 from cbfsac_cli.runtime import learner
 from cbfsac_cli.runtime.executor import EpisodeExecutor, LocalExecutor
+from cbfsac_cli.runtime.policy import LATEST, has_policy, load_agent
 from cbfsac_cli.runtime.pool import Job, WorkerSetup, episode_seed
 from cbfsac_cli.store import policies
 from cbfsac_cli.store.replay import count_transitions
@@ -79,19 +79,13 @@ def _start(engine: Engine, cfg: Config, plan: CollectPlan, run_id: int) -> Colle
     if plan.policy == "random":
         agent = learner.new_agent(cfg, plan.controller, plan.seed) if plan.updates > 0 else None
         return CollectState(agent=agent, version=None)
-    mine = any(m.controller == plan.controller for m in policies.list_policies(engine))
-    if plan.policy == "latest" and not mine:
+    if plan.policy == LATEST and not has_policy(engine, plan.controller):
         if plan.updates == 0:
             return CollectState(agent=None, version=None)  # nothing to act with yet: random actions
         agent = learner.new_agent(cfg, plan.controller, plan.seed)
         version = learner.save_agent(engine, agent, None, 0, plan.controller, {"note": "initial weights"}, run_id)
         return CollectState(agent=agent, version=version, blob=agent.state_dict_bytes())
-    wanted = None if plan.policy == "latest" else plan.policy
-    version, agent, meta = learner.load_agent(engine, wanted or "latest",
-                                              controller=plan.controller if wanted is None else None,
-                                              for_training=plan.updates > 0)
-    if learner.policy_controller(meta) != plan.controller:
-        raise UsageError(f"policy {version} was trained for {meta.controller}, not {plan.controller}")
+    version, agent, _ = load_agent(engine, plan.policy, plan.controller, for_training=plan.updates > 0)
     return CollectState(agent=agent, version=version, blob=agent.state_dict_bytes())
 
 
@@ -105,7 +99,7 @@ def _follow_latest(engine: Engine, plan: CollectPlan, state: CollectState) -> in
     """A collector that does not train (--updates-per-episode 0) asked for --policy latest acts with the newest
     version for its controller, checked as each episode starts: the one a `train --watch` beside it published
     last. Returns the version when it switched (it never did before: every episode acted with the start's)."""
-    if plan.policy != "latest" or plan.updates > 0:
+    if plan.policy != LATEST or plan.updates > 0:
         return None
     meta = policies.latest_policy(engine, controller=plan.controller)
     if meta is None or meta.version == state.version:

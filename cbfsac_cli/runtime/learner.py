@@ -16,6 +16,7 @@ from cbfsac_cli.rl.alpha_update import action_from_alpha_dot, unscale_action
 from cbfsac_cli.rl.sac import Batch, SACAgent
 from cbfsac_cli.rl.state import STATE_DIM
 from cbfsac_cli.runtime import params
+from cbfsac_cli.runtime.policy import load_agent  # noqa: F401 - where bench/ and tests load a stored agent from
 from cbfsac_cli.store import policies
 from cbfsac_cli.store.replay import RecentWindow, load_recent
 
@@ -33,23 +34,6 @@ def new_agent(cfg: Config, controller: str, seed: int | None) -> SACAgent:
     return SACAgent(STATE_DIM, 1, params.sac_params(cfg), seed=seed,
                     normalisation=params.state_normalisation(cfg, controller),
                     alpha_bounds=params.alpha_bounds(cfg, controller))
-
-
-def load_agent(engine: Engine, version: int | str, controller: str | None = None, for_training: bool = False
-               ) -> tuple[int, SACAgent, policies.PolicyMeta]:
-    """(version, agent, meta) of `latest` (for `controller` when given) or a version number from the store;
-    for_training: refuse a superseded version, which keeps only what acting needs."""
-    if isinstance(version, str) and version != "latest":
-        try:
-            version = int(version)
-        except ValueError:
-            raise UsageError(f"policy must be 'latest', 'random' or a version number, not {version!r}") from None
-    number, blob, meta = policies.load_readable_policy(engine, version, controller=controller)  # type: ignore[arg-type]
-    agent = SACAgent.from_bytes(blob)
-    if for_training and not agent.trainable:
-        raise UsageError(f"policy version {number} was superseded and keeps only its actor (full training state "
-                         f"stays with the newest version of a lineage): continue from `latest` or a newer version")
-    return number, agent, meta
 
 
 def save_agent(engine: Engine, agent: SACAgent, parent: int | None, transitions_seen: int, controller: str,
@@ -170,11 +154,6 @@ def train_round(engine: Engine, agent: SACAgent, cfg: Config, controller: str, u
         if on_update is not None:
             on_update(done)
     return RoundResult(updates=done, window=n, metrics={k: v / max(done, 1) for k, v in sums.items()})
-
-
-def policy_controller(meta: policies.PolicyMeta) -> str:
-    """The controller a stored policy was trained for (its alpha bounds depend on it)."""
-    return meta.controller or "mpc"
 
 
 def describe(meta: policies.PolicyMeta) -> str:

@@ -17,6 +17,7 @@ from sqlalchemy.engine import Engine
 from cbfsac_cli.config import Config
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.runtime import learner
+from cbfsac_cli.runtime.policy import load_agent
 from cbfsac_cli.store.replay import count_transitions, max_transition_id, transitions_since
 
 
@@ -32,10 +33,7 @@ class Published:
 def _agent(engine: Engine, cfg: Config, controller: str, policy: str, seed: int | None):  # noqa: ANN202
     if policy == "new":
         return None, learner.new_agent(cfg, controller, seed)
-    version, agent, meta = learner.load_agent(engine, policy, controller=controller if policy == "latest" else None,
-                                               for_training=True)
-    if learner.policy_controller(meta) != controller:
-        raise UsageError(f"policy {version} was trained for {meta.controller}, not {controller}")
+    version, agent, _ = load_agent(engine, policy, controller, for_training=True)
     return version, agent
 
 

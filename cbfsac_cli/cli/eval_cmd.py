@@ -22,8 +22,8 @@ from cbfsac_cli.cli.state import (
     workers_option,
 )
 from cbfsac_cli.config_paths import available_robots
-from cbfsac_cli.errors import PolicyBlobError, UsageError
-from cbfsac_cli.modes import ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome
+from cbfsac_cli.errors import UsageError
+from cbfsac_cli.modes import CbfMode, ControllerName, Outcome
 
 # The store (SQLAlchemy, pandas), the worlds (scipy) and the episode machinery (PyBullet, torch) are imported
 # inside the commands: `cbfsac --help` and `cbfsac eval --help` stay fast.
@@ -101,9 +101,9 @@ def eval_command(
 
 def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, spec, resume: bool,  # noqa: ANN001
                as_json: bool, gui: bool) -> None:
-    """Table I: all rows on the same worlds and seeds, one eval run, one progress display."""
+    """Table I (runtime.evaluate.table_one): all rows on the same worlds and seeds, one eval run, one progress
+    display."""
     from cbfsac_cli.runtime import evaluate
-    from cbfsac_cli.runtime import policy as stored_policy
     from cbfsac_cli.runtime import worlds as world_runtime
     from cbfsac_cli.store import schema
 
@@ -111,21 +111,8 @@ def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, spec, re
     engine = schema.open_store(state.db_url, create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
     console = Console(stderr=as_json)
-    rows: list = []
-    blobs: dict[int, bytes] = {}
-    for ctrl in ZCBF_CONTROLLERS:
-        rows += [evaluate.EvalRow(ctrl, mode) for mode in (CbfMode.none.value, CbfMode.const.value,
-                                                           CbfMode.schedule.value)]
-        try:
-            version, blob, _ = stored_policy.resolve(engine, stored_policy.LATEST, ctrl)
-        except (UsageError, PolicyBlobError) as exc:  # the other rows still run
-            console.print(Text(hint(ctx, f"skipping {ctrl.upper()} SAC rows: {exc}"), style="yellow"))
-            continue
-        blobs[version] = blob
-        rows.append(evaluate.EvalRow(ctrl, CbfMode.sac.value, policy_version=version))
-        if ctrl == ControllerName.mpc:
-            rows.append(evaluate.EvalRow(ctrl, CbfMode.sac.value, robot="spot", policy_version=version))
-    rows.append(evaluate.EvalRow(ControllerName.dwa.value, CbfMode.none.value))
+    rows, blobs = evaluate.table_one(engine, on_skip=lambda ctrl, exc: console.print(
+        Text(hint(ctx, f"skipping {ctrl.upper()} SAC rows: {exc}"), style="yellow")))
     run_rows(state, engine, rows, world_list, trials, seed, spec, resume, as_json, gui, blobs,
              state.config.to_json())
 

@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import pandas as pd
 from sqlalchemy.engine import Engine
 
 from cbfsac_cli import __version__
+from cbfsac_cli.errors import PolicyBlobError, UsageError
 from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.world import World
-from cbfsac_cli.modes import Outcome, row_label
+from cbfsac_cli.modes import ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome, row_label
+from cbfsac_cli.runtime import policy
 from cbfsac_cli.runtime.executor import EpisodeExecutor
 from cbfsac_cli.runtime.pool import Job, episode_seed
 from cbfsac_cli.store import episodes as episode_store
@@ -33,6 +35,45 @@ class EvalRow:
     def label(self) -> str:
         """The row's display name, e.g. "MPC const alpha", "DWA" or "MPC SAC (spot)" (robots but the Jackal named)."""
         return row_label(self.controller, self.cbf, None if self.robot == "jackal" else self.robot)
+
+
+#: The robot profile Table I also runs MPC's SAC policy on (trained on the Jackal: how it transfers).
+TRANSFER_ROBOT: str = "spot"
+
+
+def table_one_rows(sac_versions: Mapping[str, int]) -> list[EvalRow]:
+    """Every row of the paper's Table I (`cbfsac eval --matrix`), in the order they run: for each controller with
+    a ZCBF, no ZCBF, constant alpha and the hand schedule, then SAC with its policy version in `sac_versions` (a
+    controller without one has no SAC rows), MPC's also on TRANSFER_ROBOT; last DWA."""
+    rows: list[EvalRow] = []
+    for ctrl in ZCBF_CONTROLLERS:
+        rows += [EvalRow(ctrl, mode) for mode in (CbfMode.none.value, CbfMode.const.value, CbfMode.schedule.value)]
+        version = sac_versions.get(ctrl)
+        if version is None:
+            continue
+        rows.append(EvalRow(ctrl, CbfMode.sac.value, policy_version=version))
+        if ctrl == ControllerName.mpc:
+            rows.append(EvalRow(ctrl, CbfMode.sac.value, robot=TRANSFER_ROBOT, policy_version=version))
+    rows.append(EvalRow(ControllerName.dwa.value, CbfMode.none.value))
+    return rows
+
+
+def table_one(engine: Engine, on_skip: Callable[[str, Exception], None] | None = None
+              ) -> tuple[list[EvalRow], dict[int, bytes]]:
+    """Table I's rows (table_one_rows) with the newest policy of each controller with a ZCBF, and those policies'
+    weights by version. on_skip(controller, error): a controller whose SAC rows are left out, for want of a
+    policy (UsageError) or for unreadable weights (PolicyBlobError); the other rows still run."""
+    versions: dict[str, int] = {}
+    blobs: dict[int, bytes] = {}
+    for ctrl in ZCBF_CONTROLLERS:
+        try:
+            version, blob, _ = policy.resolve(engine, policy.LATEST, ctrl)
+        except (UsageError, PolicyBlobError) as exc:
+            if on_skip is not None:
+                on_skip(ctrl, exc)
+            continue
+        versions[ctrl], blobs[version] = version, blob
+    return table_one_rows(versions), blobs
 
 
 def plan_jobs(rows: Sequence[EvalRow], worlds: Sequence[World], trials: int, seed: int) -> list[Job]:

@@ -31,12 +31,15 @@ def report_command(
     against constant alpha from `cbfsac sweep` runs, beside the SAC / schedule rows), Fig. 4(e), alpha(t)/h(t),
     trajectory and timing figures, as HTML and/or markdown plus CSV files of every table."""
     from cbfsac_cli.report import build
+    from cbfsac_cli.runtime.worlds import load_set
     from cbfsac_cli.store import schema
 
     state: AppState = ctx.obj
     build.check_format(fmt)  # before opening the store: a typo should not wait for it
     engine = schema.open_store(state.db_url)
-    result = build.build_report(engine, eval_run or None, out, fmt)
+    # The worlds as every command loads them (own set from package data, others from the store): the report
+    # sits below runtime and is handed the loader.
+    result = build.build_report(engine, eval_run or None, out, fmt, world_loader=lambda name: load_set(name, engine))
     console = Console()
     console.print(table_one_rich(result))
     if not result.sweep.empty:

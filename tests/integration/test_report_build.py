@@ -20,6 +20,7 @@ from cbfsac_cli.cli.state import AppState
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.report.build import build_report
 from cbfsac_cli.report.tables import wilson_interval
+from cbfsac_cli.runtime.worlds import load_set
 from cbfsac_cli.store import make_engine, record_episode, start_run, upgrade
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -212,7 +213,7 @@ def test_world_set_missing_from_the_store_still_draws_the_sensed_map(tmp_path: P
     engine = new_store(tmp_path)
     run = start_run(engine, "eval", "cbfsac eval --controller pd --cbf sac --worlds barn:all", CONFIG, "0.1.0")
     add(engine, run, "pd", "sac", 7, "success", world_set="barn")
-    result = build_report(engine, None, tmp_path / "out", "md")
+    result = build_report(engine, None, tmp_path / "out", "md", world_loader=lambda name: load_set(name, engine))
     assert result.figures["trajectory"].read_bytes()[:8] == PNG_MAGIC
     assert any("world set 'barn' could not be loaded" in note for note in result.notes)
     assert any(n == "no const-alpha episode with a trace on world barn:7 to compare with" for n in result.notes)

@@ -31,6 +31,7 @@ test: install
 
 lint: install
 	$(BIN)/ruff check cbfsac_cli tests bench scripts migrations
+	$(BIN)/lint-imports --no-cache
 
 # Every performance script (a few minutes); the Pendulum learning check (~10 min) has its own target.
 bench: install

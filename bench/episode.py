@@ -74,7 +74,7 @@ def install_timers() -> None:
                  (episode, "local_esdf", ""))
     _patch(episode.Planner, "update", "planner")
     _patch(episode, "progress", "progress")
-    _patch(episode.EpisodeRunner, "_perceive", "perceive_total")
+    _patch(episode.EpisodeLoop, "perceive", "perceive_total")
     for cls in (controllers.PDController, controllers.MPCController, DWAController):
         _patch(cls, "nominal", "control")
         _patch(cls, "act", "control")

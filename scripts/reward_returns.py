@@ -34,10 +34,9 @@ from cbfsac_cli.control.one_step import OneStepCertificate  # noqa: E402
 from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds  # noqa: E402
 from cbfsac_cli.planning.progress import route_speed  # noqa: E402
 from cbfsac_cli.rl.reward import compute_reward, discounted_return  # noqa: E402
-from cbfsac_cli.rl.state import STATE_FIELDS  # noqa: E402
 from cbfsac_cli.runtime import params  # noqa: E402
 from cbfsac_cli.runtime.controllers import wanted_constraint  # noqa: E402
-from cbfsac_cli.runtime.episode import EpisodeRunner  # noqa: E402
+from cbfsac_cli.runtime.episode import EpisodeLoop  # noqa: E402
 from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup, episode_seed  # noqa: E402
 
 OUTCOMES = ("success", "timeout", "collision")
@@ -46,24 +45,24 @@ Variant = tuple[str, float, str, float]
 
 _steps: list[dict[str, object]] = []
 _CERTIFICATE: OneStepCertificate | None = None
-_original_reward = EpisodeRunner._reward
+_original_reward = EpisodeLoop.reward
+_BOX = None  # the robot's input bounds (params.input_bounds), set by _record
 
 
-def _recording_reward(self, p, s_next, step, decision, bounds, dt, collided, weights):  # noqa: ANN001, ANN202
-    """EpisodeRunner._reward, keeping what every variant needs of this step."""
+def _recording_reward(self, nxt, step, decision, collided):  # noqa: ANN001, ANN202
+    """EpisodeLoop.reward, keeping what every variant needs of this step."""
+    p, s, bounds, dt = nxt.p, nxt.state, self.ep.alpha_bounds, self.dt
     c_wanted = step.cbf_constraint_wanted
     if decision is None and _CERTIFICATE is not None:
         # no ZCBF acted: the condition at alpha's upper bound, read at the input applied (= the one wanted)
-        box = tightened_bounds(params.input_bounds(self.cfg), float(p.x[3]), dt)
+        box = tightened_bounds(_BOX, float(p.x[3]), dt)
         c_wanted = wanted_constraint(_CERTIFICATE, p, step.u, bounds.alpha_max, box)
     _steps.append({"d_o": p.d_o, "h": p.h, "collided": collided, "bounds": bounds, "dt": dt,
-                   "rho_trajectory": float(s_next[STATE_FIELDS.index("rho")]),
-                   "rho_speed": route_speed(p.traj, p.x, self.cfg.robot.v_max),
+                   "rho_trajectory": s.rho, "rho_speed": route_speed(p.traj, p.x, self.ep.v_max),
                    "c_applied": step.cbf_constraint, "c_wanted": c_wanted,
                    "alpha_dot": decision.alpha_dot if decision is not None else 0.0,
-                   "unclipped": float(decision.alpha_unclipped or 0.0) if decision is not None
-                   else float(s_next[STATE_FIELDS.index("alpha")])})
-    return _original_reward(self, p, s_next, step, decision, bounds, dt, collided, weights)
+                   "unclipped": float(decision.alpha_unclipped or 0.0) if decision is not None else s.alpha})
+    return _original_reward(self, nxt, step, decision, collided)
 
 
 def variant_return(steps: list[dict[str, object]], variant: Variant, base, gamma: float) -> float:  # noqa: ANN001
@@ -82,8 +81,9 @@ def variant_return(steps: list[dict[str, object]], variant: Variant, base, gamma
 
 def _record(cfg, args: argparse.Namespace) -> list[tuple[str, list[dict[str, object]]]]:  # noqa: ANN001
     """(outcome, the reward's inputs per step) of each episode of the rows on the worlds."""
-    EpisodeRunner._reward = _recording_reward  # type: ignore[method-assign]
-    global _CERTIFICATE
+    EpisodeLoop.reward = _recording_reward  # type: ignore[method-assign]
+    global _CERTIFICATE, _BOX
+    _BOX = params.input_bounds(cfg)
     _CERTIFICATE = OneStepCertificate(params.barrier(cfg), QPFilter(params.filter_params(cfg)), cfg.rates.control_dt)
     worker = EpisodeWorker(WorkerSetup.of(cfg))
     _, selector = worldset.parse_world_spec(args.worlds)

@@ -94,6 +94,7 @@ def collect_command(
     Ctrl-C keeps every finished episode and every published version (the asynchronous learner first publishes
     the updates it ran since its last version).
     """
+    from cbfsac_cli.runtime import params
     from cbfsac_cli.runtime import worlds as world_runtime
     from cbfsac_cli.runtime.collect import CollectPlan
     from cbfsac_cli.runtime.executor import open_executor
@@ -114,11 +115,12 @@ def collect_command(
     engine = schema.open_store(state.db_url, create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
     setup = WorkerSetup.of(cfg, gui=gui)
+    defaults = params.training_defaults(cfg)
     with open_executor(spec, setup, engine, state.db_url) as pool:  # before the run: a dead cluster leaves none
         plan = CollectPlan(controller=name, worlds=world_list,
-                           episodes_per_world=episodes_per_world or cfg.train.episodes_per_world,
+                           episodes_per_world=episodes_per_world or defaults.episodes_per_world,
                            policy=_policy_option(policy),
-                           updates=cfg.sac.updates_per_episode if updates is None else updates,
+                           updates=defaults.updates_per_episode if updates is None else updates,
                            workers=pool.workers, seed=seed, robot=robot, protocol=protocol.value,
                            threads=threads, max_lag=max_lag)
         _collect_run(engine, cfg, setup, plan, pool, name)
@@ -127,6 +129,7 @@ def collect_command(
 def _collect_run(engine, cfg, setup, plan, pool, name: str) -> None:  # noqa: ANN001
     """One collect run on the executor `pool`, with its progress display and closing summary."""
     from cbfsac_cli.cli.progress import EpisodeProgress
+    from cbfsac_cli.runtime import params
     from cbfsac_cli.runtime.collect import collect
     from cbfsac_cli.store import runs
 
@@ -167,7 +170,7 @@ def _collect_run(engine, cfg, setup, plan, pool, name: str) -> None:  # noqa: AN
                   f"{trained}")
     if final.unpaid:
         console.print(f"{final.unpaid} updates owed were not run: the store held fewer {name} transitions than a "
-                      f"batch of {cfg.sac.batch_size}")
+                      f"batch of {params.training_defaults(cfg).batch_size}")
 
 
 def _updates_bar(progress, total: int):  # noqa: ANN001, ANN202 - EpisodeProgress in, a callback out
@@ -203,6 +206,7 @@ def train_command(
     Without --watch: one round now. With --watch (the asynchronous mode): a round each time N_r new
     transitions have landed, until Ctrl-C; collectors with --policy latest pick up each new version.
     """
+    from cbfsac_cli.runtime import params
     from cbfsac_cli.runtime.learner import limit_threads
     from cbfsac_cli.runtime.policy import LATEST, has_policy
     from cbfsac_cli.runtime.train import train_once
@@ -220,7 +224,8 @@ def train_command(
     if policy not in (LATEST, "new"):
         policy = _policy_option(policy)
     cfg = state.config
-    rounds_updates = updates or cfg.sac.updates_per_episode
+    defaults = params.training_defaults(cfg)
+    rounds_updates = updates or defaults.updates_per_episode
     run_id = runs.start_learner_run(engine, "train", command_line(), cfg.to_json(), __version__, name)
     console = Console()
     status, reason = "interrupted", None
@@ -233,7 +238,7 @@ def train_command(
                                        on_update=lambda k: bar.update(task, completed=k))
             _print_round(console, published)
         else:
-            n_r = every or cfg.train.retrain_every
+            n_r = every or defaults.retrain_every
             console.print(f"watching {display_url(engine)}: a round of {rounds_updates} updates every "
                           f"{n_r} new transitions (Ctrl-C stops)")
             watch_loop(engine, cfg, name, n_r, rounds_updates, policy, seed, run_id, poll,

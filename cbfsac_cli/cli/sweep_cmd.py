@@ -165,8 +165,9 @@ def sweep_command(
     if alphas is not None:
         values = parse_alphas(alphas)
     else:
-        bounds = cfg.alpha_bounds(controller)  # type: ignore[arg-type]
-        values = geometric_alphas(bounds.alpha_min, bounds.alpha_max, int(steps))  # type: ignore[arg-type]
+        from cbfsac_cli.runtime import params
+
+        values = geometric_alphas(*params.alpha_range(cfg, controller), int(steps))  # type: ignore[arg-type]
     engine = schema.open_store(state.db_url, create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
     run_sweep(state, engine, controller, values, world_list, trials, seed, spec, resume, as_json,

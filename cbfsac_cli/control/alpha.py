@@ -1,68 +1,12 @@
-"""Where the class-K gain alpha of the ZCBF comes from, one value per control cycle.
+"""The hand schedule of the ZCBF's class-K gain alpha (`--cbf schedule`): alpha a fixed function of what the
+robot senses. The runtime's alpha sources (runtime.alpha_sources) hold it beside no ZCBF, the constant and SAC.
 
-The episode runner holds one `AlphaSource`: `reset()` at the start of an episode returns alpha(0), and
-`alpha(s, dt)` each cycle returns the alpha to use now. Implementations here: `NoCBF` (the filter is off) and
-`ConstantAlpha` (the fixed-alpha baseline); the SAC source (rl/) integrates the policy's alpha_dot.
-
-Pure: numpy only.
+Pure: standard library only.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Protocol
-
-import numpy as np
-
-
-class AlphaSource(Protocol):
-    """A provider of alpha(t) [1/s for the ZCBF-QP; per stage for the MPC's discrete barrier].
-
-    enabled: False when the ZCBF filter must be skipped altogether (the no-ZCBF baseline).
-    """
-
-    enabled: bool
-
-    def reset(self) -> float:
-        """Start an episode; returns alpha(0)."""
-        ...
-
-    def alpha(self, s: np.ndarray, dt: float) -> float:
-        """alpha for this cycle, given the paper's state s = [theta v a omega d_o gamma_d rho alpha h] (9,)
-        and the control period dt [s]."""
-        ...
-
-
-class NoCBF:
-    """No safety filter: `enabled` is False and alpha is +inf (a constraint that never binds for h > 0).
-
-    Callers must test `enabled` rather than pass inf to a filter: with h < 0, alpha h is -inf.
-    """
-
-    enabled = False
-
-    def reset(self) -> float:
-        return math.inf
-
-    def alpha(self, s: np.ndarray, dt: float) -> float:
-        return math.inf
-
-
-class ConstantAlpha:
-    """The constant-alpha baseline (paper: 4.0 /s for PD, 0.5 for the MPC)."""
-
-    enabled = True
-
-    def __init__(self, value: float) -> None:
-        if not value > 0.0:
-            raise ValueError(f"alpha must be positive, got {value}")
-        self.value = float(value)
-
-    def reset(self) -> float:
-        return self.value
-
-    def alpha(self, s: np.ndarray, dt: float) -> float:
-        return self.value
 
 
 class ContactTimeSchedule:
@@ -72,14 +16,13 @@ class ContactTimeSchedule:
 
     geometric between alpha_near (q = 0, caution) and alpha_far (q = 1), because alpha's useful range spans decades.
     on = "contact_time": q = clip(tau / time_far, 0, 1), tau = (d_o - r_v) / max(v, v_floor) [s] the time to
-    contact (d_o, v: s[4], s[1] of the paper's state): fast and close is cautious, slow or far is not.
-    on = "h": q = clip(h / h_far, 0, 1), h = s[8] the barrier's own value [m], the clearance the footprint keeps
+    contact (d_o, v of the paper's state): fast and close is cautious, slow or far is not.
+    on = "h": q = clip(h / h_far, 0, 1), h the barrier's own value [m], the clearance the footprint keeps
     after braking: caution wherever the margin is thin, whatever the speed (a robot creeping toward a gap is slow,
     so its time to contact is long, and the far alpha lets it into the gap's mouth, where it wedges).
     Three parameters (zcbf.<controller>.schedule_*) and the choice of q.
     """
 
-    enabled = True
     #: [m/s]: speeds below this count as this, so a robot at rest has a finite, large tau.
     v_floor = 0.05
 
@@ -99,9 +42,3 @@ class ContactTimeSchedule:
         else:
             frac = min(max(d_o - self.r_v, 0.0) / max(v, self.v_floor) / self.time_far, 1.0)
         return self.alpha_near * (self.alpha_far / self.alpha_near) ** frac
-
-    def reset(self) -> float:
-        return self.alpha_far
-
-    def alpha(self, s: np.ndarray, dt: float) -> float:
-        return self.value(float(s[4]), float(s[1]), float(s[8]))

@@ -10,64 +10,22 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
-from cbfsac_cli.config import Config
 from cbfsac_cli.control import pd as pd_mod
-from cbfsac_cli.control.mpc import TrackingMPC
+from cbfsac_cli.control.barrier import Barrier
+from cbfsac_cli.control.mpc import MPCParams, TrackingMPC
 from cbfsac_cli.control.mpc_reference import sample_reference
 from cbfsac_cli.control.one_step import OneStepCertificate
-from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds
+from cbfsac_cli.control.qp_filter import FilterParams, QPFilter, tightened_bounds
 from cbfsac_cli.control.unicycle import InputBounds, clip_input
-from cbfsac_cli.control.unstick import H_TOLERANCE, choose, route_target
-from cbfsac_cli.geometry.field import DistanceField
-from cbfsac_cli.planning.costmap import SensedMap
-from cbfsac_cli.planning.trajectory import Trajectory
-from cbfsac_cli.runtime import params
+from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, route_target
+from cbfsac_cli.modes import ControllerName
+from cbfsac_cli.runtime.cycle import Controller, ControlStep, Perception
 
 #: [m/s]: a recovery input whose ZCBF condition value is above minus this meets it (round-off of the Lie terms).
 _CONSTRAINT_TOL = 1e-9
-
-
-@dataclass(frozen=True)
-class Perception:
-    """What the loop knows this cycle. x: [x, y, theta, v] measured; field: ESDF of the sensed map;
-    d_o, grad (2,), h: ZCBF inputs at x; lf, lg (2,): Lie derivatives of h; traj: the planner's r(t; t0);
-    t: simulated time [s]; goal: (2,) [m]; sensed: the sensed occupancy the DWA's costmaps are built from."""
-
-    x: np.ndarray
-    field: DistanceField
-    d_o: float
-    grad: np.ndarray
-    h: float
-    lf: float
-    lg: np.ndarray
-    traj: Trajectory
-    t: float
-    goal: np.ndarray
-    sensed: SensedMap | None = None
-
-
-@dataclass(frozen=True)
-class ControlStep:
-    """u: input to apply [a, omega]; intervened: the ZCBF changed u_Lambda; infeasible: the barrier could not
-    be met (fallback or slack used); fallback: the solver fell back; solve_ms: controller/filter time [ms];
-    cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (the one-step certificate of the PD and the
-    MPC: (h(x_k+1) - target) / dt on the prediction model; an uncertified MPC: minus the first stage's slack);
-    cbf_constraint_wanted: the same condition at u_Lambda, the input the controller wanted before the barrier
-    [m/s] (reward.psi_input = "wanted"; nan where no barrier acts); v_floor: the least speed this step may reach
-    [m/s] where it is below robot.v_min (a deadlock manoeuvre backing up), else None."""
-
-    u: np.ndarray
-    intervened: bool = False
-    infeasible: bool = False
-    fallback: bool = False
-    solve_ms: float = float("nan")
-    cbf_constraint: float = float("nan")
-    cbf_constraint_wanted: float = float("nan")
-    v_floor: float | None = None
 
 
 def wanted_constraint(certificate: OneStepCertificate, p: Perception, u_wanted: np.ndarray, alpha: float,
@@ -78,31 +36,31 @@ def wanted_constraint(certificate: OneStepCertificate, p: Perception, u_wanted: 
     return (float(certificate.h_after(p.x, u, p.field)) - target) / certificate.dt
 
 
-class Controller(Protocol):
-    name: str
+@dataclass(frozen=True)
+class PDSetup:
+    """What the PD + ZCBF-QP needs: gains, input bounds, the filter, the barrier, the control period dt [s] and
+    the condition's form (pd.barrier_form: "discrete", the one-step row, or "continuous", the paper's)."""
 
-    def reset(self) -> None: ...
-
-    def nominal(self, p: Perception) -> np.ndarray: ...
-
-    def act(self, p: Perception, u_nominal: np.ndarray, alpha: float | None) -> ControlStep: ...
+    gains: pd_mod.PDGains
+    bounds: InputBounds
+    filter: FilterParams
+    barrier: Barrier
+    dt: float
+    barrier_form: str = "discrete"
 
 
 class PDController:
     """PD tracking (paper VI-B) filtered by the ZCBF-QP (eq:cbf_qp) when alpha is given."""
 
-    name = "pd"
+    name = ControllerName.pd.value
 
-    def __init__(self, cfg: Config) -> None:
-        self.gains = params.pd_gains(cfg)
-        self.bounds = params.input_bounds(cfg)
-        self.filter = QPFilter(params.filter_params(cfg))
-        self.barrier = params.barrier(cfg)
-        self.dt = cfg.rates.control_dt
+    def __init__(self, setup: PDSetup) -> None:
+        self.gains, self.bounds, self.barrier, self.dt = setup.gains, setup.bounds, setup.barrier, setup.dt
+        self.filter = QPFilter(setup.filter)
         # The one-step row everywhere, inside C and out, for the forms whose half-plane keeps its meaning below
         # h = 0 (control.qp_filter): no separate recovery, whose centre-distance rule let the robot accelerate
         # along an obstacle its corners were touching (traced PD collisions). The paper's form keeps both.
-        self.one_step = cfg.pd.barrier_form == "discrete" and self.barrier.meaningful_below_zero
+        self.one_step = setup.barrier_form == "discrete" and self.barrier.meaningful_below_zero
         self.certificate = OneStepCertificate(self.barrier, self.filter, self.dt)
 
     def reset(self) -> None:
@@ -141,6 +99,19 @@ class PDController:
                            cbf_constraint=info.constraint, cbf_constraint_wanted=wanted)
 
 
+@dataclass(frozen=True)
+class MPCSetup:
+    """What the tracking MPC needs: its parameters (horizon, weights, bounds, barrier), the ESDF distance [m]
+    beyond which it writes no barrier rows, whether its first input is certified on the one-step row (with
+    `filter`), and the control period control_dt [s]."""
+
+    mpc: MPCParams
+    barrier_cutoff: float
+    certify_first_input: bool
+    filter: FilterParams
+    control_dt: float
+
+
 class MPCController:
     """Tracking MPC with the ZCBF at every stage (paper VI-A); alpha None solves without the barrier.
 
@@ -148,23 +119,19 @@ class MPCController:
     reference feed-forward at the first cycle: the MPC's intent before this cycle's alpha is applied.
     """
 
-    name = "mpc"
+    name = ControllerName.mpc.value
 
-    def __init__(self, cfg: Config) -> None:
-        self.params = params.mpc_params(cfg)
-        # Barrier rows only where the ESDF is not saturated: within 2 sqrt(2) cells (the bicubic stencil) of
-        # esdf_max_distance the clipped grid values make grad d_o fall from unit length to 0 in about a cell,
-        # so h drops by up to a factor e there and its derivatives are meaningless (see TrackingMPC).
-        cutoff = cfg.map.esdf_max_distance - 3.0 * cfg.map.resolution
-        self.mpc = TrackingMPC(self.params, barrier_cutoff=cutoff)
+    def __init__(self, setup: MPCSetup) -> None:
+        self.params = setup.mpc
+        self.mpc = TrackingMPC(self.params, barrier_cutoff=setup.barrier_cutoff)
         self._next_input: np.ndarray | None = None
         # The plan's rows are tangents of h at the previous plan (at most sqp_iterations of them): of the 73
         # steps that left h more than 0.05 m below its one-step target in the last 2.5 s before the 22
         # collisions at alpha 1 (test worlds x 3 trials), 63 came from a first input that met its tangent row
         # but missed the condition on the model. The first input is certified like the PD's.
         barrier = self.params.barrier
-        certified = cfg.mpc.certify_first_input and cfg.mpc.barrier_form == "discrete"
-        self.certificate = (OneStepCertificate(barrier, QPFilter(params.filter_params(cfg)), cfg.rates.control_dt)
+        certified = setup.certify_first_input and self.params.barrier_form == "discrete"
+        self.certificate = (OneStepCertificate(barrier, QPFilter(setup.filter), setup.control_dt)
                             if certified and barrier.meaningful_below_zero else None)
 
     def reset(self) -> None:
@@ -206,6 +173,16 @@ class MPCController:
                            solve_ms=solve_ms, cbf_constraint=constraint)
 
 
+@dataclass(frozen=True)
+class UnstuckSetup:
+    """The deadlock manoeuvre's parameters, the barrier it keeps, the input bounds and the control period [s]."""
+
+    unstick: UnstickParams
+    barrier: Barrier
+    bounds: InputBounds
+    dt: float
+
+
 class Unstuck:
     """A tracker (MPC or PD) with the way out of a deadlock at rest on the ZCBF's boundary (control.unstick).
 
@@ -216,12 +193,9 @@ class Unstuck:
     manoeuvre ends. Only a manoeuvre's steps may reverse (ControlStep.v_floor).
     """
 
-    def __init__(self, inner: Controller, cfg: Config) -> None:
+    def __init__(self, inner: Controller, setup: UnstuckSetup) -> None:
         self.inner, self.name = inner, inner.name
-        self.params = params.unstick_params(cfg)
-        self.barrier = params.barrier(cfg)
-        self.bounds = params.input_bounds(cfg)
-        self.dt = cfg.rates.control_dt
+        self.params, self.barrier, self.bounds, self.dt = setup.unstick, setup.barrier, setup.bounds, setup.dt
         self.manoeuvres = 0
         self._held = 0
         self._plan: np.ndarray | None = None
@@ -283,15 +257,3 @@ class Unstuck:
                 return None
         return dataclasses.replace(step, u=u, intervened=True, infeasible=False, cbf_constraint=margin / self.dt,
                                    v_floor=-self.params.speed)
-
-
-def make_controller(name: str, cfg: Config) -> Controller:
-    """The controller `name` (mpc, pd, dwa); the MPC and PD with the deadlock manoeuvre where unstick.enabled."""
-    if name in ("pd", "mpc"):
-        inner: Controller = PDController(cfg) if name == "pd" else MPCController(cfg)
-        return Unstuck(inner, cfg) if cfg.unstick.enabled else inner
-    if name == "dwa":
-        from cbfsac_cli.runtime.dwa_adapter import DWAController
-
-        return DWAController(cfg)
-    raise ValueError(f"unknown controller {name!r}")

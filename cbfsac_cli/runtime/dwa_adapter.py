@@ -5,24 +5,36 @@ receding-horizon reference is not used."""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
-from cbfsac_cli.config import Config
-from cbfsac_cli.control.move_base import MoveBase
-from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.controllers import ControlStep, Perception
+from cbfsac_cli.control.dwa import DWAParams
+from cbfsac_cli.control.move_base import MoveBase, MoveBaseParams
+from cbfsac_cli.modes import ControllerName
+from cbfsac_cli.runtime.cycle import ControlStep, Perception
+
+
+@dataclass(frozen=True)
+class DWASetup:
+    """move_base's and the local planner's parameters, the DWA's control period dt [s] and the robot's limits
+    a_max [m/s^2], omega_max [rad/s] that its velocity commands are turned into inputs within."""
+
+    move_base: MoveBaseParams
+    dwa: DWAParams
+    dt: float
+    a_max: float
+    omega_max: float
 
 
 class DWAController:
     """Velocity commands (vx, vtheta) of move_base turned into u = [a, omega] for one control period."""
 
-    name = "dwa"
+    name = ControllerName.dwa.value
 
-    def __init__(self, cfg: Config) -> None:
-        self.move_base = MoveBase(params.move_base_params(cfg), params.dwa_params(cfg))
-        self.dt = 1.0 / params.control_hz(cfg, "dwa")
-        self.a_max, self.omega_max = cfg.robot.a_max, cfg.robot.omega_max
+    def __init__(self, setup: DWASetup) -> None:
+        self.move_base = MoveBase(setup.move_base, setup.dwa)
+        self.dt, self.a_max, self.omega_max = setup.dt, setup.a_max, setup.omega_max
         self._vtheta = 0.0  # the last commanded turn rate: the drive reaches it within ~0.07 s (odometry's)
         self._last: tuple[np.ndarray, float] | None = None
 

@@ -1,13 +1,18 @@
 """One episode: the closed loop at the control rate, sim -> map/ESDF -> planner -> controller (-> ZCBF) -> sim.
 
-Per cycle k (paper Fig. 2):
-  1. perceive: fuse the LiDAR scan into the sensed map, ESDF kept current over the whole map, replan when due,
-     d_o, grad d_o, h(x) and its Lie derivatives at the measured state;
-  2. u_Lambda = the controller's desired input; s_k = [theta v a omega d_o gamma_d rho alpha h] with the alpha
-     in force;
-  3. the alpha source picks alpha for this cycle (SAC: alpha_dot, eq:alpha_update), the controller applies it;
-  4. the simulator advances one cycle of real physics; the reward r_k is scored on what happened.
-Only what the LiDAR has seen reaches steps 1-3; ground truth is used for collision, clearance and metrics.
+Per cycle k (paper Fig. 2), in the order `EpisodeRunner.run` reads:
+  1. perceive: fuse the LiDAR scan into the sensed map, keep the ESDF current over the whole map;
+  2. plan: replan the reference r(t; t0) when due; d_o, grad d_o, h(x) and its Lie derivatives at the measured
+     state, u_Lambda = the controller's desired input, s_k = [theta v a omega d_o gamma_d rho alpha h] with the
+     alpha in force (an `Observation`);
+  3. decide alpha: the alpha source picks alpha for this cycle (SAC: alpha_dot, eq:alpha_update);
+  4. control: the controller applies it (the ZCBF filter or the MPC's barrier rows);
+  5. step: the simulator advances one cycle of real physics;
+  6. record: perceive and plan again at the new state (steps 1-2 of cycle k+1), score the reward r_k on what
+     happened, keep the trace and the transition zeta_k.
+Only what the LiDAR has seen reaches steps 1-4; ground truth is used for collision, clearance and metrics.
+`EpisodeLoop` holds one episode's pieces and offers the stages one by one (the Gymnasium environment,
+cbfsac_cli.gym, drives the same stages with an external action).
 """
 
 from __future__ import annotations
@@ -27,21 +32,12 @@ from cbfsac_cli.geometry.world import World, WorldGeometry
 from cbfsac_cli.planning.costmap import SensedMap
 from cbfsac_cli.planning.planner import GridView, Planner
 from cbfsac_cli.planning.progress import progress, route_speed
-from cbfsac_cli.rl.alpha_update import AlphaBounds
-from cbfsac_cli.rl.reward import RewardWeights, compute_reward, discounted_return
-from cbfsac_cli.rl.state import STATE_DIM, STATE_FIELDS, build_state
+from cbfsac_cli.rl.reward import compute_reward, discounted_return
 from cbfsac_cli.runtime import params
 from cbfsac_cli.runtime.alpha_sources import AlphaDecision, AlphaSchedule
-from cbfsac_cli.runtime.controllers import Controller, ControlStep, Perception
+from cbfsac_cli.runtime.cycle import Controller, ControlStep, EpisodeParams, Perception, PolicyState
+from cbfsac_cli.runtime.episode_records import Odometry, Trace, Transitions, episode_row
 from cbfsac_cli.sim.env import JackalSim, Status, StepResult
-
-_RHO, _ALPHA = STATE_FIELDS.index("rho"), STATE_FIELDS.index("alpha")
-
-#: Trace channels kept per control cycle (units: s, m, m, rad, m/s, rad/s, -, m, m, m/s^2, rad/s, ...).
-TRACE_FIELDS: tuple[str, ...] = (
-    "t", "x", "y", "theta", "v", "omega", "alpha", "h", "d_o", "rho", "a_nom", "omega_nom", "a_cmd", "omega_cmd",
-    "clearance", "intervened", "solve_ms",
-)
 
 
 @dataclass(frozen=True)
@@ -49,8 +45,8 @@ class EpisodeSpec:
     """What to run: a world, a controller, a ZCBF mode, the seed and the trial index (for the store)."""
 
     world: World
-    controller: str  # mpc | pd | dwa
-    cbf: str  # none | const | sac
+    controller: str  # modes.ControllerName
+    cbf: str  # modes.CbfMode
     seed: int
     trial: int = 0
     alpha: float | None = None  # the constant alpha (cbf == "const")
@@ -59,13 +55,34 @@ class EpisodeSpec:
 
 @dataclass
 class EpisodeResult:
-    """meta: the episodes-table row; trace: per-cycle arrays (TRACE_FIELDS) and the final sensed map;
+    """meta: the episodes-table row; trace: per-cycle arrays (modes.TRACE_FIELDS) and the final sensed map;
     transitions: zeta_k = (s, a, r, s_next, done, truncated) arrays when the alpha source learns."""
 
     meta: dict[str, object]
     trace: dict[str, np.ndarray]
     transitions: dict[str, np.ndarray] | None = None
     reward_terms: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the loop knows at the start of a cycle: the perception p, u_Lambda (u_nominal, [a, omega]) and s_t."""
+
+    p: Perception
+    u_nominal: np.ndarray
+    state: PolicyState
+
+
+@dataclass(frozen=True)
+class CycleResult:
+    """One cycle's end: the simulator's answer, the next observation, r_k and its terms, and how the episode
+    stands (running, or its outcome)."""
+
+    result: StepResult
+    observation: Observation
+    reward: float
+    terms: dict[str, float]
+    status: Status
 
 
 class EpisodeRunner:
@@ -80,9 +97,14 @@ class EpisodeRunner:
     def __init__(self, cfg: Config, gui: bool = False) -> None:
         self.cfg = cfg
         self.gui = gui
-        self.dt = cfg.rates.control_dt
         self._sim: tuple[tuple[object, ...], JackalSim] | None = None
-        self.barrier = params.barrier(cfg)
+        self._params: dict[str, EpisodeParams] = {}
+
+    def params(self, controller: str) -> EpisodeParams:
+        """The episode parameters of `controller` (resolved once per runner)."""
+        if controller not in self._params:
+            self._params[controller] = params.episode_params(self.cfg, controller)
+        return self._params[controller]
 
     def close(self) -> None:
         """Close the kept simulator, if any (idempotent)."""
@@ -90,7 +112,7 @@ class EpisodeRunner:
             self._sim[1].close()
             self._sim = None
 
-    def _release(self, sim: JackalSim, keep: bool) -> None:
+    def release(self, sim: JackalSim, keep: bool) -> None:
         """After an episode: leave `sim` open if it is the kept one and `keep`, else close (and forget) it."""
         kept = self._sim is not None and self._sim[1] is sim
         if kept and keep:
@@ -99,193 +121,177 @@ class EpisodeRunner:
             self._sim = None
         sim.close()
 
-    def _simulator(self, world: World, geometry: WorldGeometry, controller: str) -> JackalSim:
+    def simulator(self, world: World, geometry: WorldGeometry, ep: EpisodeParams) -> JackalSim:
         """The kept simulator when `world` and the controller's limits and rate are the ones it was built for,
         else a new one (kept unless gui)."""
-        cfg = self.cfg
-        profile, rates = params.robot_profile(cfg, controller), params.sim_params(cfg, controller)
-        key = (world.set_name, world.world_id, zlib.crc32(np.ascontiguousarray(world.grid).tobytes()), profile,
-               rates)
+        key = (world.set_name, world.world_id, zlib.crc32(np.ascontiguousarray(world.grid).tobytes()),
+               ep.robot_profile, ep.sim)
         if self._sim is not None and self._sim[0] == key:
             return self._sim[1]
         self.close()
-        sim = JackalSim(geometry, profile, params.lidar_params(cfg), rates, gui=self.gui)
+        sim = JackalSim(geometry, ep.robot_profile, ep.lidar, ep.sim, gui=self.gui)
         if not self.gui:
             self._sim = (key, sim)
         return sim
 
-    # ------------------------------------------------------------------------------------------ perception
-    @staticmethod
-    def _outside(grid: OccupancyGrid, bounds: tuple[float, float, float, float]) -> np.ndarray:
-        """Cells beyond the arena: the workspace the robot is told, closed to the planner (not sensed)."""
-        nx, ny = grid.shape
-        centres = grid.cell_centres(*np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
-        xmin, ymin, xmax, ymax = bounds
-        return ((centres[..., 0] < xmin) | (centres[..., 0] > xmax) | (centres[..., 1] < ymin)
-                | (centres[..., 1] > ymax))
-
-    def _perceive(self, obs: StepResult, grid: OccupancyGrid, planner: Planner, t: float,
-                  outside: np.ndarray, esdf: IncrementalEsdf) -> Perception:
-        st = obs.state
-        x = np.array([st.x, st.y, st.theta, st.v])
-        scan = obs.scan
-        grid.update(scan.origin, scan.world_angles, scan.ranges, scan.range_max)
-        occupied = grid.occupied
-        field = esdf.update(occupied)
-        traj = planner.update(x, GridView(occupied | outside, grid.origin, grid.resolution), t)
-        sample = field.sample(st.x, st.y)
-        h, lf, lg = self.barrier.evaluate(x, field, sample)
-        return Perception(x=x, field=field, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=traj, t=t,
-                          goal=np.asarray(obs.goal, dtype=float),
-                          sensed=SensedMap(occupied, outside, grid.origin, grid.resolution))
-
-    def _state(self, p: Perception, u_nom: np.ndarray, alpha: float | None, alpha_bounds_max: float) -> np.ndarray:
-        rho = progress(p.traj, p.x[:2])
-        alpha_in_state = alpha_bounds_max if alpha is None else alpha
-        return build_state(p.x[2], p.x[3], u_nom[0], u_nom[1], p.d_o, p.grad, rho, alpha_in_state, p.h)
-
-    # ------------------------------------------------------------------------------------------- episode
     def run(self, spec: EpisodeSpec, controller: Controller, alpha_source: AlphaSchedule) -> EpisodeResult:
         """Run one episode to success, collision or timeout."""
-        cfg = self.cfg
-        wall_start = time.perf_counter()
-        geometry = barn.world_geometry(spec.world.grid)
-        bounds = params.alpha_bounds(cfg, spec.controller)
-        weights = params.reward_weights(cfg)
-        rewards: list[float] = []  # every row's, for its discounted return (README "Reward and state")
-        grid = OccupancyGrid(geometry.bounds, cfg.map.resolution, cfg.map.margin)
-        outside = self._outside(grid, geometry.bounds)
-        planner = Planner(params.planner_params(cfg, spec.controller), np.asarray(geometry.goal, dtype=float))
-        esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, cfg.map.esdf_max_distance)
-        controller.reset()
-        alpha = alpha_source.reset()
-        learns = alpha_source.learns
-        trace: dict[str, list[float]] = {k: [] for k in TRACE_FIELDS}
-        s_list: list[np.ndarray] = []
-        a_list: list[float] = []
-        act_list: list[float] = []
-        r_list: list[float] = []
-        steps: list[ControlStep] = []
-        reward_sums: dict[str, float] = {}
-        sim = self._simulator(spec.world, geometry, spec.controller)
-        dt = 1.0 / params.control_hz(cfg, spec.controller)
+        loop = EpisodeLoop(self, spec, controller, alpha_source)
         try:
-            obs = sim.reset(spec.seed)
-            p = self._perceive(obs, grid, planner, 0.0, outside, esdf)
-            u_nom = controller.nominal(p)
-            s = self._state(p, u_nom, alpha, bounds.alpha_max)
-            path_length, min_clearance, last_xy = 0.0, obs.clearance, p.x[:2].copy()
-            while True:
-                decision = alpha_source.decide(s, dt) if alpha is not None or learns else None
-                alpha_now = decision.alpha if decision is not None else None
-                step = controller.act(p, u_nom, alpha_now)
-                steps.append(step)
-                obs = sim.step(step.u, step.v_floor)
-                self._trace(trace, p, s, u_nom, step, alpha_now, obs)
-                p = self._perceive(obs, grid, planner, obs.time, outside, esdf)
-                path_length += float(np.linalg.norm(p.x[:2] - last_xy))
-                last_xy = p.x[:2].copy()
-                min_clearance = min(min_clearance, obs.clearance)
-                u_nom = controller.nominal(p)
-                s_next = self._state(p, u_nom, alpha_now if alpha_now is not None else alpha, bounds.alpha_max)
-                collided = obs.status is Status.COLLISION
-                reward, terms = self._reward(p, s_next, step, decision, bounds, dt, collided, weights)
-                rewards.append(reward)
-                for key, value in terms.items():
-                    reward_sums[key] = reward_sums.get(key, 0.0) + value
-                if learns and decision is not None:
-                    s_list.append(s)
-                    a_list.append(decision.alpha_dot)
-                    act_list.append(decision.action)  # what the actor emitted: the learner trains on it
-                    r_list.append(reward)
-                s = s_next
-                if obs.status is not Status.RUNNING:
-                    break
-            # The sensed map at the end (what the LiDAR had seen), flattened: the store keeps 1-D arrays.
-            final_map = {"map_occupied": grid.occupied.astype(np.uint8).ravel(),
-                         "map_known": grid.known.astype(np.uint8).ravel(),
-                         "map_shape": np.array(grid.shape), "map_origin": grid.origin.copy(),
-                         "map_resolution": np.array([grid.resolution])}
+            now = loop.begin()  # perceive + plan at t = 0
+            while loop.running:
+                decision = loop.decide_alpha(now)
+                step = loop.control(now, decision)
+                result = loop.step(step)
+                now = loop.record(now, decision, step, result).observation  # perceive + plan, reward, trace
+            return loop.finish()
         except BaseException:
-            self._release(sim, keep=False)  # an episode cut short leaves no simulator behind
+            loop.abort()
             raise
-        self._release(sim, keep=True)
-        outcome = obs.status.value
-        meta = self._meta(spec, outcome, obs.time, path_length, min_clearance, steps, planner,
-                          time.perf_counter() - wall_start)
-        gamma = cfg.sac.gamma
-        meta["extra"].update({"return": discounted_return(rewards, gamma),  # type: ignore[union-attr]
-                              "reward_terms": {k: round(v, 3) for k, v in reward_sums.items()}})
-        diagnostics = getattr(controller, "diagnostics", None)
+
+
+class EpisodeLoop:
+    """One episode's pieces (sensed map, ESDF, planner, simulator, controller, alpha source) and its records,
+    with the stages of a cycle as methods: begin, then decide_alpha -> control -> step -> record while running,
+    then finish (or abort)."""
+
+    def __init__(self, runner: EpisodeRunner, spec: EpisodeSpec, controller: Controller,
+                 alpha_source: AlphaSchedule) -> None:
+        self.runner, self.spec, self.controller, self.alpha_source = runner, spec, controller, alpha_source
+        self.ep = ep = runner.params(spec.controller)
+        self.wall_start = time.perf_counter()
+        self.geometry = barn.world_geometry(spec.world.grid)
+        self.grid = OccupancyGrid(self.geometry.bounds, ep.map.resolution, ep.map.margin)
+        self.outside = _outside(self.grid, self.geometry.bounds)
+        self.planner = Planner(ep.planner, np.asarray(self.geometry.goal, dtype=float))
+        self.esdf = IncrementalEsdf(self.grid.shape, self.grid.origin, self.grid.resolution,
+                                    ep.map.esdf_max_distance)
+        controller.reset()
+        self.alpha0 = alpha_source.reset()  # alpha(0); None: no ZCBF
+        self.dt = 1.0 / ep.control_hz
+        self.trace, self.transitions = Trace(), Transitions()
+        self.steps: list[ControlStep] = []
+        self.rewards: list[float] = []  # every row's, for its discounted return (README "Reward and state")
+        self.reward_sums: dict[str, float] = {}
+        self.sim = runner.simulator(spec.world, self.geometry, ep)
+        self.last: StepResult | None = None
+        self.final: Observation | None = None  # the latest observation (s_k+1 of the last transition)
+        self.odometry: Odometry | None = None
+
+    @property
+    def running(self) -> bool:
+        return self.last is None or self.last.status is Status.RUNNING
+
+    # --------------------------------------------------------------------------------------- the stages
+    def begin(self) -> Observation:
+        """Reset the simulator with the episode's seed; the first observation."""
+        self.last = result = self.sim.reset(self.spec.seed)
+        self.final = now = self.observe(result, 0.0, self.alpha0)
+        self.odometry = Odometry(last_xy=now.p.x[:2].copy(), min_clearance=result.clearance)
+        return now
+
+    def decide_alpha(self, now: Observation) -> AlphaDecision | None:
+        """This cycle's alpha from the episode's source (None: no ZCBF and nothing to learn)."""
+        if self.alpha0 is None and not self.alpha_source.learns:
+            return None
+        return self.alpha_source.decide(now.state, self.dt)
+
+    def control(self, now: Observation, decision: AlphaDecision | None) -> ControlStep:
+        """The controller's input under this cycle's alpha (the ZCBF filter or barrier rows where it is given)."""
+        step = self.controller.act(now.p, now.u_nominal, decision.alpha if decision is not None else None)
+        self.steps.append(step)
+        return step
+
+    def step(self, step: ControlStep) -> StepResult:
+        """One control period of physics."""
+        self.last = self.sim.step(step.u, step.v_floor)
+        return self.last
+
+    def record(self, now: Observation, decision: AlphaDecision | None, step: ControlStep,
+               result: StepResult) -> CycleResult:
+        """Perceive and plan at the new state, score r_k, keep the trace and the transition zeta_k."""
+        alpha_now = decision.alpha if decision is not None else None
+        self.trace.add(now.p, now.state, now.u_nominal, step, alpha_now, result)
+        nxt = self.observe(result, result.time, alpha_now if alpha_now is not None else self.alpha0)
+        assert self.odometry is not None
+        self.odometry.add(nxt.p.x[:2], result.clearance)
+        reward, terms = self.reward(nxt, step, decision, result.status is Status.COLLISION)
+        self.rewards.append(reward)
+        for key, value in terms.items():
+            self.reward_sums[key] = self.reward_sums.get(key, 0.0) + value
+        if self.alpha_source.learns and decision is not None:
+            self.transitions.add(now.state, decision, reward)
+        self.final = nxt
+        return CycleResult(result=result, observation=nxt, reward=reward, terms=terms, status=result.status)
+
+    def finish(self) -> EpisodeResult:
+        """The episode's row, trace and transitions; the simulator is kept for the next episode on this world."""
+        self.runner.release(self.sim, keep=True)
+        assert self.last is not None and self.odometry is not None and self.final is not None
+        spec, outcome = self.spec, self.last.status.value
+        identity = {"controller": spec.controller, "cbf_mode": spec.cbf, "robot": self.ep.robot, "seed": spec.seed,
+                    "trial": spec.trial, "policy_version": spec.policy_version}
+        meta = episode_row(spec.world, identity, spec.alpha, outcome, self.last.time, self.odometry, self.steps,
+                           self.planner, time.perf_counter() - self.wall_start)
+        extra: dict[str, object] = meta["extra"]  # type: ignore[assignment]
+        extra.update({"return": discounted_return(self.rewards, self.ep.gamma),
+                      "reward_terms": {k: round(v, 3) for k, v in self.reward_sums.items()}})
+        diagnostics = getattr(self.controller, "diagnostics", None)
         if diagnostics is not None:  # the controller's own counts (the DWA's recoveries, escapes, ...)
-            meta["extra"].update(diagnostics())  # type: ignore[union-attr]
-        arrays = {k: np.asarray(v, dtype=np.float64) for k, v in trace.items()}
-        arrays.update(final_map)
-        transitions = None
-        if learns and s_list:
-            transitions = self._transitions(s_list, a_list, r_list, s, outcome)
-            transitions["action"] = np.asarray(act_list, dtype=np.float64)
-        return EpisodeResult(meta=meta, trace=arrays, transitions=transitions, reward_terms=reward_sums)
+            extra.update(diagnostics())
+        transitions = self.transitions.arrays(self.final.state, outcome) if self.alpha_source.learns else None
+        return EpisodeResult(meta=meta, trace=self.trace.arrays(self.grid), transitions=transitions,
+                             reward_terms=self.reward_sums)
 
-    def _reward(self, p: Perception, s_next: np.ndarray, step: ControlStep, decision: AlphaDecision | None,
-                bounds: AlphaBounds, dt: float, collided: bool, weights: RewardWeights,
-                ) -> tuple[float, dict[str, float]]:
-        """r_k and its terms for the step into p, in the reward's configured forms (reward.progress,
+    def abort(self) -> None:
+        """An episode cut short leaves no simulator behind."""
+        self.runner.release(self.sim, keep=False)
+
+    # ------------------------------------------------------------------------------------ perceive, plan
+    def observe(self, result: StepResult, t: float, alpha: float | None) -> Observation:
+        """Perceive and plan at the simulator's state: the Observation s_t is built from (alpha: the one in
+        force; None, no ZCBF, puts alpha_max in the state)."""
+        p = self.perceive(result, t)
+        u_nominal = self.controller.nominal(p)
+        rho = progress(p.traj, p.x[:2])
+        state = PolicyState.of(p, u_nominal, rho, self.ep.alpha_bounds.alpha_max if alpha is None else alpha)
+        return Observation(p=p, u_nominal=u_nominal, state=state)
+
+    def perceive(self, result: StepResult, t: float) -> Perception:
+        """Fuse the scan into the sensed map and the ESDF, replan when due, and evaluate the barrier at x."""
+        st = result.state
+        x = np.array([st.x, st.y, st.theta, st.v])
+        scan = result.scan
+        self.grid.update(scan.origin, scan.world_angles, scan.ranges, scan.range_max)
+        occupied = self.grid.occupied
+        distance = self.esdf.update(occupied)
+        grid = self.grid
+        traj = self.planner.update(x, GridView(occupied | self.outside, grid.origin, grid.resolution), t)
+        sample = distance.sample(st.x, st.y)
+        h, lf, lg = self.ep.barrier.evaluate(x, distance, sample)
+        return Perception(x=x, field=distance, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=traj, t=t,
+                          goal=np.asarray(result.goal, dtype=float),
+                          sensed=SensedMap(occupied, self.outside, grid.origin, grid.resolution))
+
+    # -------------------------------------------------------------------------------------------- reward
+    def reward(self, nxt: Observation, step: ControlStep, decision: AlphaDecision | None,
+               collided: bool) -> tuple[float, dict[str, float]]:
+        """r_k and its terms for the step into nxt, in the reward's configured forms (reward.progress,
         reward.psi_input). Rows without alpha: alpha_dot 0, alpha at its bound, psi from h alone."""
-        r = self.cfg.reward
-        rho = route_speed(p.traj, p.x, self.cfg.robot.v_max) if r.progress == "speed" else float(s_next[_RHO])
-        c = step.cbf_constraint_wanted if r.psi_input == "wanted" else step.cbf_constraint
+        ep, p, s = self.ep, nxt.p, nxt.state
+        rho = route_speed(p.traj, p.x, ep.v_max) if ep.progress == "speed" else s.rho
+        c = step.cbf_constraint_wanted if ep.psi_input == "wanted" else step.cbf_constraint
         alpha_dot = decision.alpha_dot if decision is not None else 0.0
-        unclipped = float(decision.alpha_unclipped or 0.0) if decision is not None else float(s_next[_ALPHA])
-        return compute_reward(d_o=p.d_o, rho=rho, alpha_dot=alpha_dot, alpha_unclipped=unclipped, bounds=bounds,
-                              dt=dt, cbf_constraint=c if math.isfinite(c) else 0.0, h=p.h, collided=collided,
-                              weights=weights)
+        unclipped = float(decision.alpha_unclipped or 0.0) if decision is not None else s.alpha
+        return compute_reward(d_o=p.d_o, rho=rho, alpha_dot=alpha_dot, alpha_unclipped=unclipped,
+                              bounds=ep.alpha_bounds, dt=self.dt, cbf_constraint=c if math.isfinite(c) else 0.0,
+                              h=p.h, collided=collided, weights=ep.reward)
 
-    # ------------------------------------------------------------------------------------------- records
-    @staticmethod
-    def _trace(trace: dict[str, list[float]], p: Perception, s: np.ndarray, u_nom: np.ndarray, step: ControlStep,
-               alpha: float | None, obs: StepResult) -> None:
-        values = {
-            "t": p.t, "x": p.x[0], "y": p.x[1], "theta": p.x[2], "v": p.x[3], "omega": obs.state.omega,
-            "alpha": math.nan if alpha is None else alpha, "h": p.h, "d_o": p.d_o, "rho": float(s[6]),
-            "a_nom": u_nom[0], "omega_nom": u_nom[1], "a_cmd": step.u[0], "omega_cmd": step.u[1],
-            "clearance": obs.clearance, "intervened": float(step.intervened), "solve_ms": step.solve_ms,
-        }
-        for key, value in values.items():
-            trace[key].append(float(value))
 
-    @staticmethod
-    def _transitions(s_list: list[np.ndarray], a_list: list[float], r_list: list[float], s_last: np.ndarray,
-                     outcome: str) -> dict[str, np.ndarray]:
-        s = np.asarray(s_list, dtype=np.float64).reshape(-1, STATE_DIM)
-        s_next = np.vstack([s[1:], s_last[None, :]])
-        n = s.shape[0]
-        done = np.zeros(n, dtype=bool)
-        truncated = np.zeros(n, dtype=bool)
-        # d_t only for collision or goal; a timeout is a truncation, so the critic bootstraps through it.
-        done[-1] = outcome in (Status.SUCCESS.value, Status.COLLISION.value)
-        truncated[-1] = outcome == Status.TIMEOUT.value
-        return {"s": s, "a": np.asarray(a_list, dtype=np.float64), "r": np.asarray(r_list, dtype=np.float64),
-                "s_next": s_next, "done": done, "truncated": truncated}
-
-    def _meta(self, spec: EpisodeSpec, outcome: str, sim_time: float, path_length: float, min_clearance: float,
-              steps: list[ControlStep], planner: Planner, wall: float) -> dict[str, object]:
-        world = spec.world
-        ot = barn.optimal_time(barn.challenge_path_m(world.path))
-        solve = np.array([s.solve_ms for s in steps if math.isfinite(s.solve_ms)])
-        return {
-            "world_set": world.set_name, "world_id": world.world_id, "controller": spec.controller,
-            "cbf_mode": spec.cbf, "robot": self.cfg.robot.name, "seed": spec.seed, "trial": spec.trial,
-            "policy_version": spec.policy_version, "outcome": outcome, "sim_time": sim_time,
-            "path_length": path_length, "min_clearance": min_clearance,
-            "barn_score": barn.barn_score(outcome == "success", sim_time, ot),
-            "interventions": int(sum(s.intervened for s in steps)),
-            "infeasible": int(sum(s.infeasible for s in steps)),
-            "solve_ms_median": float(np.median(solve)) if solve.size else None,
-            "solve_ms_p99": float(np.percentile(solve, 99)) if solve.size else None,
-            "solve_ms_max": float(solve.max()) if solve.size else None,
-            "wall_time": wall, "steps": len(steps),
-            "extra": {"alpha": spec.alpha, "fallbacks": int(sum(s.fallback for s in steps)),
-                      "replans": planner.replans, "planner_failures": planner.failures, "optimal_time": ot,
-                      "planner_recoveries": planner.recoveries},
-        }
+def _outside(grid: OccupancyGrid, bounds: tuple[float, float, float, float]) -> np.ndarray:
+    """Cells beyond the arena: the workspace the robot is told, closed to the planner (not sensed)."""
+    nx, ny = grid.shape
+    centres = grid.cell_centres(*np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"))
+    xmin, ymin, xmax, ymax = bounds
+    return ((centres[..., 0] < xmin) | (centres[..., 0] > xmax) | (centres[..., 1] < ymin)
+            | (centres[..., 1] > ymax))

@@ -77,15 +77,6 @@ def _policy_rates(engine: Engine, version: int) -> tuple[float, float] | None:
     return _POLICY_RATES[key]
 
 
-def _config_rates(config: dict, controller: str) -> tuple[float, float] | None:
-    """(alpha_dot_min, alpha_dot_max) of `controller` in a run's stored config, None when it lacks them."""
-    try:
-        section = config["zcbf"]["mpc" if controller == "mpc" else "pd"]
-        return float(section["alpha_dot_min"]), float(section["alpha_dot_max"])
-    except (KeyError, TypeError, ValueError):
-        return None
-
-
 def collection_rates(engine: Engine, window: RecentWindow, cfg: Config, controller: str
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Per tuple, the (alpha_dot_min, alpha_dot_max) its alpha_dot was scaled with when it was collected: the
@@ -101,7 +92,7 @@ def collection_rates(engine: Engine, window: RecentWindow, cfg: Config, controll
     for k, episode in enumerate(episodes.tolist()):
         version, run = sources.get(episode, (None, -1))
         rates = _policy_rates(engine, version) if version is not None else None
-        rates = rates or _config_rates(configs.get(run, {}), controller)
+        rates = rates or params.stored_alpha_rates(configs.get(run, {}), controller)
         table[k] = rates or (now.alpha_dot_min, now.alpha_dot_max)
     return table[where, 0], table[where, 1]
 
@@ -133,7 +124,7 @@ def train_round(engine: Engine, agent: SACAgent, cfg: Config, controller: str, u
                 stop: Callable[[], bool] | None = None) -> RoundResult:
     """`updates` SAC steps on mini-batches drawn uniformly from the newest N_d tuples of `controller`; fewer
     when `stop()` turns true between two of them (the result counts the steps taken)."""
-    batch_size, capacity = cfg.sac.batch_size, cfg.sac.replay_capacity
+    batch_size, capacity = params.replay_window(cfg)
     window = load_recent(engine, capacity, controller=controller, robot=None)
     n = window.ids.size
     if n < batch_size:

@@ -1,9 +1,16 @@
-"""The one place that turns the resolved Config into each module's small parameter dataclass."""
+"""The wiring: the one module that reads the resolved Config. It turns it into each part's small parameter
+dataclass and builds the parts that need several of them (the controllers, the alpha sources, an episode's
+parameters), so no other module of the runtime, and nothing below it, reads the config."""
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 
+from cbfsac_cli.config import AlphaBounds as ConfigAlphaBounds
 from cbfsac_cli.config import Config
 from cbfsac_cli.control.alpha import ContactTimeSchedule
 from cbfsac_cli.control.barrier import Barrier, capsule_half_length, make_barrier
@@ -15,28 +22,45 @@ from cbfsac_cli.control.qp_filter import FilterParams
 from cbfsac_cli.control.unicycle import InputBounds
 from cbfsac_cli.control.unstick import UnstickParams
 from cbfsac_cli.geometry.occupancy import MapParams
+from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, ZCBF_CONTROLLERS, CbfMode, ControllerName
 from cbfsac_cli.planning.costmap import CostmapParams, padded_footprint
 from cbfsac_cli.planning.planner import PlannerParams
 from cbfsac_cli.rl.alpha_update import AlphaBounds
 from cbfsac_cli.rl.reward import RewardWeights
-from cbfsac_cli.rl.sac import SACParams
+from cbfsac_cli.rl.sac import SACAgent, SACParams
 from cbfsac_cli.rl.state import StateNormalisation
+from cbfsac_cli.runtime.alpha_sources import AlphaSchedule, ConstantAlpha, NoZcbf, SacAlpha, ScheduledAlpha
+from cbfsac_cli.runtime.controllers import (
+    MPCController,
+    MPCSetup,
+    PDController,
+    PDSetup,
+    Unstuck,
+    UnstuckSetup,
+)
+from cbfsac_cli.runtime.cycle import Controller, EpisodeParams
+from cbfsac_cli.runtime.dwa_adapter import DWAController, DWASetup
 from cbfsac_cli.sim.env import SimParams
 from cbfsac_cli.sim.lidar import LidarParams
 from cbfsac_cli.sim.robot import RobotProfile
 
 
-def robot_profile(cfg: Config, controller: str = "mpc") -> RobotProfile:
+def robot_profile(cfg: Config, controller: str = ControllerName.mpc) -> RobotProfile:
     """The simulated body and its limits; the DWA alone may reverse, down to dwa.escape_vel (the MPC and PD only
     in a deadlock manoeuvre, per step: ControlStep.v_floor)."""
     r = cfg.robot
-    v_min = min(r.v_min, cfg.dwa.escape_vel) if controller == "dwa" else r.v_min
+    v_min = min(r.v_min, cfg.dwa.escape_vel) if controller == ControllerName.dwa else r.v_min
     return RobotProfile(
         name=r.name, length=r.length, width=r.width, height=r.height, ground_clearance=r.ground_clearance,
         mass=r.mass, wheel_radius=r.wheel_radius, track=r.track, wheelbase=r.wheelbase, v_min=v_min,
         v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, wheel_torque_limit=r.wheel_torque_limit,
         effective_track_factor=r.effective_track_factor, omega_accel_max=r.omega_accel_max,
     )
+
+
+def robot_name(cfg: Config) -> str:
+    """The robot profile's name (robot.name: jackal, spot, ...)."""
+    return cfg.robot.name
 
 
 def unstick_params(cfg: Config) -> UnstickParams:
@@ -52,12 +76,12 @@ def lidar_params(cfg: Config) -> LidarParams:
                        noise_std=s.noise_std, mount_x=s.mount_x, mount_z=s.mount_z)
 
 
-def control_hz(cfg: Config, controller: str = "mpc") -> float:
+def control_hz(cfg: Config, controller: str = ControllerName.mpc) -> float:
     """Control rate [Hz] of an episode: rates.control_hz, the DWA's own dwa.controller_frequency."""
-    return cfg.dwa.controller_frequency if controller == "dwa" else cfg.rates.control_hz
+    return cfg.dwa.controller_frequency if controller == ControllerName.dwa else cfg.rates.control_hz
 
 
-def sim_params(cfg: Config, controller: str = "mpc") -> SimParams:
+def sim_params(cfg: Config, controller: str = ControllerName.mpc) -> SimParams:
     return SimParams(control_hz=control_hz(cfg, controller), physics_hz=cfg.rates.physics_hz,
                      solver_iterations=cfg.rates.solver_iterations,
                      timeout_s=cfg.episode.timeout_s, success_radius=cfg.episode.success_radius)
@@ -73,11 +97,11 @@ def input_bounds(cfg: Config) -> InputBounds:
     return InputBounds(a_min=-r.a_max, a_max=r.a_max, omega_max=r.omega_max, v_min=r.v_min, v_max=r.v_max)
 
 
-def planner_params(cfg: Config, controller: str = "mpc") -> PlannerParams:
+def planner_params(cfg: Config, controller: str = ControllerName.mpc) -> PlannerParams:
     """The planner of the profile in force (planner.profile), capped by the robot's limits. The DWA baseline plans
     its own path (control.move_base); beside it the loop's planner runs in the cautious profile whatever
     planner.profile says, for the logged progress rho only."""
-    p = cfg.planner.cautious if controller == "dwa" else cfg.planner.active
+    p = cfg.planner.cautious if controller == ControllerName.dwa else cfg.planner.active
     return PlannerParams(
         horizon_s=p.horizon_s, replan_hz=p.replan_hz, inflation=p.inflation,
         search_resolution=cfg.planner.search_resolution, proximity_cost=p.proximity_cost,
@@ -114,21 +138,31 @@ def mpc_params(cfg: Config) -> MPCParams:
     )
 
 
+def _zcbf_bounds(cfg: Config, controller: str) -> ConfigAlphaBounds:
+    """zcbf.<controller>: the alpha bounds, constant and schedule of a controller with a ZCBF (ValueError for any
+    other: the DWA has none)."""
+    if controller not in ZCBF_CONTROLLERS:
+        raise ValueError(f"controller {controller!r} has no ZCBF (those with one: {', '.join(ZCBF_CONTROLLERS)})")
+    return cfg.alpha_bounds(controller)  # type: ignore[arg-type]
+
+
 def alpha_bounds(cfg: Config, controller: str) -> AlphaBounds:
-    b = cfg.alpha_bounds("mpc" if controller == "mpc" else "pd")
+    """alpha's bounds and rates for `controller`; the DWA's (which has no alpha) are the PD's, for the state's
+    alpha slot and the reward's b(alpha) term of its logged rows."""
+    b = _zcbf_bounds(cfg, ControllerName.pd if controller == ControllerName.dwa else controller)
     return AlphaBounds(alpha_min=b.alpha_min, alpha_max=b.alpha_max, alpha_dot_min=b.alpha_dot_min,
                        alpha_dot_max=b.alpha_dot_max)
 
 
 def contact_time_schedule(cfg: Config, controller: str) -> ContactTimeSchedule:
     """The hand schedule of `controller` (zcbf.<controller>.schedule_*)."""
-    b = cfg.alpha_bounds("mpc" if controller == "mpc" else "pd")
+    b = _zcbf_bounds(cfg, controller)
     return ContactTimeSchedule(b.schedule_alpha_near, b.schedule_alpha_far, b.schedule_time_far, cfg.barrier_radius,
                                b.schedule_on, b.schedule_h_far)
 
 
 def state_normalisation(cfg: Config, controller: str) -> StateNormalisation:
-    b = cfg.alpha_bounds("mpc" if controller == "mpc" else "pd")
+    b = _zcbf_bounds(cfg, controller)
     r = cfg.robot
     return StateNormalisation(v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, d_max=cfg.sac.norm_d_max,
                               alpha_min=b.alpha_min, alpha_max=b.alpha_max, h_scale=cfg.sac.norm_h_scale,
@@ -139,6 +173,46 @@ def sac_params(cfg: Config) -> SACParams:
     s = cfg.sac
     return SACParams(hidden_sizes=tuple(s.hidden), lr=s.lr, gamma=s.gamma, tau=s.tau,
                      target_entropy=s.target_entropy, initial_beta=s.init_temperature)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainingDefaults:
+    """What `collect` and `train` do when the command line does not say: episodes per world, SAC updates per
+    finished episode (and per `train` round), the mini-batch size, and N_r, the new transitions between
+    `train --watch` rounds."""
+
+    episodes_per_world: int
+    updates_per_episode: int
+    batch_size: int
+    retrain_every: int
+
+
+def training_defaults(cfg: Config) -> TrainingDefaults:
+    return TrainingDefaults(episodes_per_world=cfg.train.episodes_per_world,
+                            updates_per_episode=cfg.sac.updates_per_episode, batch_size=cfg.sac.batch_size,
+                            retrain_every=cfg.train.retrain_every)
+
+
+def alpha_range(cfg: Config, controller: str) -> tuple[float, float]:
+    """[alpha_min, alpha_max] of `controller`'s ZCBF (zcbf.<controller>)."""
+    b = _zcbf_bounds(cfg, controller)
+    return b.alpha_min, b.alpha_max
+
+
+def replay_window(cfg: Config) -> tuple[int, int]:
+    """(B, N_d): the mini-batch size of a SAC update and how many of the newest tuples it draws from."""
+    return cfg.sac.batch_size, cfg.sac.replay_capacity
+
+
+def stored_alpha_rates(config: Mapping[str, Any], controller: str) -> tuple[float, float] | None:
+    """(alpha_dot_min, alpha_dot_max) of `controller` in a run's stored config (the dict Config.to_json wrote),
+    None where it lacks them; the DWA's are the PD's, as in alpha_bounds."""
+    key = ControllerName.mpc.value if controller == ControllerName.mpc else ControllerName.pd.value
+    try:
+        section = config["zcbf"][key]
+        return float(section["alpha_dot_min"]), float(section["alpha_dot_max"])
+    except (KeyError, TypeError, ValueError):
+        return None
 
 
 def reward_weights(cfg: Config) -> RewardWeights:
@@ -180,4 +254,77 @@ def move_base_params(cfg: Config) -> MoveBaseParams:
         rotate_granularity=d.rotate_granularity, rotate_tolerance=d.rotate_tolerance, costmap=costmap,
         oscillation_timeout=d.oscillation_timeout, oscillation_distance=d.oscillation_distance,
         mark_within_range=d.mark_within_range,
+    )
+
+
+# ------------------------------------------------------------------------------------- the parts built here
+def pd_setup(cfg: Config) -> PDSetup:
+    return PDSetup(gains=pd_gains(cfg), bounds=input_bounds(cfg), filter=filter_params(cfg), barrier=barrier(cfg),
+                   dt=cfg.rates.control_dt, barrier_form=cfg.pd.barrier_form)
+
+
+def mpc_setup(cfg: Config) -> MPCSetup:
+    # Barrier rows only where the ESDF is not saturated: within 2 sqrt(2) cells (the bicubic stencil) of
+    # esdf_max_distance the clipped grid values make grad d_o fall from unit length to 0 in about a cell,
+    # so h drops by up to a factor e there and its derivatives are meaningless (see TrackingMPC).
+    cutoff = cfg.map.esdf_max_distance - 3.0 * cfg.map.resolution
+    return MPCSetup(mpc=mpc_params(cfg), barrier_cutoff=cutoff, certify_first_input=cfg.mpc.certify_first_input,
+                    filter=filter_params(cfg), control_dt=cfg.rates.control_dt)
+
+
+def unstuck_setup(cfg: Config, barrier_of_inner: Barrier) -> UnstuckSetup:
+    return UnstuckSetup(unstick=unstick_params(cfg), barrier=barrier_of_inner, bounds=input_bounds(cfg),
+                        dt=cfg.rates.control_dt)
+
+
+def dwa_setup(cfg: Config) -> DWASetup:
+    return DWASetup(move_base=move_base_params(cfg), dwa=dwa_params(cfg),
+                    dt=1.0 / control_hz(cfg, ControllerName.dwa), a_max=cfg.robot.a_max,
+                    omega_max=cfg.robot.omega_max)
+
+
+def make_controller(name: str, cfg: Config) -> Controller:
+    """The controller `name` (mpc, pd, dwa); the MPC and PD with the deadlock manoeuvre where unstick.enabled."""
+    if name == ControllerName.pd:
+        pd = PDController(pd_setup(cfg))
+        return Unstuck(pd, unstuck_setup(cfg, pd.barrier)) if cfg.unstick.enabled else pd
+    if name == ControllerName.mpc:
+        mpc = MPCController(mpc_setup(cfg))
+        return Unstuck(mpc, unstuck_setup(cfg, mpc.params.barrier)) if cfg.unstick.enabled else mpc
+    if name == ControllerName.dwa:
+        return DWAController(dwa_setup(cfg))
+    raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+
+
+def alpha_source(cfg: Config, controller: str, cbf: str, alpha: float | None = None, agent: SACAgent | None = None,
+                 explore: bool = False, rng: np.random.Generator | None = None) -> AlphaSchedule:
+    """Where an episode's alpha comes from: no ZCBF (cbf none, or the DWA), the constant `alpha` (default
+    zcbf.<controller>.alpha_const), the hand schedule, or SAC with `agent` (None with explore: random actions from
+    `rng`). The SAC source scales the unit action with the rates the agent recorded (today's config for random
+    actions or a policy without them): a `--set zcbf.*.alpha_dot_max` must not rescale what a trained actor emits,
+    and the learner unscales each tuple with the same rates (learner.collection_rates)."""
+    if cbf == CbfMode.none or controller == ControllerName.dwa:
+        return NoZcbf()
+    if cbf == CbfMode.const:
+        return ConstantAlpha(alpha if alpha is not None else _zcbf_bounds(cfg, controller).alpha_const)
+    if cbf == CbfMode.schedule:
+        return ScheduledAlpha(contact_time_schedule(cfg, controller))
+    if cbf != CbfMode.sac:
+        raise ValueError(f"unknown ZCBF mode {cbf!r} (known: {', '.join(CBF_MODES)})")
+    bounds = alpha_bounds(cfg, controller)
+    recorded = getattr(agent, "alpha_bounds", None)
+    if recorded is not None:
+        bounds = dataclasses.replace(bounds, alpha_dot_min=recorded.alpha_dot_min,
+                                     alpha_dot_max=recorded.alpha_dot_max)
+    return SacAlpha(agent, bounds, explore, rng if rng is not None else np.random.default_rng())
+
+
+def episode_params(cfg: Config, controller: str) -> EpisodeParams:
+    """What an episode of `controller` needs from the config (runtime.episode)."""
+    return EpisodeParams(
+        controller=controller, map=map_params(cfg), barrier=barrier(cfg), alpha_bounds=alpha_bounds(cfg, controller),
+        reward=reward_weights(cfg), progress=cfg.reward.progress, psi_input=cfg.reward.psi_input,
+        v_max=cfg.robot.v_max, gamma=cfg.sac.gamma, robot=cfg.robot.name,
+        planner=planner_params(cfg, controller), robot_profile=robot_profile(cfg, controller),
+        sim=sim_params(cfg, controller), lidar=lidar_params(cfg), control_hz=control_hz(cfg, controller),
     )

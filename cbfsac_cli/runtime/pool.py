@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import dataclasses
 import os
 import signal
 import sys
@@ -23,9 +22,9 @@ import numpy as np
 
 from cbfsac_cli.config import Config
 from cbfsac_cli.geometry.world import World
+from cbfsac_cli.modes import CbfMode
 from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.alpha_sources import AlphaSchedule, FixedAlpha, SacAlpha
-from cbfsac_cli.runtime.controllers import make_controller
+from cbfsac_cli.runtime.alpha_sources import AlphaSchedule
 from cbfsac_cli.runtime.episode import EpisodeResult, EpisodeRunner, EpisodeSpec
 from cbfsac_cli.runtime.worker_start import prepare_workers, sigint_ignored, worker_context
 
@@ -71,8 +70,8 @@ class WorkerSetup:
 
     @classmethod
     def of(cls, cfg: Config, policies: Mapping[int, bytes] | None = None, gui: bool = False) -> WorkerSetup:
-        """The setup of a run on one robot profile (cfg.robot.name)."""
-        return cls(configs={cfg.robot.name: cfg}, policies=dict(policies or {}), gui=gui)
+        """The setup of a run on one robot profile (robot.name)."""
+        return cls(configs={params.robot_name(cfg): cfg}, policies=dict(policies or {}), gui=gui)
 
 
 class EpisodeWorker:
@@ -106,24 +105,10 @@ class EpisodeWorker:
         return self._agents[version]
 
     def alpha_schedule(self, job: Job, cfg: Config) -> AlphaSchedule:
-        if job.cbf == "none" or job.controller == "dwa":
-            return FixedAlpha(None)
-        if job.cbf == "const":
-            value = job.alpha if job.alpha is not None else cfg.alpha_bounds(job.controller).alpha_const
-            return FixedAlpha(value)
-        if job.cbf == "schedule":
-            return FixedAlpha(None, schedule=params.contact_time_schedule(cfg, job.controller))
-        agent = self._agent(job.policy_version, job.policy_blob) if job.policy_version is not None else None
-        rng = np.random.default_rng(job.seed)
-        # The unit action scales to alpha_dot with the rates the policy recorded (today's config for random
-        # actions or a policy without them): a `--set zcbf.*.alpha_dot_max` must not rescale what a trained
-        # actor emits, and the learner unscales each tuple with the same rates (learner.collection_rates).
-        bounds = params.alpha_bounds(cfg, job.controller)
-        recorded = getattr(agent, "alpha_bounds", None)
-        if recorded is not None:
-            bounds = dataclasses.replace(bounds, alpha_dot_min=recorded.alpha_dot_min,
-                                         alpha_dot_max=recorded.alpha_dot_max)
-        return SacAlpha(agent, bounds, job.explore, rng)  # type: ignore[arg-type]
+        agent = (self._agent(job.policy_version, job.policy_blob)
+                 if job.cbf == CbfMode.sac and job.policy_version is not None else None)
+        return params.alpha_source(cfg, job.controller, job.cbf, alpha=job.alpha, agent=agent,  # type: ignore[arg-type]
+                                   explore=job.explore, rng=np.random.default_rng(job.seed))
 
     def run(self, job: Job) -> EpisodeResult:
         cfg = self.config(job.robot)
@@ -132,7 +117,7 @@ class EpisodeWorker:
         runner = self._runners[job.robot]
         spec = EpisodeSpec(world=job.world, controller=job.controller, cbf=job.cbf, seed=job.seed, trial=job.trial,
                            alpha=job.alpha, policy_version=job.policy_version)
-        return runner.run(spec, make_controller(job.controller, cfg), self.alpha_schedule(job, cfg))
+        return runner.run(spec, params.make_controller(job.controller, cfg), self.alpha_schedule(job, cfg))
 
 
 _WORKER: EpisodeWorker | None = None

@@ -16,7 +16,7 @@ from sqlalchemy.engine import Engine
 
 from cbfsac_cli.config import Config
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.runtime import learner
+from cbfsac_cli.runtime import learner, params
 from cbfsac_cli.runtime.policy import load_agent
 from cbfsac_cli.store.replay import count_transitions, max_transition_id, transitions_since
 
@@ -44,8 +44,9 @@ def train_once(engine: Engine, cfg: Config, controller: str, updates: int, polic
     rng = np.random.default_rng(seed)
     result = learner.train_round(engine, agent, cfg, controller, updates, rng, on_update)
     if result.updates == 0:
+        batch = params.replay_window(cfg)[0]
         raise UsageError(f"the store holds {result.window} {controller} transitions, fewer than a batch of "
-                         f"{cfg.sac.batch_size}: collect more first (cbfsac collect --controller {controller})")
+                         f"{batch}: collect more first (cbfsac collect --controller {controller})")
     version = learner.save_agent(engine, agent, parent, count_transitions(engine, controller=controller), controller,
                                  {**result.metrics, "updates": result.updates, "window": result.window}, run_id)
     return Published(version=version, parent=parent, result=result)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -13,34 +12,42 @@ from hypothesis import strategies as st
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control.alpha import ContactTimeSchedule
 from cbfsac_cli.runtime import params
+from cbfsac_cli.runtime.alpha_sources import ScheduledAlpha
+from cbfsac_cli.runtime.cycle import PolicyState
 
 
-def _state(v: float, d_o: float, h: float) -> np.ndarray:
-    """s = [theta v a omega d_o gamma_d rho alpha h]."""
-    return np.array([0.0, v, 0.0, 0.0, d_o, 0.0, 0.5, 1.0, h])
+def _state(v: float, d_o: float, h: float) -> PolicyState:
+    return PolicyState(theta=0.0, v=v, a=0.0, omega=0.0, d_o=d_o, gamma_d=0.0, rho=0.5, alpha=1.0, h=h)
+
+
+def _alpha(schedule: ContactTimeSchedule, s: PolicyState) -> float:
+    """alpha as the episode loop gets it from the schedule (runtime.alpha_sources.ScheduledAlpha)."""
+    decision = ScheduledAlpha(schedule).decide(s, 0.1)
+    assert decision.alpha == decision.alpha_unclipped
+    return float(decision.alpha)
 
 
 def test_on_h_the_schedule_is_cautious_wherever_the_margin_is_thin_whatever_the_speed() -> None:
     schedule = ContactTimeSchedule(0.5, 2.5, 1.0, 0.3, on="h", h_far=0.5)
-    assert schedule.alpha(_state(0.05, 0.35, 0.0), 0.1) == pytest.approx(0.5)  # creeping at a gap's mouth
-    assert schedule.alpha(_state(2.0, 3.0, 0.5), 0.1) == pytest.approx(2.5)
-    assert schedule.alpha(_state(2.0, 3.0, 0.25), 0.1) == pytest.approx(math.sqrt(0.5 * 2.5))  # geometric
-    assert schedule.alpha(_state(0.0, 0.2, -0.03), 0.1) == pytest.approx(0.5)  # outside C: the near value
+    assert _alpha(schedule, _state(0.05, 0.35, 0.0)) == pytest.approx(0.5)  # creeping at a gap's mouth
+    assert _alpha(schedule, _state(2.0, 3.0, 0.5)) == pytest.approx(2.5)
+    assert _alpha(schedule, _state(2.0, 3.0, 0.25)) == pytest.approx(math.sqrt(0.5 * 2.5))  # geometric
+    assert _alpha(schedule, _state(0.0, 0.2, -0.03)) == pytest.approx(0.5)  # outside C: the near value
 
 
 def test_on_contact_time_a_slow_robot_gets_the_far_alpha_near_an_obstacle() -> None:
     """What the h input fixes: tau = (d_o - r) / v is long for a robot creeping at 0.05 m/s 0.1 m from a gap."""
     schedule = ContactTimeSchedule(0.5, 2.5, 1.0, 0.3, on="contact_time")
-    assert schedule.alpha(_state(0.05, 0.4, 0.1), 0.1) == pytest.approx(2.5)
-    assert schedule.alpha(_state(2.0, 0.4, 0.1), 0.1) == pytest.approx(0.5 * 5 ** 0.05)
+    assert _alpha(schedule, _state(0.05, 0.4, 0.1)) == pytest.approx(2.5)
+    assert _alpha(schedule, _state(2.0, 0.4, 0.1)) == pytest.approx(0.5 * 5 ** 0.05)
 
 
 @given(h=st.floats(-1.0, 5.0), v=st.floats(0.0, 2.0), d_o=st.floats(0.0, 3.0))
 def test_the_schedule_stays_between_its_alphas_and_rises_with_h(h: float, v: float, d_o: float) -> None:
     schedule = ContactTimeSchedule(0.25, 2.5, 1.0, 0.3, on="h", h_far=0.5)
-    alpha = schedule.alpha(_state(v, d_o, h), 0.1)
+    alpha = _alpha(schedule, _state(v, d_o, h))
     assert 0.25 - 1e-12 <= alpha <= 2.5 + 1e-12
-    assert schedule.alpha(_state(v, d_o, h + 0.05), 0.1) >= alpha
+    assert _alpha(schedule, _state(v, d_o, h + 0.05)) >= alpha
 
 
 def test_the_config_picks_the_schedules_input() -> None:

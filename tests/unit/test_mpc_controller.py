@@ -11,7 +11,9 @@ from hypothesis import strategies as st
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control.one_step import TOLERANCE
 from cbfsac_cli.planning.trajectory import Trajectory
-from cbfsac_cli.runtime.controllers import MPCController, Perception
+from cbfsac_cli.runtime import params
+from cbfsac_cli.runtime.controllers import MPCController
+from cbfsac_cli.runtime.cycle import Perception
 from cbfsac_cli.runtime.params import barrier
 
 DT = 0.1  # control period [s]
@@ -38,7 +40,7 @@ def test_mpc_first_input_meets_the_one_step_condition_on_the_model(seed: int, he
     if world is None:
         return
     field, x = world
-    mpc = MPCController(load_config())
+    mpc = MPCController(params.mpc_setup(load_config()))
     p = _perception(field, x, heading)
     if p.h < 0.0:
         return
@@ -50,7 +52,9 @@ def test_mpc_first_input_meets_the_one_step_condition_on_the_model(seed: int, he
 
 def test_mpc_uncertified_keeps_the_plans_first_input_and_the_slack_as_its_verdict() -> None:
     """mpc.certify_first_input = false is the plain SQP (measured in the README's sweep): no certificate."""
-    assert MPCController(load_config(overrides=["mpc.certify_first_input=false"])).certificate is None
-    assert MPCController(load_config(overrides=["mpc.barrier_form=continuous", "zcbf.form=braking"])).certificate \
-        is None
-    assert MPCController(load_config()).certificate is not None
+    def mpc(*overrides: str) -> MPCController:
+        return MPCController(params.mpc_setup(load_config(overrides=list(overrides))))
+
+    assert mpc("mpc.certify_first_input=false").certificate is None
+    assert mpc("mpc.barrier_form=continuous", "zcbf.form=braking").certificate is None
+    assert mpc().certificate is not None

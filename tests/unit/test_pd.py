@@ -15,7 +15,9 @@ from cbfsac_cli.control import unicycle
 from cbfsac_cli.control.one_step import TOLERANCE
 from cbfsac_cli.control.pd import ReferencePoint, pd_control, reference_point, tracking_errors
 from cbfsac_cli.planning.trajectory import Trajectory
-from cbfsac_cli.runtime.controllers import PDController, Perception
+from cbfsac_cli.runtime import params
+from cbfsac_cli.runtime.controllers import PDController
+from cbfsac_cli.runtime.cycle import Perception
 from cbfsac_cli.runtime.params import barrier
 
 DT = 0.1  # control period [s]
@@ -116,7 +118,7 @@ def test_pd_inside_the_barrier_radius_counts_infeasible_only_where_the_recovery_
     """The continuous row (pd.barrier_form = continuous) with its recovery outside C: at rest inside r_v +
     margin, standing still meets "h must not fall": not an infeasible cycle (it was counted as one every cycle,
     hundreds per episode). Closing in fast there, braking cannot meet it."""
-    pd = PDController(load_config(overrides=["pd.barrier_form=continuous"]))
+    pd = PDController(params.pd_setup(load_config(overrides=["pd.barrier_form=continuous"])))
     radius = pd.barrier.r_v
     at_rest = _perception_at_wall(radius - 0.01, 0.0, 0.0)
     step = pd.act(at_rest, np.array([1.0, 0.0]), 1.0)
@@ -133,7 +135,7 @@ def test_pd_one_step_row_holds_on_the_prediction_model(seed: int, a: float, w: f
     model keeps h(x_k+1) >= (1 - alpha dt) h(x_k) up to the row's linearisation, wherever it reports the cycle
     feasible: the continuous row, read at x_k, let the robot step out of C 38 times in 25 episodes at 2 m/s."""
     field, x = random_disc_world(seed)
-    pd = PDController(load_config())
+    pd = PDController(params.pd_setup(load_config()))
     p = _perception(field, x)
     step = pd.act(p, np.array([a, w]), alpha)
     if step.infeasible:
@@ -147,7 +149,7 @@ def test_pd_held_at_the_boundary_is_feasible_where_braking_meets_the_row_on_the_
     """Just outside C, rolling at 2 mm/s into a wall while u_Lambda drives on: braking meets "h must not fall"
     on the prediction model, so the cycle is feasible and the robot is not driven on (the linearised row alone,
     read at the nominal input, called such cycles infeasible: 480 in one held episode)."""
-    pd = PDController(load_config())
+    pd = PDController(params.pd_setup(load_config()))
     p = _perception_at_wall(pd.barrier.r_v - 0.005, 0.002, -math.pi / 2)
     assert p.h < 0.0
     step = pd.act(p, np.array([3.0, 0.0]), 1.5)
@@ -160,8 +162,9 @@ def test_pd_discrete_row_needs_alpha_dt_at_most_one_and_leaves_the_paper_form_it
 
     with pytest.raises(ConfigError, match="zcbf.pd.alpha_max"):
         load_config(overrides=["zcbf.pd.alpha_max=16"])
-    assert PDController(load_config()).one_step
-    assert not PDController(load_config(overrides=["zcbf.form=paper"])).one_step  # its derivatives flip below 0
+    assert PDController(params.pd_setup(load_config())).one_step
+    paper = load_config(overrides=["zcbf.form=paper"])
+    assert not PDController(params.pd_setup(paper)).one_step  # its derivatives flip below 0
 
 
 def test_pd_one_step_answer_passing_u_lambda_after_a_second_tangent_is_checked_on_the_model() -> None:
@@ -171,7 +174,7 @@ def test_pd_one_step_answer_passing_u_lambda_after_a_second_tangent_is_checked_o
     field = DiscField(np.array([[0.521, 0.696], [0.787, 0.202], [0.735, -0.924], [1.187, 0.518], [1.733, -0.4]]),
                       np.array([0.068, 0.116, 0.171, 0.274, 0.257]))
     x = np.array([0.0, 0.0, -0.507, 1.457])
-    pd = PDController(load_config())
+    pd = PDController(params.pd_setup(load_config()))
     p = _perception(field, x)
     u_lambda, alpha = np.array([2.338, -0.419]), 1.66
     target = pd.barrier.one_step_target(p.h, alpha, x[3], DT)
@@ -191,7 +194,7 @@ def test_pd_one_step_row_holds_on_the_model_driving_fast_into_clutter(seed: int,
     if world is None:
         return
     field, x = world
-    pd = PDController(load_config())
+    pd = PDController(params.pd_setup(load_config()))
     p = _perception(field, x)
     if p.h < 0.0:
         return

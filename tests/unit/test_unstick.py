@@ -13,8 +13,9 @@ from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
 from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, rollout, route_target
 from cbfsac_cli.planning.trajectory import Trajectory
-from cbfsac_cli.runtime.controllers import Perception, Unstuck, make_controller
-from cbfsac_cli.runtime.params import barrier
+from cbfsac_cli.runtime.controllers import Unstuck
+from cbfsac_cli.runtime.cycle import Perception
+from cbfsac_cli.runtime.params import barrier, make_controller
 
 DT = 0.1
 PARAMS = UnstickParams()

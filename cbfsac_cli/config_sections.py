@@ -97,7 +97,6 @@ class AlphaBounds(_Section):
     alpha_const: Pos
     alpha_dot_min: float
     alpha_dot_max: float
-    alpha_init: Pos
     schedule_alpha_near: Pos = Field(description="1/s, the hand schedule's alpha at time to contact 0")
     schedule_alpha_far: Pos = Field(description="1/s, its alpha once the time to contact >= schedule_time_far")
     schedule_time_far: Pos = Field(description="s, time to contact of alpha_far (schedule_on = contact_time)")
@@ -110,8 +109,6 @@ class AlphaBounds(_Section):
             raise ValueError(f"alpha_min ({self.alpha_min}) must be below alpha_max ({self.alpha_max})")
         if not self.alpha_dot_min < 0 < self.alpha_dot_max:
             raise ValueError("alpha_dot_min must be < 0 < alpha_dot_max")
-        if not self.alpha_min <= self.alpha_init <= self.alpha_max:
-            raise ValueError("alpha_init must lie in [alpha_min, alpha_max]")
         return self
 
 

@@ -57,7 +57,7 @@ def test_sweep_runs_one_eval_run_per_alpha_and_resume_adds_none(tmp_path: Path) 
 
 
 def test_steps_span_alpha_min_to_alpha_max_of_the_resolved_config(tmp_path: Path) -> None:
-    bounds = ["--set", "zcbf.pd.alpha_min=2.0", "--set", "zcbf.pd.alpha_max=8.0", "--set", "zcbf.pd.alpha_init=8.0"]
+    bounds = ["--set", "zcbf.pd.alpha_min=2.0", "--set", "zcbf.pd.alpha_max=8.0"]
     args = [*_db(tmp_path), *bounds, "sweep", "--controller", "pd", "--steps", "3",
             "--worlds", "7", "--json"]
     result = runner.invoke(app, args)

@@ -8,6 +8,9 @@ import pytest
 
 from cbfsac_cli.config import load_config, parse_set
 from cbfsac_cli.errors import ConfigError
+from cbfsac_cli.rl.alpha_update import initial_alpha
+from cbfsac_cli.runtime import params
+from cbfsac_cli.runtime.alpha_sources import IntegratedAlpha
 
 
 def test_defaults_hold_the_papers_values() -> None:
@@ -23,7 +26,9 @@ def test_defaults_hold_the_papers_values() -> None:
     assert cfg.zcbf.mpc.alpha_max * cfg.mpc.dt <= 1.0 and cfg.mpc.barrier_form == "discrete"
     assert cfg.zcbf.mpc.alpha_min <= cfg.zcbf.mpc.alpha_const <= cfg.zcbf.mpc.alpha_max
     assert cfg.zcbf.pd.alpha_min <= cfg.zcbf.pd.alpha_const <= cfg.zcbf.pd.alpha_max
-    assert cfg.zcbf.mpc.alpha_init == cfg.zcbf.mpc.alpha_max and cfg.zcbf.pd.alpha_init == cfg.zcbf.pd.alpha_max
+    for controller in ("mpc", "pd"):  # alpha(0) = alpha_max, the paper's start, is the SAC source's every episode
+        bounds = params.alpha_bounds(cfg, controller)
+        assert IntegratedAlpha(bounds).reset() == initial_alpha(bounds) == bounds.alpha_max
     assert cfg.planner.profile == "agile" and cfg.planner.agile.proximity_cost == 0.0
     assert cfg.planner.agile.v_ref == cfg.robot.v_max and cfg.planner.agile.inflation < cfg.robot.r_v
     assert 0 < cfg.zcbf.d1 * cfg.robot.v_max < 1

@@ -11,7 +11,7 @@ input sum starts at k=1, which would leave u_0 free but for the dynamics).
 
 Barrier, per stage k = 0..N-1, for the ZCBF h of control.barrier (zcbf.form: the stopping form by default, the
 braking form, the paper's eq:h_func_def), alpha constant over the horizon (updated by the caller each cycle) and in
-1/s in both row forms, softened by a slack s_k >= 0 with penalty rho (s_k + s_k^2) so the QP is always feasible;
+1/s in both row forms, softened by a slack s_k >= 0 with penalty w_s (s_k + s_k^2) so the QP is always feasible;
 s_k > 0 is reported as a violation:
   * barrier_form "discrete" (default): the discrete-time ZCBF h(x_{k+1}) >= (1 - alpha dt) h(x_k) on the
     predicted states. With the stopping (or braking) barrier, braking keeps h from falling, so the rows stay

@@ -39,7 +39,7 @@ class MPCParams:
     sqp_iterations: most linearisations per cycle [-]. sqp_step_tol: fewer when a QP's plan lies within this of
     the point it was linearised at, in position [m] and heading [rad] at every stage (relinearising there changes
     the plan by the square of that). time_budget_ms: over this the cycle falls back [ms].
-    slack_weight: rho, penalty on the barrier slack [-].
+    slack_weight: w_s, penalty on the barrier slack [-] (not the progress rho of the state).
     """
 
     horizon: int

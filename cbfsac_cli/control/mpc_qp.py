@@ -2,7 +2,7 @@
 
 One SQP step of the tracking MPC is the QP (absolute variables x_0..x_N, u_0..u_{N-1}, barrier slacks s_0..s_{N-1})
 
-    min  sum_k (x_k - x_r,k)^T W_k (x_k - x_r,k) + sum_k ||u_k - u_r,k||^2_P + sum_k rho_k (s_k + s_k^2)
+    min  sum_k (x_k - x_r,k)^T W_k (x_k - x_r,k) + sum_k ||u_k - u_r,k||^2_P + sum_k w_s,k (s_k + s_k^2)
     s.t. x_0 = x0,   x_{k+1} = A_k x_k + B_k u_k + c_k,
          b_x,k . x_k + b_x',k . x_{k+1} + b_u,k . u_k + s_k >= b_rhs,k,   s_k >= 0,
          u_min <= u_k <= u_max,   v_min <= v_k <= v_max (k >= 1).
@@ -41,8 +41,8 @@ class QPData:
     state_weight: (N+1, 4, 4) symmetric PSD W_k; state_ref: (N+1, 4) target x_r,k.
     input_weight: (2,) diagonal of P; input_ref: (N, 2) u_r,k.
     bar_x, bar_xn: (N, 4), bar_u: (N, 2), bar_rhs: (N,): the barrier rows (all zero for "no ZCBF").
-    slack_weight: rho [-]. u_min, u_max: (2,) input box. v_min, v_max: speed bounds [m/s].
-    first_slack_weight: rho of the first stage's slack (None: rho); set higher so the QP does not spend slack on
+    slack_weight: w_s [-]. u_min, u_max: (2,) input box. v_min, v_max: speed bounds [m/s].
+    first_slack_weight: w_s of the first stage's slack (None: w_s); set higher so the QP does not spend slack on
     the row the applied input must meet to ease the later rows that share h(x_1).
     """
 
@@ -153,7 +153,7 @@ _IU_FLAT = _IU * NX + _JU  # upper-triangle positions in a flattened 4 x 4 block
 
 
 def slack_weights(data: QPData) -> np.ndarray:
-    """rho per stage (N,): the first stage's may be higher (QPData.first_slack_weight)."""
+    """w_s per stage (N,): the first stage's may be higher (QPData.first_slack_weight)."""
     weights = np.full(data.horizon, float(data.slack_weight))
     if data.first_slack_weight is not None:
         weights[0] = float(data.first_slack_weight)

@@ -37,7 +37,7 @@ class CvxpyQP:
             "bar_xn": cp.Parameter((n, NX)),
             "bar_u": cp.Parameter((n, NU)),
             "bar_rhs": cp.Parameter(n),
-            "rho": cp.Parameter(n, nonneg=True),
+            "w_s": cp.Parameter(n, nonneg=True),
             "u_min": cp.Parameter(NU),
             "u_max": cp.Parameter(NU),
             "v_min": cp.Parameter(),
@@ -50,7 +50,7 @@ class CvxpyQP:
         # sum_squares(S x - S x_r) with S x_r its own parameter: S @ (x - x_r) would be a product of parameters.
         state = sum(cp.sum_squares(par["sqrt_w"][k] @ self.x[k] - par["sqrt_w_ref"][k]) for k in range(n + 1))
         inputs = cp.sum_squares(self.u @ cp.diag(par["sqrt_p"]) - par["sqrt_p_ref"])
-        slack = par["rho"] @ self.s + cp.sum(cp.multiply(par["rho"], cp.square(self.s)))
+        slack = par["w_s"] @ self.s + cp.sum(cp.multiply(par["w_s"], cp.square(self.s)))
         return state + inputs + slack
 
     def _constraints(self, n: int) -> list[Any]:
@@ -84,7 +84,7 @@ class CvxpyQP:
             "bar_xn": data.bar_xn,
             "bar_u": data.bar_u,
             "bar_rhs": data.bar_rhs,
-            "rho": slack_weights(data),
+            "w_s": slack_weights(data),
             "u_min": data.u_min,
             "u_max": data.u_max,
             "v_min": data.v_min,

@@ -288,6 +288,7 @@ class Unstick(_Section):
     enabled: bool
     after_s: Pos = Field(description="s at rest, held by the barrier, before a manoeuvre")
     rest_speed: Pos = Field(description="m/s, below this the robot counts as at rest")
+    creep: bool = Field(description="also creep forward out of a stall: at rest for 2 x after_s, for any reason")
     speed: Annotated[float, Field(gt=0, le=1, description="m/s, back-up and creep speed")]
     turn_rate: Pos = Field(description="rad/s, turn rate of the manoeuvre, within robot.omega_max")
     duration_s: Pos = Field(description="s each motion is held")

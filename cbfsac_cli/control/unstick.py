@@ -1,4 +1,5 @@
-"""Leaving a deadlock at rest on the ZCBF's boundary: a short manoeuvre at walking pace that never lowers h.
+"""Leaving a deadlock at rest on the ZCBF's boundary: a short manoeuvre at walking pace that never lowers h
+below min(h, 0), or, out of a stall inside C, a creep forward that keeps h >= 0.
 
 Traced on the alpha sweeps (test worlds x 3 trials, both trackers, every alpha): the timeouts end with the robot at
 rest for 80-97 s, h within 0.07 m of 0, and u_Lambda (a ~ 3 m/s^2, |omega| ~ 1.8 rad/s) pointing into the obstacle.
@@ -29,6 +30,8 @@ from cbfsac_cli.control.unicycle import wrap_angle
 H_TOLERANCE = 1e-4
 #: [rad]: a manoeuvre must improve the alignment with the route by at least this much to be worth driving.
 MIN_GAIN = 0.1
+#: [m]: a creep out of a stall must advance at least this far to be worth driving.
+MIN_ADVANCE = 0.05
 
 #: h of many states (n, 4) [x, y, theta, v] -> (n,) [m].
 HOfStates = Callable[[np.ndarray], np.ndarray]
@@ -37,12 +40,15 @@ HOfStates = Callable[[np.ndarray], np.ndarray]
 @dataclass(frozen=True)
 class UnstickParams:
     """after_s: time [s] held at rest (|v| < rest_speed [m/s]) by the barrier, with the tracker asking to move,
-    before a manoeuvre; speed [m/s] and turn_rate [rad/s]: the manoeuvre's back-up / creep speed and turn rate;
-    duration_s: how long each motion is held [s]; turn_s: the longest turn toward the route after it [s];
-    lookahead: distance along the reference to the point the robot should face [m]."""
+    before a manoeuvre; creep: also creep forward out of a stall (at rest for twice after_s for any reason, e.g.
+    the tracker's own barrier rows holding its plan: `creep`); speed [m/s] and turn_rate [rad/s]: the manoeuvre's
+    back-up / creep speed and turn rate; duration_s: how long each motion is held [s]; turn_s: the longest turn
+    toward the route after it [s]; lookahead: distance along the reference to the point the robot should face
+    [m]."""
 
     after_s: float = 2.0
     rest_speed: float = 0.05
+    creep: bool = True
     speed: float = 0.25
     turn_rate: float = 1.0
     duration_s: float = 1.0
@@ -134,3 +140,25 @@ def choose(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: 
     if best.commands.shape[0] == 0 or best.error > _bearing_error(here, target) - MIN_GAIN:
         return None
     return best
+
+
+def creep(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: UnstickParams,
+          dt: float) -> Manoeuvre | None:
+    """Out of a stall: forward at p.speed on an arc that turns toward `target` (2,) [m] over p.duration_s, up to
+    the step before h would first fall below min(h_now, 0); None where that advances less than MIN_ADVANCE.
+
+    A stall is the MPC at rest with its plan at rest too: the discrete ZCBF lets h fall by alpha dt h per step,
+    so with a small alpha in a gap narrower than the capsule's sweep its rows keep the whole horizon still. The
+    creep lets h fall to the boundary (inside C, h >= 0 is what safety asks; the decay rate is caution)."""
+    floor = min(float(h_now), 0.0)
+    here = np.array([x[0], x[1], x[2], 0.0])
+    steps = max(1, int(round(p.duration_s / dt)))
+    bearing = math.atan2(target[1] - here[1], target[0] - here[0])
+    gap = float(wrap_angle(bearing - here[2]))
+    omega = max(-p.turn_rate, min(p.turn_rate, gap / (steps * dt)))
+    states = rollout(here, p.speed, omega, steps, dt)
+    ok = h_of(states) >= floor - H_TOLERANCE
+    n = steps if ok.all() else int(np.argmin(ok))
+    if n * p.speed * dt < MIN_ADVANCE:
+        return None
+    return Manoeuvre(np.tile([p.speed, omega], (n, 1)), _bearing_error(states[n - 1], target))

@@ -20,7 +20,7 @@ from cbfsac_cli.control.mpc_reference import sample_reference
 from cbfsac_cli.control.one_step import OneStepCertificate
 from cbfsac_cli.control.qp_filter import FilterParams, QPFilter, tightened_bounds
 from cbfsac_cli.control.unicycle import InputBounds, clip_input
-from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, route_target
+from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, creep, route_target
 from cbfsac_cli.modes import ControllerName
 from cbfsac_cli.runtime.cycle import Controller, ControlStep, Perception
 
@@ -186,9 +186,11 @@ class UnstuckSetup:
 class Unstuck:
     """A tracker (MPC or PD) with the way out of a deadlock at rest on the ZCBF's boundary (control.unstick).
 
-    Once the barrier has held the robot at rest for unstick.after_s while u_Lambda asks it to move, the
-    manoeuvre `choose` finds is driven one command per cycle, each checked on the prediction model against the
-    floor min(h, 0) (a step that would go below it ends the manoeuvre). The tracker still runs every cycle (its
+    Once the barrier has held the robot at rest for unstick.after_s while u_Lambda asks it to move (wedged), the
+    manoeuvre `choose` finds is driven; once it has stood still for twice that for any reason (stalled: the MPC's
+    own rows holding its plan at rest, or turning it in place back and forth; unstick.creep), the `creep`
+    forward. Either is driven one command per cycle, each checked on the prediction model against the floor
+    min(h, 0) (a step that would go below it ends the manoeuvre). The tracker still runs every cycle (its
     warm start and u_Lambda stay current; its input is what the episode records as wanted) and is reset when the
     manoeuvre ends. Only a manoeuvre's steps may reverse (ControlStep.v_floor).
     """
@@ -197,49 +199,59 @@ class Unstuck:
         self.inner, self.name = inner, inner.name
         self.params, self.barrier, self.bounds, self.dt = setup.unstick, setup.barrier, setup.bounds, setup.dt
         self.manoeuvres = 0
+        self.creeps = 0
         self._held = 0
+        self._still = 0
         self._plan: np.ndarray | None = None
         self._k = 0
 
     def reset(self) -> None:
         self.inner.reset()
-        self.manoeuvres, self._held, self._plan, self._k = 0, 0, None, 0
+        self.manoeuvres, self.creeps, self._held, self._still, self._plan, self._k = 0, 0, 0, 0, None, 0
 
     def nominal(self, p: Perception) -> np.ndarray:
         return self.inner.nominal(p)
 
     def diagnostics(self) -> dict[str, object]:
-        """The episode's count of manoeuvres."""
-        return {"unstick_manoeuvres": self.manoeuvres}
+        """The episode's count of manoeuvres (of which creeps out of a stall)."""
+        return {"unstick_manoeuvres": self.manoeuvres, "unstick_creeps": self.creeps}
 
     def act(self, p: Perception, u_nominal: np.ndarray, alpha: float | None) -> ControlStep:
         step = self.inner.act(p, u_nominal, alpha)
         if alpha is None:
             return step
-        if self._plan is None and self._deadlocked(p, u_nominal, step):
+        deadlock = self._deadlock(p, u_nominal, step) if self._plan is None else None
+        if deadlock is not None:
             target = route_target(p.traj.positions, p.x[:2], self.params.lookahead)
-            plan = choose(p.x, p.h, target, lambda states: self.barrier.linearise(states, p.field)[0],
-                          self.params, self.dt)
+            choice = choose if deadlock == "wedged" else creep
+            plan = choice(p.x, p.h, target, lambda states: self.barrier.linearise(states, p.field)[0], self.params,
+                          self.dt)
             if plan is not None:
-                self._plan, self._k = plan.commands, 0
+                self._plan, self._k, self._still = plan.commands, 0, 0
                 self.manoeuvres += 1
+                self.creeps += deadlock == "stalled"
         if self._plan is not None:
             manoeuvre = self._manoeuvre_step(p, step)
             if manoeuvre is not None:
                 return manoeuvre
         return step
 
-    def _deadlocked(self, p: Perception, u_nominal: np.ndarray, step: ControlStep) -> bool:
-        """Count the cycles the robot stays at rest while u_Lambda asks it to move (the barrier holds it: the PD's
-        filter or the MPC's own rows, which its certificate then need not correct); True once they reach after_s
-        (the count then restarts)."""
+    def _deadlock(self, p: Perception, u_nominal: np.ndarray, step: ControlStep) -> str | None:
+        """"wedged" once the barrier has held the robot at rest for after_s while u_Lambda asks it to move (the PD's
+        filter or the MPC's own rows, which its certificate then need not correct); with unstick.creep "stalled"
+        once it has stood still for twice that, for any reason (its own plan at rest, turning in place back and
+        forth, or wedged with no manoeuvre found); else None. Each count restarts when it fires."""
+        at_rest = abs(float(p.x[3])) < self.params.rest_speed
         asks = u_nominal[0] > 0.5 or abs(float(u_nominal[1])) > 0.3
-        held = abs(float(p.x[3])) < self.params.rest_speed and asks and not np.allclose(step.u, u_nominal, atol=0.1)
-        self._held = self._held + 1 if held else 0
-        if self._held * self.dt < self.params.after_s:
-            return False
-        self._held = 0
-        return True
+        self._held = self._held + 1 if at_rest and asks and not np.allclose(step.u, u_nominal, atol=0.1) else 0
+        self._still = self._still + 1 if at_rest else 0
+        if self._held * self.dt >= self.params.after_s:
+            self._held = 0
+            return "wedged"
+        if self.params.creep and self._still * self.dt >= 2.0 * self.params.after_s:
+            self._still = 0
+            return "stalled"
+        return None
 
     def _manoeuvre_step(self, p: Perception, step: ControlStep) -> ControlStep | None:
         """The manoeuvre's next command as [a, omega], or None (manoeuvre over) where it would lower h below the

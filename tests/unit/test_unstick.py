@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
-from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, rollout, route_target
+from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, creep, rollout, route_target
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime.controllers import Unstuck
 from cbfsac_cli.runtime.cycle import Perception
@@ -117,7 +117,7 @@ def test_the_wrapped_pd_manoeuvres_only_after_being_held_at_rest_for_after_s_and
         assert step.v_floor is None and step.u[0] <= 1e-9  # held: the barrier's step, forward only
     step = controller.act(p, pushing, 1.0)
     assert step.v_floor == -cfg.unstick.speed and step.u[0] < 0.0 and step.intervened  # backing out
-    assert controller.diagnostics() == {"unstick_manoeuvres": 1}
+    assert controller.diagnostics() == {"unstick_manoeuvres": 1, "unstick_creeps": 0}
     controller.reset()
     for _ in range(2 * held):
         assert controller.act(p, pushing, None).v_floor is None  # no ZCBF: nothing holds it, no manoeuvre
@@ -127,3 +127,52 @@ def test_disabled_in_config_the_trackers_are_bare() -> None:
     cfg = load_config(overrides=["unstick.enabled=false"])
     assert not isinstance(make_controller("pd", cfg), Unstuck)
     assert not isinstance(make_controller("mpc", cfg), Unstuck)
+
+
+def _below_wall(heading: float, h_target: float) -> np.ndarray:
+    """At rest below WALL with heading [rad] and h = h_target [m] (bisected on the centre's distance)."""
+    b = barrier(load_config())
+    lo, hi = 0.0, 3.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        x = np.array([0.0, 2.0 - mid, heading, 0.0])
+        lo, hi = (mid, hi) if b.linearise(x[None], WALL)[0][0] < h_target else (lo, mid)
+    return np.array([0.0, 2.0 - hi, heading, 0.0])
+
+
+def test_a_stalled_robot_creeps_along_the_route_and_h_never_falls_below_zero() -> None:
+    """A stall: at rest beside a wall (h = 0.05 m), the route straight ahead. The creep drives forward for the
+    whole duration at walking pace, h never below 0."""
+    h_of = _h_of(WALL)
+    x = _below_wall(math.pi, 0.05)
+    m = creep(x, float(h_of(x[None])[0]), np.array([-5.0, x[1]]), h_of, PARAMS, DT)
+    assert m is not None and m.commands.shape == (int(round(PARAMS.duration_s / DT)), 2)
+    assert np.all(m.commands[:, 0] == PARAMS.speed) and m.error < 0.05
+    states = rollout(x, PARAMS.speed, float(m.commands[0, 1]), m.commands.shape[0], DT)
+    assert h_of(states).min() >= -H_TOLERANCE
+
+
+def test_the_creep_stops_before_h_would_cross_zero_and_is_refused_where_it_cannot_advance() -> None:
+    h_of = _h_of(WALL)
+    toward = _below_wall(math.pi / 2, 0.1)  # facing the wall, 0.1 m of h left, the route through it
+    m = creep(toward, 0.1, np.array([0.0, 5.0]), h_of, PARAMS, DT)
+    assert m is not None and 0 < m.commands.shape[0] < int(round(PARAMS.duration_s / DT))
+    states = rollout(toward, PARAMS.speed, 0.0, m.commands.shape[0], DT)
+    assert h_of(states).min() >= -H_TOLERANCE
+    nosed = _nosed_in(math.pi / 2)  # h = 0 already: no step forward is admissible
+    assert creep(nosed, float(h_of(nosed[None])[0]), np.array([0.0, 5.0]), h_of, PARAMS, DT) is None
+
+
+def test_the_wrapped_tracker_creeps_out_of_a_stall_only_with_unstick_creep() -> None:
+    """At rest with the tracker asking for nothing (the MPC's plan held still by its own rows): after twice
+    after_s, a creep forward along the route; with unstick.creep = false the robot stays."""
+    p = _perception(_below_wall(math.pi, 0.05))
+    still = np.zeros(2)
+    for overrides, creeps in (([], 1), (["unstick.creep=false"], 0)):
+        cfg = load_config(overrides=overrides)
+        controller = make_controller("pd", cfg)
+        held = 2 * int(round(cfg.unstick.after_s / cfg.rates.control_dt))
+        steps = [controller.act(p, still, 1.0) for _ in range(held)]
+        assert all(abs(s.u[0]) <= 1e-9 for s in steps[:-1])
+        assert (steps[-1].u[0] > 0.0) == bool(creeps)  # the creep's first command accelerates forward
+        assert controller.diagnostics() == {"unstick_manoeuvres": creeps, "unstick_creeps": creeps}

@@ -14,6 +14,8 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from cbfsac_cli.modes import ZCBF_CONTROLLERS, ControllerName
+
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
 
@@ -376,8 +378,10 @@ class Config(_Section):
         return self.robot.r_v + self.zcbf.sensing_margin
 
     def alpha_bounds(self, controller: Literal["mpc", "pd"]) -> AlphaBounds:
-        """The alpha settings of `controller`."""
-        return self.zcbf.mpc if controller == "mpc" else self.zcbf.pd
+        """The alpha settings (zcbf.<controller>) of a controller with a ZCBF; ValueError for any other."""
+        if controller not in ZCBF_CONTROLLERS:
+            raise ValueError(f"controller {controller!r} has no ZCBF (those with one: {', '.join(ZCBF_CONTROLLERS)})")
+        return self.zcbf.mpc if controller == ControllerName.mpc else self.zcbf.pd
 
     def to_json(self) -> str:
         """The resolved config as JSON (stored with every run)."""

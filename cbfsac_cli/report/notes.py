@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import pandas as pd
 
+from cbfsac_cli.modes import ZCBF_CONTROLLERS, CbfMode, ControllerName
 from cbfsac_cli.report import tables
 
 #: Rows with fewer episodes than this are marked as too few to compare with the paper: at N = 50 (one episode
@@ -49,7 +50,7 @@ def missing_notes(table: pd.DataFrame) -> list[str]:
     """A sentence per missing Table I row with the command that would fill it; SAC rows are named first."""
     hints = tables.missing_rows(table)
     notes = []
-    if not (table["cbf_mode"] == "sac").any():
+    if not (table["cbf_mode"] == CbfMode.sac.value).any():
         sac = [command for label, command in hints if "SAC" in label and "(" not in label]
         notes.append(f"no SAC rows: run {sac[0]}" if sac else "no SAC rows")
     notes += [f"missing row {label}: run {command}" for label, command in hints]
@@ -64,7 +65,7 @@ def sweep_notes(sweep: pd.DataFrame, frame: pd.DataFrame) -> list[str]:
     """A sentence per ZCBF controller (of those in the report, MPC when none is) without an alpha sweep, with
     the command that makes one."""
     swept = set(sweep["controller"])
-    present = [c for c in ("mpc", "pd") if (frame["controller"] == c).any()] or ["mpc"]
+    present = [c for c in ZCBF_CONTROLLERS if (frame["controller"] == c).any()] or [ControllerName.mpc.value]
     if not swept:
         commands = " or ".join(SWEEP_HINT.format(controller=c) for c in present)
         return [f"alpha sweep figure missing: no sweep runs in the selected eval runs; run {commands}"]

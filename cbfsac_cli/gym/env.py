@@ -22,6 +22,7 @@ from cbfsac_cli.modes import STATE_DIM, TERMINAL_OUTCOMES, CbfMode, ControllerNa
 from cbfsac_cli.rl.state import normalise_state
 from cbfsac_cli.runtime import params
 from cbfsac_cli.runtime.alpha_sources import IntegratedAlpha
+from cbfsac_cli.runtime.cycle import ControlStep
 from cbfsac_cli.runtime.episode import EpisodeLoop, EpisodeResult, EpisodeRunner, EpisodeSpec, Observation
 
 
@@ -116,15 +117,15 @@ class AlphaAdaptationEnv(gymnasium.Env):
         return np.clip(normalise_state(now.state.as_array(), self.normalisation), -1.0, 1.0).astype(np.float32)
 
     def _info(self, now: Observation, outcome: str | None, alpha_dot: float | None,
-              step: object | None) -> dict[str, Any]:
+              step: ControlStep | None) -> dict[str, Any]:
         collided = outcome == Outcome.collision
         return {
             "cost": float(collided or now.p.h < 0.0), "collision": collided, "h": float(now.p.h),
             "alpha": float(now.state.alpha), "alpha_dot": 0.0 if alpha_dot is None else float(alpha_dot),
             "outcome": outcome,
-            "intervened": bool(getattr(step, "intervened", False)),
-            "infeasible": bool(getattr(step, "infeasible", False)),
-            "fallback": bool(getattr(step, "fallback", False)),
+            "intervened": bool(step is not None and step.intervened),
+            "infeasible": bool(step is not None and step.infeasible),
+            "fallback": bool(step is not None and step.fallback),
             "world": None if self._world is None else self._world.key,
             "state": now.state.as_array(),
         }

@@ -91,24 +91,33 @@ def rollout(x: np.ndarray, v: float, omega: float, steps: int, dt: float) -> np.
     return np.stack([px, py, theta, np.full(steps, v)], axis=1)
 
 
+def _heading_gap(state: np.ndarray, target: np.ndarray) -> float:
+    """bearing to target - heading [rad], wrapped, at one state."""
+    bearing = math.atan2(target[1] - state[1], target[0] - state[0])
+    return float(wrap_angle(bearing - state[2]))
+
+
 def _bearing_error(state: np.ndarray, target: np.ndarray) -> float:
     """|heading - bearing to target| [rad] at one state."""
-    bearing = math.atan2(target[1] - state[1], target[0] - state[0])
-    return abs(float(wrap_angle(bearing - state[2])))
+    return abs(_heading_gap(state, target))
+
+
+def _admissible_steps(states: np.ndarray, h_of: HOfStates, floor: float) -> int:
+    """How many of the planned states (n, 4) come before the first whose h is below floor [m]."""
+    ok = h_of(states) >= floor - H_TOLERANCE
+    return states.shape[0] if ok.all() else int(np.argmin(ok))
 
 
 def _turn_toward(end: np.ndarray, target: np.ndarray, h_of: HOfStates, floor: float, p: UnstickParams,
                  dt: float) -> tuple[np.ndarray, float]:
     """The admissible part of a turn in place from `end` toward target: (commands (m, 2), error [rad] after it)."""
-    bearing = math.atan2(target[1] - end[1], target[0] - end[0])
-    gap = float(wrap_angle(bearing - end[2]))
+    gap = _heading_gap(end, target)
     steps = min(int(math.ceil(abs(gap) / (p.turn_rate * dt))), int(round(p.turn_s / dt)))
     if steps == 0:
         return np.zeros((0, 2)), abs(gap)
     rate = math.copysign(min(p.turn_rate, abs(gap) / (steps * dt)), gap)
     states = rollout(np.array([end[0], end[1], end[2], 0.0]), 0.0, rate, steps, dt)
-    ok = h_of(states) >= floor - H_TOLERANCE
-    n = steps if ok.all() else int(np.argmin(ok))  # the turn stops before its first inadmissible step
+    n = _admissible_steps(states, h_of, floor)  # the turn stops before its first inadmissible step
     error = _bearing_error(states[n - 1], target) if n else abs(gap)
     return np.tile([0.0, rate], (n, 1)), error
 
@@ -153,12 +162,9 @@ def creep(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: U
     floor = min(float(h_now), 0.0)
     here = np.array([x[0], x[1], x[2], 0.0])
     steps = max(1, int(round(p.duration_s / dt)))
-    bearing = math.atan2(target[1] - here[1], target[0] - here[0])
-    gap = float(wrap_angle(bearing - here[2]))
-    omega = max(-p.turn_rate, min(p.turn_rate, gap / (steps * dt)))
+    omega = max(-p.turn_rate, min(p.turn_rate, _heading_gap(here, target) / (steps * dt)))
     states = rollout(here, p.speed, omega, steps, dt)
-    ok = h_of(states) >= floor - H_TOLERANCE
-    n = steps if ok.all() else int(np.argmin(ok))
+    n = _admissible_steps(states, h_of, floor)
     if n * p.speed * dt < MIN_ADVANCE:
         return None
     return Manoeuvre(np.tile([p.speed, omega], (n, 1)), _bearing_error(states[n - 1], target))

@@ -13,13 +13,14 @@ from typing import Any
 
 import gymnasium
 import numpy as np
+import torch
 from gymnasium import spaces
 
 from cbfsac_cli import worldset
 from cbfsac_cli.config import Config, load_config
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.modes import STATE_DIM, TERMINAL_OUTCOMES, CbfMode, ControllerName, Outcome
-from cbfsac_cli.rl.state import normalise_state
+from cbfsac_cli.rl.state import StateNormaliser
 from cbfsac_cli.runtime import params
 from cbfsac_cli.runtime.alpha_sources import IntegratedAlpha
 from cbfsac_cli.runtime.cycle import ControlStep
@@ -59,6 +60,7 @@ class AlphaAdaptationEnv(gymnasium.Env):
         self.worlds = _worlds(worlds)
         self.bounds = params.alpha_bounds(self.cfg, self.controller_name)
         self.normalisation = params.state_normalisation(self.cfg, self.controller_name)
+        self._normaliser = StateNormaliser(self.normalisation, STATE_DIM)  # built once: it is torch buffers
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(STATE_DIM,), dtype=np.float32)
         self.runner = EpisodeRunner(self.cfg)
@@ -114,7 +116,9 @@ class AlphaAdaptationEnv(gymnasium.Env):
 
     # --------------------------------------------------------------------------------------------- helpers
     def _observation(self, now: Observation) -> np.ndarray:
-        return np.clip(normalise_state(now.state.as_array(), self.normalisation), -1.0, 1.0).astype(np.float32)
+        with torch.no_grad():
+            scaled = self._normaliser(torch.as_tensor(now.state.as_array(), dtype=torch.float32)).numpy()
+        return np.clip(scaled, -1.0, 1.0).astype(np.float32)
 
     def _info(self, now: Observation, outcome: str | None, alpha_dot: float | None,
               step: ControlStep | None) -> dict[str, Any]:

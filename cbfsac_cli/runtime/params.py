@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 
-from cbfsac_cli.config import AlphaBounds as ConfigAlphaBounds
 from cbfsac_cli.config import Config
 from cbfsac_cli.control.alpha import ContactTimeSchedule
 from cbfsac_cli.control.barrier import Barrier, capsule_half_length, make_barrier
@@ -22,7 +21,7 @@ from cbfsac_cli.control.qp_filter import FilterParams
 from cbfsac_cli.control.unicycle import InputBounds
 from cbfsac_cli.control.unstick import UnstickParams
 from cbfsac_cli.geometry.occupancy import MapParams
-from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, ZCBF_CONTROLLERS, CbfMode, ControllerName
+from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, CbfMode, ControllerName
 from cbfsac_cli.planning.costmap import CostmapParams, padded_footprint
 from cbfsac_cli.planning.planner import PlannerParams
 from cbfsac_cli.rl.alpha_update import AlphaBounds
@@ -138,31 +137,28 @@ def mpc_params(cfg: Config) -> MPCParams:
     )
 
 
-def _zcbf_bounds(cfg: Config, controller: str) -> ConfigAlphaBounds:
-    """zcbf.<controller>: the alpha bounds, constant and schedule of a controller with a ZCBF (ValueError for any
-    other: the DWA has none)."""
-    if controller not in ZCBF_CONTROLLERS:
-        raise ValueError(f"controller {controller!r} has no ZCBF (those with one: {', '.join(ZCBF_CONTROLLERS)})")
-    return cfg.alpha_bounds(controller)  # type: ignore[arg-type]
+def _zcbf_section(controller: str) -> str:
+    """The zcbf.<section> whose alpha settings `controller` runs with: its own, the PD's for the DWA (which has no
+    alpha: the state's alpha slot and the reward's b(alpha) of its logged rows)."""
+    return ControllerName.pd.value if controller == ControllerName.dwa else str(controller)
 
 
 def alpha_bounds(cfg: Config, controller: str) -> AlphaBounds:
-    """alpha's bounds and rates for `controller`; the DWA's (which has no alpha) are the PD's, for the state's
-    alpha slot and the reward's b(alpha) term of its logged rows."""
-    b = _zcbf_bounds(cfg, ControllerName.pd if controller == ControllerName.dwa else controller)
+    """alpha's bounds and rates for `controller` (the DWA's are the PD's, see _zcbf_section)."""
+    b = cfg.alpha_bounds(_zcbf_section(controller))  # type: ignore[arg-type]
     return AlphaBounds(alpha_min=b.alpha_min, alpha_max=b.alpha_max, alpha_dot_min=b.alpha_dot_min,
                        alpha_dot_max=b.alpha_dot_max)
 
 
 def contact_time_schedule(cfg: Config, controller: str) -> ContactTimeSchedule:
     """The hand schedule of `controller` (zcbf.<controller>.schedule_*)."""
-    b = _zcbf_bounds(cfg, controller)
+    b = cfg.alpha_bounds(controller)  # type: ignore[arg-type]
     return ContactTimeSchedule(b.schedule_alpha_near, b.schedule_alpha_far, b.schedule_time_far, cfg.barrier_radius,
                                b.schedule_on, b.schedule_h_far)
 
 
 def state_normalisation(cfg: Config, controller: str) -> StateNormalisation:
-    b = _zcbf_bounds(cfg, controller)
+    b = cfg.alpha_bounds(controller)  # type: ignore[arg-type]
     r = cfg.robot
     return StateNormalisation(v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, d_max=cfg.sac.norm_d_max,
                               alpha_min=b.alpha_min, alpha_max=b.alpha_max, h_scale=cfg.sac.norm_h_scale,
@@ -195,7 +191,7 @@ def training_defaults(cfg: Config) -> TrainingDefaults:
 
 def alpha_range(cfg: Config, controller: str) -> tuple[float, float]:
     """[alpha_min, alpha_max] of `controller`'s ZCBF (zcbf.<controller>)."""
-    b = _zcbf_bounds(cfg, controller)
+    b = cfg.alpha_bounds(controller)  # type: ignore[arg-type]
     return b.alpha_min, b.alpha_max
 
 
@@ -207,9 +203,8 @@ def replay_window(cfg: Config) -> tuple[int, int]:
 def stored_alpha_rates(config: Mapping[str, Any], controller: str) -> tuple[float, float] | None:
     """(alpha_dot_min, alpha_dot_max) of `controller` in a run's stored config (the dict Config.to_json wrote),
     None where it lacks them; the DWA's are the PD's, as in alpha_bounds."""
-    key = ControllerName.mpc.value if controller == ControllerName.mpc else ControllerName.pd.value
     try:
-        section = config["zcbf"][key]
+        section = config["zcbf"][_zcbf_section(controller)]
         return float(section["alpha_dot_min"]), float(section["alpha_dot_max"])
     except (KeyError, TypeError, ValueError):
         return None
@@ -306,7 +301,8 @@ def alpha_source(cfg: Config, controller: str, cbf: str, alpha: float | None = N
     if cbf == CbfMode.none or controller == ControllerName.dwa:
         return NoZcbf()
     if cbf == CbfMode.const:
-        return ConstantAlpha(alpha if alpha is not None else _zcbf_bounds(cfg, controller).alpha_const)
+        default = cfg.alpha_bounds(controller).alpha_const  # type: ignore[arg-type]
+        return ConstantAlpha(alpha if alpha is not None else default)
     if cbf == CbfMode.schedule:
         return ScheduledAlpha(contact_time_schedule(cfg, controller))
     if cbf != CbfMode.sac:

@@ -296,6 +296,7 @@ class Unstick(_Section):
     duration_s: Pos = Field(description="s each motion is held")
     turn_s: Pos = Field(description="s, the longest turn toward the route after it")
     lookahead: Pos = Field(description="m along the reference to the point the robot should face")
+    retrace_m: NonNeg = Field(description="m, how far back along its own trail the robot may reverse (0: never)")
 
 
 class Train(_Section):

@@ -8,8 +8,9 @@ drive nor the turn the tracker asks for, and with v_min = 0 the tracker never as
 reverse a little, turn toward the route and go on; move_base does the same with its recovery behaviours.
 
 `choose` searches a few constant (v, omega) motions (back up straight, turn in place, creep forward, each held
-for a second), each followed by a turn in place toward a point `lookahead` metres along the reference, and keeps the one
-that leaves the robot best aligned with that point, admitting only motions along which h never falls below
+for a second) and a retrace (backing along the robot's own trail, the way it came in: `retrace`), each followed by
+a turn in place toward a point `lookahead` metres along the reference, and keeps the one that leaves the robot
+best aligned with that point, admitting only motions along which h never falls below
 min(h_now, 0): inside C the robot stays in C, outside it gains or keeps its distance. The ZCBF stays in force
 during the manoeuvre (the episode loop checks every step against the same floor on the prediction model).
 
@@ -33,6 +34,9 @@ MIN_GAIN = 0.1
 #: [m]: a creep out of a stall must advance at least this far to be worth driving.
 MIN_ADVANCE = 0.05
 
+#: [m]: the retrace steers its rear toward the trail point this far back along the trail (pure pursuit in reverse).
+RETRACE_LOOKAHEAD = 0.25
+
 #: h of many states (n, 4) [x, y, theta, v] -> (n,) [m].
 HOfStates = Callable[[np.ndarray], np.ndarray]
 
@@ -44,7 +48,7 @@ class UnstickParams:
     the tracker's own barrier rows holding its plan: `creep`); speed [m/s] and turn_rate [rad/s]: the manoeuvre's
     back-up / creep speed and turn rate; duration_s: how long each motion is held [s]; turn_s: the longest turn
     toward the route after it [s]; lookahead: distance along the reference to the point the robot should face
-    [m]."""
+    [m]; retrace_m: how far back along its own trail the robot may reverse in one manoeuvre [m] (0: never)."""
 
     after_s: float = 2.0
     rest_speed: float = 0.05
@@ -54,14 +58,17 @@ class UnstickParams:
     duration_s: float = 1.0
     turn_s: float = 2.0
     lookahead: float = 1.0
+    retrace_m: float = 1.0
 
 
 @dataclass(frozen=True)
 class Manoeuvre:
-    """Commands (n, 2) [v m/s, omega rad/s], one per control period, and the alignment error [rad] it ends at."""
+    """Commands (n, 2) [v m/s, omega rad/s], one per control period, the alignment error [rad] it ends at, and
+    how much of the robot's trail it drives back along [m] (0 for every motion but the retrace)."""
 
     commands: np.ndarray
     error: float
+    retraced: float = 0.0
 
 
 def route_target(route: np.ndarray, xy: np.ndarray, lookahead: float) -> np.ndarray:
@@ -89,6 +96,39 @@ def rollout(x: np.ndarray, v: float, omega: float, steps: int, dt: float) -> np.
     else:
         px, py = x[0] + v * k * math.cos(x[2]), x[1] + v * k * math.sin(x[2])
     return np.stack([px, py, theta, np.full(steps, v)], axis=1)
+
+
+def _along(path: np.ndarray, run: np.ndarray, s: float) -> np.ndarray:
+    """The point of the polyline path (n, 2) at arc length s [m] (run: its cumulative lengths)."""
+    i = min(int(np.searchsorted(run, s, side="right")) - 1, path.shape[0] - 2)
+    seg = max(run[i + 1] - run[i], 1e-12)
+    return path[i] + min(max((s - run[i]) / seg, 0.0), 1.0) * (path[i + 1] - path[i])
+
+
+def retrace(x: np.ndarray, trail: np.ndarray, p: UnstickParams, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Backing along the robot's own trail (n, 2) [m], oldest first (where it drove forward), from x at p.speed for
+    up to p.retrace_m, its rear steered by pure pursuit toward the trail RETRACE_LOOKAHEAD further back:
+    (commands (k, 2) [v, omega], the states (k, 4) they reach (exact arcs), the trail length retraced [m]).
+
+    The robot's body swept that ground moments ago, so backing over it needs none of the sensing a reverse into
+    unseen space would (the LiDAR covers 270 degrees); h is still checked on every state by the caller."""
+    path = np.vstack([np.asarray(x[:2], dtype=float)[None], np.asarray(trail, dtype=float)[::-1]])
+    run = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    total = min(float(run[-1]), p.retrace_m)
+    steps = int(total / (p.speed * dt))
+    if path.shape[0] < 2 or steps == 0:
+        return np.zeros((0, 2)), np.zeros((0, 4)), 0.0
+    state = np.array([x[0], x[1], x[2], -p.speed], dtype=float)
+    commands, states = np.zeros((steps, 2)), np.zeros((steps, 4))
+    for k in range(steps):
+        aim = _along(path, run, min((k * p.speed * dt) + RETRACE_LOOKAHEAD, total))
+        back = state[2] + math.pi  # the direction the robot moves in when reversing
+        gap = float(wrap_angle(math.atan2(aim[1] - state[1], aim[0] - state[0]) - back))
+        dist = max(float(np.hypot(*(aim - state[:2]))), 1e-6)
+        omega = max(-p.turn_rate, min(p.turn_rate, 2.0 * p.speed * math.sin(gap) / dist))
+        state = rollout(state, -p.speed, omega, 1, dt)[0]
+        commands[k], states[k] = (-p.speed, omega), state
+    return commands, states, steps * p.speed * dt
 
 
 def _heading_gap(state: np.ndarray, target: np.ndarray) -> float:
@@ -131,9 +171,11 @@ def candidates(p: UnstickParams) -> list[tuple[float, float]]:
 
 
 def choose(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: UnstickParams,
-           dt: float) -> Manoeuvre | None:
+           dt: float, trail: np.ndarray | None = None) -> Manoeuvre | None:
     """The manoeuvre from x [x, y, theta, v] (at rest) that best faces `target` (2,) [m], h never below
-    min(h_now, 0); None where none improves the alignment by MIN_GAIN."""
+    min(h_now, 0); None where none improves the alignment by MIN_GAIN. With the robot's trail (n, 2) [m] (where
+    it drove forward, oldest first) the retrace competes too, up to the step before h would fall below the
+    floor."""
     floor = min(float(h_now), 0.0)
     here = np.array([x[0], x[1], x[2], 0.0])
     stay_turn, stay_error = _turn_toward(here, target, h_of, floor, p, dt)
@@ -146,6 +188,13 @@ def choose(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: 
         turn, error = _turn_toward(states[-1], target, h_of, floor, p, dt)
         if error < best.error - 1e-6:
             best = Manoeuvre(np.vstack([np.tile([v, w], (steps, 1)), turn]), error)
+    if trail is not None and trail.shape[0] > 0 and p.retrace_m > 0.0:
+        back, states, _ = retrace(here, trail, p, dt)
+        n = _admissible_steps(states, h_of, floor) if states.shape[0] else 0
+        if n * p.speed * dt >= MIN_ADVANCE:
+            turn, error = _turn_toward(states[n - 1], target, h_of, floor, p, dt)
+            if error < best.error - 1e-6:
+                best = Manoeuvre(np.vstack([back[:n], turn]), error, retraced=n * p.speed * dt)
     if best.commands.shape[0] == 0 or best.error > _bearing_error(here, target) - MIN_GAIN:
         return None
     return best

@@ -20,7 +20,7 @@ from cbfsac_cli.control.mpc_reference import sample_reference
 from cbfsac_cli.control.one_step import OneStepCertificate
 from cbfsac_cli.control.qp_filter import FilterParams, QPFilter, tightened_bounds
 from cbfsac_cli.control.unicycle import InputBounds, clip_input
-from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, creep, route_target
+from cbfsac_cli.control.unstick import H_TOLERANCE, Manoeuvre, UnstickParams, choose, creep, route_target
 from cbfsac_cli.modes import ControllerName
 from cbfsac_cli.runtime.cycle import Controller, ControlStep, Perception
 
@@ -173,6 +173,10 @@ class MPCController:
                            solve_ms=solve_ms, cbf_constraint=constraint)
 
 
+#: [m]: spacing of the trail points the retrace backs along.
+TRAIL_SPACING = 0.02
+
+
 @dataclass(frozen=True)
 class UnstuckSetup:
     """The deadlock manoeuvre's parameters, the barrier it keeps, the input bounds and the control period [s]."""
@@ -189,10 +193,12 @@ class Unstuck:
     Once the barrier has held the robot at rest for unstick.after_s while u_Lambda asks it to move (wedged), the
     manoeuvre `choose` finds is driven; once it has stood still for twice that for any reason (stalled: the MPC's
     own rows holding its plan at rest, or turning it in place back and forth; unstick.creep), the `creep`
-    forward. Either is driven one command per cycle, each checked on the prediction model against the floor
-    min(h, 0) (a step that would go below it ends the manoeuvre). The tracker still runs every cycle (its
-    warm start and u_Lambda stay current; its input is what the episode records as wanted) and is reset when the
-    manoeuvre ends. Only a manoeuvre's steps may reverse (ControlStep.v_floor).
+    forward (or, where that advances too little, what `choose` finds). Either is driven one command per cycle,
+    each checked on the prediction model against the floor min(h, 0) (a step that would go below it ends the
+    manoeuvre). The robot's trail (where the tracker drove it forward, the last 2 x unstick.retrace_m) is kept
+    for the retrace: a manoeuvre that backs along it consumes what it retraced; any other leaves the trail. The
+    tracker still runs every cycle (its warm start and u_Lambda stay current; its input is what the episode
+    records as wanted) and is reset when the manoeuvre ends. Only a manoeuvre's steps may reverse (ControlStep.v_floor).
     """
 
     def __init__(self, inner: Controller, setup: UnstuckSetup) -> None:
@@ -204,10 +210,12 @@ class Unstuck:
         self._still = 0
         self._plan: np.ndarray | None = None
         self._k = 0
+        self._trail: list[np.ndarray] = []
 
     def reset(self) -> None:
         self.inner.reset()
         self.manoeuvres, self.creeps, self._held, self._still, self._plan, self._k = 0, 0, 0, 0, None, 0
+        self._trail = []
 
     def nominal(self, p: Perception) -> np.ndarray:
         return self.inner.nominal(p)
@@ -220,21 +228,54 @@ class Unstuck:
         step = self.inner.act(p, u_nominal, alpha)
         if alpha is None:
             return step
+        if self._plan is None:
+            self._extend_trail(p.x)
         deadlock = self._deadlock(p, u_nominal, step) if self._plan is None else None
         if deadlock is not None:
-            target = route_target(p.traj.positions, p.x[:2], self.params.lookahead)
-            choice = choose if deadlock == "wedged" else creep
-            plan = choice(p.x, p.h, target, lambda states: self.barrier.linearise(states, p.field)[0], self.params,
-                          self.dt)
+            plan = self._way_out(p, deadlock)
             if plan is not None:
                 self._plan, self._k, self._still = plan.commands, 0, 0
                 self.manoeuvres += 1
-                self.creeps += deadlock == "stalled"
+                self._consume_trail(plan.retraced)
         if self._plan is not None:
             manoeuvre = self._manoeuvre_step(p, step)
             if manoeuvre is not None:
                 return manoeuvre
         return step
+
+    def _way_out(self, p: Perception, deadlock: str) -> Manoeuvre | None:
+        """Wedged: the best-aligned manoeuvre (`choose`, the retrace among them); stalled: the creep forward, else
+        the same as wedged."""
+        target = route_target(p.traj.positions, p.x[:2], self.params.lookahead)
+        trail = np.array(self._trail) if self._trail else None
+
+        def h_of(states: np.ndarray) -> np.ndarray:
+            return self.barrier.linearise(states, p.field)[0]
+
+        if deadlock == "stalled":
+            plan = creep(p.x, p.h, target, h_of, self.params, self.dt)
+            if plan is not None:
+                self.creeps += 1
+                return plan
+        return choose(p.x, p.h, target, h_of, self.params, self.dt, trail)
+
+    def _extend_trail(self, x: np.ndarray) -> None:
+        """Keep where the tracker drives forward (points TRAIL_SPACING apart, the last 2 x retrace_m)."""
+        if float(x[3]) <= self.params.rest_speed:
+            return
+        xy = np.asarray(x[:2], dtype=float).copy()
+        if not self._trail or np.hypot(*(xy - self._trail[-1])) >= TRAIL_SPACING:
+            self._trail.append(xy)
+            del self._trail[:-max(2, int(2.0 * self.params.retrace_m / TRAIL_SPACING))]
+
+    def _consume_trail(self, retraced: float) -> None:
+        """After a retrace of `retraced` [m] the trail is what lies further back; any other manoeuvre leaves it."""
+        if retraced <= 0.0:
+            self._trail = []
+            return
+        while len(self._trail) >= 2 and retraced > 0.0:
+            retraced -= float(np.hypot(*(self._trail[-1] - self._trail[-2])))
+            self._trail.pop()
 
     def _deadlock(self, p: Perception, u_nominal: np.ndarray, step: ControlStep) -> str | None:
         """"wedged" once the barrier has held the robot at rest for after_s while u_Lambda asks it to move (the PD's

@@ -66,7 +66,7 @@ def unstick_params(cfg: Config) -> UnstickParams:
     u = cfg.unstick
     return UnstickParams(after_s=u.after_s, rest_speed=u.rest_speed, creep=u.creep, speed=u.speed,
                          turn_rate=min(u.turn_rate, cfg.robot.omega_max), duration_s=u.duration_s, turn_s=u.turn_s,
-                         lookahead=u.lookahead)
+                         lookahead=u.lookahead, retrace_m=u.retrace_m)
 
 
 def lidar_params(cfg: Config) -> LidarParams:

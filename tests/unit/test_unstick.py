@@ -5,13 +5,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from _control_helpers import WallField
+from _control_helpers import DiscField, WallField
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
-from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, creep, rollout, route_target
+from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, creep, retrace, rollout, route_target
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime.controllers import Unstuck
 from cbfsac_cli.runtime.cycle import Perception
@@ -176,3 +176,101 @@ def test_the_wrapped_tracker_creeps_out_of_a_stall_only_with_unstick_creep() -> 
         assert all(abs(s.u[0]) <= 1e-9 for s in steps[:-1])
         assert (steps[-1].u[0] > 0.0) == bool(creeps)  # the creep's first command accelerates forward
         assert controller.diagnostics() == {"unstick_manoeuvres": creeps, "unstick_creeps": creeps}
+
+
+def _arc_trail(radius: float, length: float, spacing: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """The trail (n, 2) of a robot that drove forward from the origin, heading east, on a left arc of `radius`
+    [m] for `length` [m], and its pose at the end [x, y, theta, 0] (at rest, facing along the arc)."""
+    phi = np.arange(0.0, length + 1e-9, spacing) / radius
+    trail = np.column_stack([radius * np.sin(phi), radius * (1.0 - np.cos(phi))])
+    return trail, np.array([trail[-1, 0], trail[-1, 1], phi[-1], 0.0])
+
+
+def _drive(x: np.ndarray, commands: np.ndarray) -> np.ndarray:
+    """The states (n, 4) the commands (n, 2) reach from x, one control period each."""
+    states, pose = [], np.array([x[0], x[1], x[2], 0.0])
+    for v, w in commands:
+        pose = rollout(pose, v, w, 1, DT)[0]
+        states.append(pose)
+    return np.array(states)
+
+
+@settings(max_examples=25, deadline=None)
+@given(radius=st.floats(0.5, 3.0), length=st.floats(0.3, 2.0))
+def test_the_retrace_backs_along_the_trail_it_came_in_by(radius: float, length: float) -> None:
+    """Backing along a curved trail: every state within 3 cm of the trail, facing along it (the body sweeps the
+    ground it swept coming in), for min(retrace_m, the trail's length)."""
+    trail, x = _arc_trail(radius, length)
+    commands, states, retraced = retrace(x, trail, PARAMS, DT)
+    assert np.all(commands[:, 0] == -PARAMS.speed) and np.all(np.abs(commands[:, 1]) <= PARAMS.turn_rate)
+    trail_length = float(np.linalg.norm(np.diff(trail, axis=0), axis=1).sum())
+    assert min(PARAMS.retrace_m, trail_length) - PARAMS.speed * DT - 1e-9 <= retraced <= trail_length + 1e-9
+    np.testing.assert_allclose(_drive(x, commands), states, atol=1e-9)
+    gap = np.min(np.linalg.norm(states[:, None, :2] - trail[None], axis=2), axis=1)
+    assert gap.max() < 0.03
+    tangent = np.arctan2(states[:, 0], radius - states[:, 1])  # the arc's heading at the nearest point
+    assert np.abs(np.angle(np.exp(1j * (states[:, 2] - tangent)))).max() < 0.15
+
+
+def _curved_corridor(radius: float, start: float, end: float, half_width: float) -> DiscField:
+    """Walls of small posts either side of the left arc of `radius` [m] from the origin (heading east), from arc
+    length `start` to `end` [m], `half_width` [m] from the arc to each wall's face, closed by a post at the end."""
+    phi = np.arange(start, end, 0.03) / radius
+    walls = [np.column_stack([r * np.sin(phi), radius - r * np.cos(phi)])
+             for r in (radius - half_width - 0.05, radius + half_width + 0.05)]
+    cap = np.array([[radius * math.sin(end / radius), radius * (1 - math.cos(end / radius))]])
+    tip = cap + (0.3 + 0.12 + 0.1) * np.array([[math.cos(end / radius), math.sin(end / radius)]])
+    centres = np.vstack(walls + [tip])
+    return DiscField(centres, np.full(centres.shape[0], 0.05))
+
+
+def test_in_a_curved_dead_end_the_retrace_backs_the_robot_out_where_nothing_else_can() -> None:
+    """The wedge the sweeps traced after the route was replanned behind the robot: it drove into a curved dead
+    end barely wider than its capsule. Turning in place swings an end into a wall, backing straight leaves the
+    curve into the outer wall, the route lies behind: no motion faces it. Backing along its trail does, then
+    turns toward the route in the open, h never below the floor."""
+    b = barrier(load_config())
+    trail, x = _arc_trail(0.8, 1.2)
+    field = _curved_corridor(0.8, 0.5, 1.2, b.r_v + 0.06)
+    h_of = _h_of(field)
+    h_now = float(h_of(x[None])[0])
+    assert h_now > 0.0
+    target = np.array([-0.5, 1.0])  # the route back, out of the corridor's mouth and off to the left
+    assert h_of(rollout(x, -PARAMS.speed, 0.0, 20, DT)).min() < 0.0  # backing straight for 0.5 m hits a wall
+    assert h_of(rollout(x, 0.0, PARAMS.turn_rate, 10, DT)).min() < 0.0  # so does turning in place
+    without = choose(x, h_now, target, h_of, PARAMS, DT)
+    m = choose(x, h_now, target, h_of, PARAMS, DT, trail)
+    assert m is not None and m.retraced >= PARAMS.retrace_m - PARAMS.speed * DT - 1e-9
+    back = int(round(m.retraced / (PARAMS.speed * DT)))
+    assert np.all(m.commands[:back, 0] == -PARAMS.speed) and np.all(m.commands[back:, 0] == 0.0)
+    assert m.error < 0.1 and (without is None or without.error > 0.5)
+    assert h_of(_drive(x, m.commands)).min() >= min(h_now, 0.0) - H_TOLERANCE
+
+
+def _perception_in(field: DiscField, x: np.ndarray, target: np.ndarray) -> Perception:
+    """The perception at x in `field`, the reference a straight line from x to target."""
+    sample = field.sample(float(x[0]), float(x[1]))
+    h, lf, lg = barrier(load_config()).evaluate(x, field, sample)
+    t = np.linspace(0.0, 5.0, 101)
+    route = Trajectory.from_samples(0.0, t, x[:2] + np.outer(t / 5.0, target - x[:2]))
+    return Perception(x=x, field=field, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=route, t=0.0,
+                      goal=target)
+
+
+def test_the_wrapped_tracker_retraces_the_trail_it_drove_and_only_that() -> None:
+    """The wrapper keeps where the tracker drove it forward: driven into the curved dead end, then held there,
+    its manoeuvre backs along the curve (turning while reversing); with retrace_m = 0 it has none to offer."""
+    trail, x_end = _arc_trail(0.8, 1.2)
+    field = _curved_corridor(0.8, 0.5, 1.2, barrier(load_config()).r_v + 0.06)
+    target = np.array([-0.5, 1.0])
+    for overrides, retraces in (([], True), (["unstick.retrace_m=0"], False)):
+        cfg = load_config(overrides=overrides)
+        controller = make_controller("pd", cfg)
+        for xy, theta in zip(trail[::5], np.arange(0.0, 1.2 + 1e-9, 0.1) / 0.8, strict=False):
+            controller.act(_perception_in(field, np.array([xy[0], xy[1], theta, 0.5]), target), np.zeros(2), 1.0)
+        p = _perception_in(field, x_end, target)
+        held = int(round(cfg.unstick.after_s / cfg.rates.control_dt))
+        steps = [controller.act(p, np.array([3.0, 1.8]), 1.0) for _ in range(held + 20)][held - 1:]
+        backing_on_a_curve = all(s.v_floor is not None and abs(s.u[1]) > 0.1 for s in steps[5:])
+        assert steps[0].v_floor == -cfg.unstick.speed or not retraces
+        assert backing_on_a_curve == retraces  # turning while it backs: the curve it came by, not a line

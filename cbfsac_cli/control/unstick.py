@@ -106,13 +106,18 @@ def _along(path: np.ndarray, run: np.ndarray, s: float) -> np.ndarray:
 
 
 def retrace(x: np.ndarray, trail: np.ndarray, p: UnstickParams, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """Backing along the robot's own trail (n, 2) [m], oldest first (where it drove forward), from x at p.speed for
-    up to p.retrace_m, its rear steered by pure pursuit toward the trail RETRACE_LOOKAHEAD further back:
-    (commands (k, 2) [v, omega], the states (k, 4) they reach (exact arcs), the trail length retraced [m]).
+    """Backing along the robot's own trail (n, 2) [m], oldest first (where it drove forward), from its point
+    nearest x, at p.speed for up to p.retrace_m, the rear steered by pure pursuit toward the trail
+    RETRACE_LOOKAHEAD further back: (commands (k, 2) [v, omega], the states (k, 4) they reach (exact arcs), the
+    length retraced [m]).
 
     The robot's body swept that ground moments ago, so backing over it needs none of the sensing a reverse into
-    unseen space would (the LiDAR covers 270 degrees); h is still checked on every state by the caller."""
-    path = np.vstack([np.asarray(x[:2], dtype=float)[None], np.asarray(trail, dtype=float)[::-1]])
+    unseen space would (the LiDAR covers 270 degrees); h is still checked on every state by the caller. Starting
+    from the nearest point lets a second retrace go on from where the first ended, and a robot that has since
+    backed or crept a little find its way back onto the trail."""
+    trail = np.asarray(trail, dtype=float)
+    nearest = int(np.argmin(np.sum((trail - np.asarray(x[:2], dtype=float)) ** 2, axis=1)))
+    path = np.vstack([np.asarray(x[:2], dtype=float)[None], trail[: nearest + 1][::-1]])
     run = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     total = min(float(run[-1]), p.retrace_m)
     steps = int(total / (p.speed * dt))

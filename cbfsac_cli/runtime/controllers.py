@@ -175,6 +175,8 @@ class MPCController:
 
 #: [m]: spacing of the trail points the retrace backs along.
 TRAIL_SPACING = 0.02
+#: [-]: the trail kept, in multiples of unstick.retrace_m: enough for a few retraces one after the other.
+TRAIL_KEPT = 4.0
 
 
 @dataclass(frozen=True)
@@ -195,8 +197,8 @@ class Unstuck:
     own rows holding its plan at rest, or turning it in place back and forth; unstick.creep), the `creep`
     forward (or, where that advances too little, what `choose` finds). Either is driven one command per cycle,
     each checked on the prediction model against the floor min(h, 0) (a step that would go below it ends the
-    manoeuvre). The robot's trail (where the tracker drove it forward, the last 2 x unstick.retrace_m) is kept
-    for the retrace: a manoeuvre that backs along it consumes what it retraced; any other leaves the trail. The
+    manoeuvre). The robot's trail (where the tracker drove it forward, the last TRAIL_KEPT x unstick.retrace_m)
+    is kept through every manoeuvre for the retrace, which backs along it from its point nearest the robot. The
     tracker still runs every cycle (its warm start and u_Lambda stay current; its input is what the episode
     records as wanted) and is reset when the manoeuvre ends. Only a manoeuvre's steps may reverse (ControlStep.v_floor).
     """
@@ -206,6 +208,7 @@ class Unstuck:
         self.params, self.barrier, self.bounds, self.dt = setup.unstick, setup.barrier, setup.bounds, setup.dt
         self.manoeuvres = 0
         self.creeps = 0
+        self.retraces = 0
         self._held = 0
         self._still = 0
         self._plan: np.ndarray | None = None
@@ -214,15 +217,15 @@ class Unstuck:
 
     def reset(self) -> None:
         self.inner.reset()
-        self.manoeuvres, self.creeps, self._held, self._still, self._plan, self._k = 0, 0, 0, 0, None, 0
-        self._trail = []
+        self.manoeuvres, self.creeps, self.retraces, self._held, self._still = 0, 0, 0, 0, 0
+        self._plan, self._k, self._trail = None, 0, []
 
     def nominal(self, p: Perception) -> np.ndarray:
         return self.inner.nominal(p)
 
     def diagnostics(self) -> dict[str, object]:
-        """The episode's count of manoeuvres (of which creeps out of a stall)."""
-        return {"unstick_manoeuvres": self.manoeuvres, "unstick_creeps": self.creeps}
+        """The episode's count of manoeuvres (of which creeps out of a stall, and retraces)."""
+        return {"unstick_manoeuvres": self.manoeuvres, "unstick_creeps": self.creeps, "unstick_retraces": self.retraces}
 
     def act(self, p: Perception, u_nominal: np.ndarray, alpha: float | None) -> ControlStep:
         step = self.inner.act(p, u_nominal, alpha)
@@ -236,7 +239,7 @@ class Unstuck:
             if plan is not None:
                 self._plan, self._k, self._still = plan.commands, 0, 0
                 self.manoeuvres += 1
-                self._consume_trail(plan.retraced)
+                self.retraces += plan.retraced > 0.0
         if self._plan is not None:
             manoeuvre = self._manoeuvre_step(p, step)
             if manoeuvre is not None:
@@ -260,22 +263,13 @@ class Unstuck:
         return choose(p.x, p.h, target, h_of, self.params, self.dt, trail)
 
     def _extend_trail(self, x: np.ndarray) -> None:
-        """Keep where the tracker drives forward (points TRAIL_SPACING apart, the last 2 x retrace_m)."""
+        """Keep where the tracker drives forward (points TRAIL_SPACING apart, the last TRAIL_KEPT x retrace_m)."""
         if float(x[3]) <= self.params.rest_speed:
             return
         xy = np.asarray(x[:2], dtype=float).copy()
         if not self._trail or np.hypot(*(xy - self._trail[-1])) >= TRAIL_SPACING:
             self._trail.append(xy)
-            del self._trail[:-max(2, int(2.0 * self.params.retrace_m / TRAIL_SPACING))]
-
-    def _consume_trail(self, retraced: float) -> None:
-        """After a retrace of `retraced` [m] the trail is what lies further back; any other manoeuvre leaves it."""
-        if retraced <= 0.0:
-            self._trail = []
-            return
-        while len(self._trail) >= 2 and retraced > 0.0:
-            retraced -= float(np.hypot(*(self._trail[-1] - self._trail[-2])))
-            self._trail.pop()
+            del self._trail[:-max(2, int(TRAIL_KEPT * self.params.retrace_m / TRAIL_SPACING))]
 
     def _deadlock(self, p: Perception, u_nominal: np.ndarray, step: ControlStep) -> str | None:
         """"wedged" once the barrier has held the robot at rest for after_s while u_Lambda asks it to move (the PD's

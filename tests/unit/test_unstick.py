@@ -117,7 +117,7 @@ def test_the_wrapped_pd_manoeuvres_only_after_being_held_at_rest_for_after_s_and
         assert step.v_floor is None and step.u[0] <= 1e-9  # held: the barrier's step, forward only
     step = controller.act(p, pushing, 1.0)
     assert step.v_floor == -cfg.unstick.speed and step.u[0] < 0.0 and step.intervened  # backing out
-    assert controller.diagnostics() == {"unstick_manoeuvres": 1, "unstick_creeps": 0}
+    assert controller.diagnostics() == {"unstick_manoeuvres": 1, "unstick_creeps": 0, "unstick_retraces": 0}
     controller.reset()
     for _ in range(2 * held):
         assert controller.act(p, pushing, None).v_floor is None  # no ZCBF: nothing holds it, no manoeuvre
@@ -175,7 +175,8 @@ def test_the_wrapped_tracker_creeps_out_of_a_stall_only_with_unstick_creep() -> 
         steps = [controller.act(p, still, 1.0) for _ in range(held)]
         assert all(abs(s.u[0]) <= 1e-9 for s in steps[:-1])
         assert (steps[-1].u[0] > 0.0) == bool(creeps)  # the creep's first command accelerates forward
-        assert controller.diagnostics() == {"unstick_manoeuvres": creeps, "unstick_creeps": creeps}
+        assert controller.diagnostics() == {"unstick_manoeuvres": creeps, "unstick_creeps": creeps,
+                                            "unstick_retraces": 0}
 
 
 def _arc_trail(radius: float, length: float, spacing: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
@@ -222,6 +223,19 @@ def _curved_corridor(radius: float, start: float, end: float, half_width: float)
     tip = cap + (0.3 + 0.12 + 0.1) * np.array([[math.cos(end / radius), math.sin(end / radius)]])
     centres = np.vstack(walls + [tip])
     return DiscField(centres, np.full(centres.shape[0], 0.05))
+
+
+def test_the_retrace_starts_from_the_trail_point_nearest_the_robot() -> None:
+    """A robot that has backed 0.3 m straight off the end of its trail (an earlier manoeuvre) retraces from where
+    it stands onto the trail and along it, not forward to the trail's end first."""
+    trail, end = _arc_trail(0.8, 1.6)
+    x = rollout(end, -PARAMS.speed, 0.0, 12, DT)[-1]
+    x[3] = 0.0
+    commands, states, retraced = retrace(x, trail, PARAMS, DT)
+    assert retraced >= PARAMS.retrace_m - PARAMS.speed * DT - 1e-9
+    along = np.linalg.norm(trail[:, None, :] - states[None, :, :2], axis=2).argmin(axis=0)  # trail index passed
+    assert along[0] < int(np.linalg.norm(trail - end[:2], axis=1).argmin()) - 5 and np.all(np.diff(along) <= 0)
+    assert np.min(np.linalg.norm(states[-1, :2] - trail, axis=1)) < 0.03
 
 
 def test_in_a_curved_dead_end_the_retrace_backs_the_robot_out_where_nothing_else_can() -> None:
@@ -274,3 +288,4 @@ def test_the_wrapped_tracker_retraces_the_trail_it_drove_and_only_that() -> None
         backing_on_a_curve = all(s.v_floor is not None and abs(s.u[1]) > 0.1 for s in steps[5:])
         assert steps[0].v_floor == -cfg.unstick.speed or not retraces
         assert backing_on_a_curve == retraces  # turning while it backs: the curve it came by, not a line
+        assert controller.diagnostics()["unstick_retraces"] == int(retraces)

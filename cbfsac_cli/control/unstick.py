@@ -121,7 +121,7 @@ def retrace(x: np.ndarray, trail: np.ndarray, p: UnstickParams, dt: float) -> tu
     run = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     total = min(float(run[-1]), p.retrace_m)
     steps = int(total / (p.speed * dt))
-    if path.shape[0] < 2 or steps == 0:
+    if steps == 0:
         return np.zeros((0, 2)), np.zeros((0, 4)), 0.0
     state = np.array([x[0], x[1], x[2], -p.speed], dtype=float)
     commands, states = np.zeros((steps, 2)), np.zeros((steps, 4))

@@ -71,10 +71,22 @@ class Manoeuvre:
     retraced: float = 0.0
 
 
+def _nearest(points: np.ndarray, xy: np.ndarray) -> int:
+    """Index of the point of `points` (n, 2) [m] nearest xy (2,)."""
+    return int(np.argmin(np.sum((points - np.asarray(xy, dtype=float)) ** 2, axis=1)))
+
+
+def _along(path: np.ndarray, run: np.ndarray, s: float) -> np.ndarray:
+    """The point of the polyline path (n >= 2, 2) at arc length s [m], clamped to its ends (run: its cumulative
+    lengths [m], 0 first)."""
+    i = min(int(np.searchsorted(run, s, side="right")) - 1, path.shape[0] - 2)
+    seg = max(run[i + 1] - run[i], 1e-12)
+    return path[i] + min(max((s - run[i]) / seg, 0.0), 1.0) * (path[i + 1] - path[i])
+
+
 def route_target(route: np.ndarray, xy: np.ndarray, lookahead: float) -> np.ndarray:
     """The point `lookahead` [m] along the polyline `route` (n, 2) [m] past its point nearest xy (2,)."""
-    start = int(np.argmin(np.sum((route - xy) ** 2, axis=1)))
-    rest = route[start:]
+    rest = route[_nearest(route, xy):]
     if rest.shape[0] < 2:
         return rest[-1].copy()
     seg = np.linalg.norm(np.diff(rest, axis=0), axis=1)
@@ -98,31 +110,23 @@ def rollout(x: np.ndarray, v: float, omega: float, steps: int, dt: float) -> np.
     return np.stack([px, py, theta, np.full(steps, v)], axis=1)
 
 
-def _along(path: np.ndarray, run: np.ndarray, s: float) -> np.ndarray:
-    """The point of the polyline path (n, 2) at arc length s [m] (run: its cumulative lengths)."""
-    i = min(int(np.searchsorted(run, s, side="right")) - 1, path.shape[0] - 2)
-    seg = max(run[i + 1] - run[i], 1e-12)
-    return path[i] + min(max((s - run[i]) / seg, 0.0), 1.0) * (path[i + 1] - path[i])
-
-
-def retrace(x: np.ndarray, trail: np.ndarray, p: UnstickParams, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
+def retrace(x: np.ndarray, trail: np.ndarray, p: UnstickParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Backing along the robot's own trail (n, 2) [m], oldest first (where it drove forward), from its point
     nearest x, at p.speed for up to p.retrace_m, the rear steered by pure pursuit toward the trail
-    RETRACE_LOOKAHEAD further back: (commands (k, 2) [v, omega], the states (k, 4) they reach (exact arcs), the
-    length retraced [m]).
+    RETRACE_LOOKAHEAD further back: (commands (k, 2) [v, omega], the states (k, 4) they reach (exact arcs)); it
+    backs k p.speed dt [m].
 
     The robot's body swept that ground moments ago, so backing over it needs none of the sensing a reverse into
     unseen space would (the LiDAR covers 270 degrees); h is still checked on every state by the caller. Starting
     from the nearest point lets a second retrace go on from where the first ended, and a robot that has since
     backed or crept a little find its way back onto the trail."""
     trail = np.asarray(trail, dtype=float)
-    nearest = int(np.argmin(np.sum((trail - np.asarray(x[:2], dtype=float)) ** 2, axis=1)))
-    path = np.vstack([np.asarray(x[:2], dtype=float)[None], trail[: nearest + 1][::-1]])
+    path = np.vstack([np.asarray(x[:2], dtype=float)[None], trail[: _nearest(trail, x[:2]) + 1][::-1]])
     run = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     total = min(float(run[-1]), p.retrace_m)
     steps = int(total / (p.speed * dt))
     if steps == 0:
-        return np.zeros((0, 2)), np.zeros((0, 4)), 0.0
+        return np.zeros((0, 2)), np.zeros((0, 4))
     state = np.array([x[0], x[1], x[2], -p.speed], dtype=float)
     commands, states = np.zeros((steps, 2)), np.zeros((steps, 4))
     for k in range(steps):
@@ -133,7 +137,7 @@ def retrace(x: np.ndarray, trail: np.ndarray, p: UnstickParams, dt: float) -> tu
         omega = max(-p.turn_rate, min(p.turn_rate, 2.0 * p.speed * math.sin(gap) / dist))
         state = rollout(state, -p.speed, omega, 1, dt)[0]
         commands[k], states[k] = (-p.speed, omega), state
-    return commands, states, steps * p.speed * dt
+    return commands, states
 
 
 def _heading_gap(state: np.ndarray, target: np.ndarray) -> float:
@@ -194,7 +198,7 @@ def choose(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: 
         if error < best.error - 1e-6:
             best = Manoeuvre(np.vstack([np.tile([v, w], (steps, 1)), turn]), error)
     if trail is not None and trail.shape[0] > 0 and p.retrace_m > 0.0:
-        back, states, _ = retrace(here, trail, p, dt)
+        back, states = retrace(here, trail, p, dt)
         n = _admissible_steps(states, h_of, floor) if states.shape[0] else 0
         if n * p.speed * dt >= MIN_ADVANCE:
             turn, error = _turn_toward(states[n - 1], target, h_of, floor, p, dt)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -213,12 +214,12 @@ class Unstuck:
         self._still = 0
         self._plan: np.ndarray | None = None
         self._k = 0
-        self._trail: list[np.ndarray] = []
+        self._trail: deque[np.ndarray] = self._empty_trail()
 
     def reset(self) -> None:
         self.inner.reset()
         self.manoeuvres, self.creeps, self.retraces, self._held, self._still = 0, 0, 0, 0, 0
-        self._plan, self._k, self._trail = None, 0, []
+        self._plan, self._k, self._trail = None, 0, self._empty_trail()
 
     def nominal(self, p: Perception) -> np.ndarray:
         return self.inner.nominal(p)
@@ -262,14 +263,17 @@ class Unstuck:
                 return plan
         return choose(p.x, p.h, target, h_of, self.params, self.dt, trail)
 
+    def _empty_trail(self) -> deque[np.ndarray]:
+        """The trail's points, TRAIL_SPACING apart: the last TRAIL_KEPT x retrace_m [m] of them."""
+        return deque(maxlen=max(2, int(TRAIL_KEPT * self.params.retrace_m / TRAIL_SPACING)))
+
     def _extend_trail(self, x: np.ndarray) -> None:
-        """Keep where the tracker drives forward (points TRAIL_SPACING apart, the last TRAIL_KEPT x retrace_m)."""
+        """Keep where the tracker drives forward."""
         if float(x[3]) <= self.params.rest_speed:
             return
         xy = np.asarray(x[:2], dtype=float).copy()
         if not self._trail or np.hypot(*(xy - self._trail[-1])) >= TRAIL_SPACING:
             self._trail.append(xy)
-            del self._trail[:-max(2, int(TRAIL_KEPT * self.params.retrace_m / TRAIL_SPACING))]
 
     def _deadlock(self, p: Perception, u_nominal: np.ndarray, step: ControlStep) -> str | None:
         """"wedged" once the barrier has held the robot at rest for after_s while u_Lambda asks it to move (the PD's

@@ -202,7 +202,8 @@ def test_the_retrace_backs_along_the_trail_it_came_in_by(radius: float, length: 
     """Backing along a curved trail: every state within 3 cm of the trail, facing along it (the body sweeps the
     ground it swept coming in), for min(retrace_m, the trail's length)."""
     trail, x = _arc_trail(radius, length)
-    commands, states, retraced = retrace(x, trail, PARAMS, DT)
+    commands, states = retrace(x, trail, PARAMS, DT)
+    retraced = commands.shape[0] * PARAMS.speed * DT
     assert np.all(commands[:, 0] == -PARAMS.speed) and np.all(np.abs(commands[:, 1]) <= PARAMS.turn_rate)
     trail_length = float(np.linalg.norm(np.diff(trail, axis=0), axis=1).sum())
     assert min(PARAMS.retrace_m, trail_length) - PARAMS.speed * DT - 1e-9 <= retraced <= trail_length + 1e-9
@@ -231,7 +232,8 @@ def test_the_retrace_starts_from_the_trail_point_nearest_the_robot() -> None:
     trail, end = _arc_trail(0.8, 1.6)
     x = rollout(end, -PARAMS.speed, 0.0, 12, DT)[-1]
     x[3] = 0.0
-    commands, states, retraced = retrace(x, trail, PARAMS, DT)
+    commands, states = retrace(x, trail, PARAMS, DT)
+    retraced = commands.shape[0] * PARAMS.speed * DT
     assert retraced >= PARAMS.retrace_m - PARAMS.speed * DT - 1e-9
     along = np.linalg.norm(trail[:, None, :] - states[None, :, :2], axis=2).argmin(axis=0)  # trail index passed
     assert along[0] < int(np.linalg.norm(trail - end[:2], axis=1).argmin()) - 5 and np.all(np.diff(along) <= 0)

@@ -211,7 +211,8 @@ class DWA(_Section):
     sim_period: Annotated[float, Field(ge=0, description="s, dynamic window period; 0: 1 / controller_frequency")]
     oscillation_timeout: Annotated[float, Field(ge=0, description="s, 0 disables move_base's oscillation watchdog")]
     oscillation_distance: NonNeg
-    mark_within_range: bool
+    obstacle_layer: bool
+    raytrace_range: Pos
 
     @model_validator(mode="after")
     def _speeds(self) -> DWA:

@@ -2,9 +2,11 @@
 ladder: the BARN organisers' navigation stack (README "DWA baseline").
 
 Per control cycle (MoveBase::executeCycle):
-  costmaps   the sensed occupancy (with mark_within_range, each obstacle only once it has been within
-             obstacle_range), less the obstacles a clearing recovery forgot (they return once within
-             obstacle_range of the robot, where the sensor marks them again), inflated (planning.costmap);
+  costmaps   with obstacle_layer (BARN's), the costmaps' own obstacle layer fed by this cycle's scan
+             (planning.costmap.ObstacleLayer: marks within obstacle_range, frees within raytrace_range; a
+             clearing recovery empties it outside its square); otherwise the sensed occupancy less the obstacles
+             a clearing recovery forgot (they return once within obstacle_range, where the sensor marks them
+             again); inflated (planning.costmap);
   PLANNING   navfn from the robot to the goal, at planner_frequency while CONTROLLING and every cycle while
              PLANNING; no plan for planner_patience -> CLEARING;
   CONTROLLING  the plan pruned to 1 m before the robot and cut where it leaves the local costmap's reach, its
@@ -40,7 +42,9 @@ class MoveBaseParams:
     """planner_frequency [Hz]; controller_patience, planner_patience [s]; recovery_behaviors: names in order;
     conservative_reset_distance [m] (aggressive_reset: 4 circumscribed radii); prune_distance: plan points
     before the first this close are dropped [m]; rotate_granularity: heading step of RotateRecovery's check
-    [rad]; rotate_tolerance: its yaw tolerance [rad]; costmap: the costmaps' settings."""
+    [rad]; rotate_tolerance: its yaw tolerance [rad]; costmap: the costmaps' settings; oscillation_timeout [s],
+    oscillation_distance [m]: the watchdog (module doc); obstacle_layer: build the costmaps from the scans
+    (planning.costmap.ObstacleLayer) rather than the sensed map; raytrace_range: how far its beams free cells [m]."""
 
     planner_frequency: float
     controller_patience: float
@@ -53,7 +57,8 @@ class MoveBaseParams:
     costmap: cm.CostmapParams
     oscillation_timeout: float = 0.0
     oscillation_distance: float = 0.5
-    mark_within_range: bool = False
+    obstacle_layer: bool = False
+    raytrace_range: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -107,7 +112,7 @@ class MoveBase:
         self.last_valid_control = 0.0
         self.rotation: _Rotation | None = None
         self.cleared: np.ndarray | None = None
-        self.marked: np.ndarray | None = None
+        self.layer: cm.ObstacleLayer | None = None
         self.counters = Counters()
         self.oscillation_xy = np.zeros(2)
         self.last_oscillation_reset = 0.0
@@ -176,27 +181,35 @@ class MoveBase:
 
     # ------------------------------------------------------------------------------------------ costmaps
     def _costmap(self, sensed: SensedMap, pose: np.ndarray) -> np.ndarray:
-        """The inflated costs of the marked obstacles less the cleared ones, plus the closed cells."""
-        occupied = np.asarray(sensed.occupied, dtype=bool)
-        if self.params.mark_within_range or self.cleared is not None:
-            near = cm.within(occupied.shape, pose[:2], self.params.costmap.obstacle_range, sensed.origin,
-                             sensed.resolution)
-        if self.params.mark_within_range:
-            # The obstacle layer marks hits within obstacle_range only; a mark stays until the sensed map drops
-            # the cell (its log-odds raytracing is the clearing).
-            marked = self.marked if self.marked is not None and self.marked.shape == occupied.shape \
-                else np.zeros(occupied.shape, dtype=bool)
-            self.marked = (marked | (occupied & near)) & occupied
-            occupied = self.marked
-        if self.cleared is not None:
-            self.cleared &= ~near
-            occupied = occupied & ~self.cleared
+        """The inflated costs of the obstacles (the costmaps' own obstacle layer, or the sensed map's less the
+        ones a recovery cleared), plus the closed cells."""
+        if self.params.obstacle_layer and sensed.scan is not None:
+            occupied = self._layer(sensed).update(sensed.scan, pose, self.params.costmap.footprint)
+        else:
+            occupied = self._sensed_obstacles(sensed, pose)
         occupied = occupied | np.asarray(sensed.closed, dtype=bool)
         key = np.packbits(occupied).tobytes()
         if key != self._cost_key:
             self._cost_key = key
             self._cost = cm.inflate(occupied, sensed.resolution, self.params.costmap)
         return self._cost
+
+    def _sensed_obstacles(self, sensed: SensedMap, pose: np.ndarray) -> np.ndarray:
+        """The sensed map's obstacles less the ones a clearing recovery forgot that are not yet back within
+        obstacle_range (where the sensor marks them again)."""
+        occupied = np.asarray(sensed.occupied, dtype=bool)
+        if self.cleared is None:
+            return occupied
+        self.cleared &= ~cm.within(occupied.shape, pose[:2], self.params.costmap.obstacle_range, sensed.origin,
+                                   sensed.resolution)
+        return occupied & ~self.cleared
+
+    def _layer(self, sensed: SensedMap) -> cm.ObstacleLayer:
+        """The costmaps' own obstacle layer on the sensed map's grid (made on the first scan)."""
+        if self.layer is None or self.layer.lethal.shape != sensed.occupied.shape:
+            self.layer = cm.ObstacleLayer(sensed.occupied.shape, sensed.origin, sensed.resolution,
+                                          self.params.costmap.obstacle_range, self.params.raytrace_range)
+        return self.layer
 
     def _global_plan(self, pose: np.ndarray, sensed: SensedMap, cost: np.ndarray, goal: np.ndarray,
                      t: float) -> bool:
@@ -245,9 +258,12 @@ class MoveBase:
         else:
             side = (self.params.conservative_reset_distance if name == "conservative_reset"
                     else 4.0 * self.circumscribed)
-            cleared = self.cleared if self.cleared is not None else np.zeros(sensed.occupied.shape, dtype=bool)
-            self.cleared = cm.clear_outside(np.asarray(sensed.occupied, dtype=bool), cleared, pose[:2], side,
-                                            sensed.origin, sensed.resolution)
+            if self.layer is not None:
+                self.layer.clear_outside(pose[:2], side)
+            else:
+                cleared = self.cleared if self.cleared is not None else np.zeros(sensed.occupied.shape, dtype=bool)
+                self.cleared = cm.clear_outside(np.asarray(sensed.occupied, dtype=bool), cleared, pose[:2], side,
+                                                sensed.origin, sensed.resolution)
         self._back_to_planning(t)
         return Command(0.0, 0.0, "CLEARING", name)
 

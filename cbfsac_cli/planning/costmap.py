@@ -35,21 +35,33 @@ COST_FACTOR = 0.8
 
 
 @dataclass(frozen=True)
+class ScanPoints:
+    """One LiDAR scan as costmap_2d's obstacle layer receives it (laser_geometry's cloud): the sensor's position
+    origin (2,) [m] and the end points (n, 2) [m] of the beams that returned (no-return beams are dropped)."""
+
+    origin: np.ndarray
+    points: np.ndarray
+
+
+@dataclass(frozen=True)
 class SensedMap:
     """What the costmaps are built from: occupied (nx, ny) sensed obstacles, closed (nx, ny) cells beyond the
-    arena (a static layer: never cleared), origin (2,) of cell (0, 0) [m], resolution [m]."""
+    arena (a static layer: never cleared), origin (2,) of cell (0, 0) [m], resolution [m]; scan: this cycle's
+    scan, for an obstacle layer of the costmaps' own (None: not given)."""
 
     occupied: np.ndarray
     closed: np.ndarray
     origin: np.ndarray
     resolution: float
+    scan: ScanPoints | None = None
 
 
 @dataclass(frozen=True)
 class CostmapParams:
     """footprint: (k, 2) polygon in the robot frame (x forward) with footprint_padding applied [m];
-    inflation_radius [m]; cost_scaling_factor [1/m]; obstacle_range: cleared cells come back when this close to
-    the robot (the sensor marks them again) [m]; local_size: side of the rolling local costmap [m]."""
+    inflation_radius [m]; cost_scaling_factor [1/m]; obstacle_range: the obstacle layer marks returns this close
+    to the sensor, and cells a recovery cleared come back this close to the robot (the sensor marks them again)
+    [m]; local_size: side of the rolling local costmap [m]."""
 
     footprint: np.ndarray
     inflation_radius: float
@@ -199,3 +211,80 @@ def within(shape: tuple[int, int], xy: np.ndarray, radius: float, origin: np.nda
     x = origin[0] + (np.arange(shape[0]) + 0.5) * resolution - xy[0]
     y = origin[1] + (np.arange(shape[1]) + 0.5) * resolution - xy[1]
     return x[:, None] ** 2 + y[None, :] ** 2 <= radius * radius
+
+
+class ObstacleLayer:
+    """costmap_2d's ObstacleLayer fed by one LaserScan source, on a grid of `shape` cells from `origin` [m]:
+    binary LETHAL / free cells, updated per scan (ObstacleLayer::updateBounds, then updateCosts):
+
+    1. clearing: from the sensor's cell, a Bresenham line (costmap_2d raytraceLine) toward every end point,
+       clipped to the grid and to raytrace_range [m] (ceil(range / resolution) cells), frees every cell it
+       visits, the end cell included;
+    2. marking: the cell of every end point closer than obstacle_range [m] to the sensor becomes LETHAL;
+    3. footprint clearing (footprint_clearing_enabled, on by default): the cells under the robot's footprint
+       are freed.
+    A cell keeps its state until a later scan changes it: obstacles farther than obstacle_range are never
+    marked and are freed by the beams that end on them within raytrace_range."""
+
+    def __init__(self, shape: tuple[int, int], origin: np.ndarray, resolution: float, obstacle_range: float,
+                 raytrace_range: float) -> None:
+        self.lethal = np.zeros(shape, dtype=bool)
+        self.origin = np.asarray(origin, dtype=float)
+        self.resolution = float(resolution)
+        self.obstacle_range = float(obstacle_range)
+        self.raytrace_cells = int(math.ceil(max(raytrace_range, 0.0) / resolution))
+
+    def update(self, scan: ScanPoints, pose: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+        """Fuse one scan with the robot at pose (x, y, theta) and its footprint (k, 2) [m]; the LETHAL cells."""
+        points = np.asarray(scan.points, dtype=float).reshape(-1, 2)
+        sensor = np.asarray(scan.origin, dtype=float)
+        if points.size:
+            self._clear(sensor, points)
+            near = np.sum((points - sensor) ** 2, axis=1) < self.obstacle_range ** 2
+            ij = np.floor((points[near] - self.origin) / self.resolution).astype(np.int64)
+            inside = np.all((ij >= 0) & (ij < np.array(self.lethal.shape)), axis=1)
+            self.lethal[ij[inside, 0], ij[inside, 1]] = True
+        under = footprint_cells(pose, footprint, self.origin, self.resolution, self.lethal.shape)
+        self.lethal[under[:, 0], under[:, 1]] = False
+        return self.lethal
+
+    def clear_outside(self, xy: np.ndarray, side: float) -> None:
+        """ClearCostmapRecovery on this layer: forget every obstacle outside the square of `side` [m] on xy."""
+        nothing = np.zeros(self.lethal.shape, dtype=bool)
+        self.lethal &= ~clear_outside(self.lethal, nothing, xy, side, self.origin, self.resolution)
+
+    def _clear(self, sensor: np.ndarray, points: np.ndarray) -> None:
+        """Step 1 of the class doc, every beam at once."""
+        nx, ny = self.lethal.shape
+        start = np.floor((sensor - self.origin) / self.resolution).astype(np.int64)
+        if not (0 <= start[0] < nx and 0 <= start[1] < ny):
+            return  # the sensor is off the map: ROS cannot raytrace for it either
+        end = np.floor((self._clip_to_map(sensor, points) - self.origin) / self.resolution).astype(np.int64)
+        end = np.clip(end, 0, np.array([nx - 1, ny - 1]))
+        d = end - start
+        x_major = np.abs(d[:, 0]) >= np.abs(d[:, 1])
+        major = np.where(x_major, np.abs(d[:, 0]), np.abs(d[:, 1]))
+        minor = np.where(x_major, np.abs(d[:, 1]), np.abs(d[:, 0]))
+        dist = np.hypot(d[:, 0], d[:, 1])
+        scale = np.where(dist > 0.0, np.minimum(1.0, self.raytrace_cells / np.maximum(dist, 1e-12)), 1.0)
+        steps = np.minimum((scale * major).astype(np.int64), major)  # bresenham2D's end, then one more cell
+        i = np.arange(int(steps.max()) + 1)[None, :]
+        along = i * np.sign(np.where(x_major, d[:, 0], d[:, 1]))[:, None]
+        across = ((major // 2)[:, None] + i * minor[:, None]) // np.maximum(major, 1)[:, None]
+        across = across * np.sign(np.where(x_major, d[:, 1], d[:, 0]))[:, None]
+        cx = start[0] + np.where(x_major[:, None], along, across)
+        cy = start[1] + np.where(x_major[:, None], across, along)
+        visit = i <= steps[:, None]
+        self.lethal[cx[visit], cy[visit]] = False
+
+    def _clip_to_map(self, sensor: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """End points moved back along their beams onto the grid (raytraceFreespace's scaling)."""
+        lo = self.origin
+        hi = self.origin + np.array(self.lethal.shape) * self.resolution - 1e-3
+        v = points - sensor
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.ones(len(points))
+            for axis in (0, 1):
+                t = np.where(points[:, axis] < lo[axis], np.minimum(t, (lo[axis] - sensor[axis]) / v[:, axis]), t)
+                t = np.where(points[:, axis] > hi[axis], np.minimum(t, (hi[axis] - sensor[axis]) / v[:, axis]), t)
+        return sensor + np.clip(t, 0.0, 1.0)[:, None] * v

@@ -29,7 +29,8 @@ from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.esdf import IncrementalEsdf
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.world import World, WorldGeometry
-from cbfsac_cli.planning.costmap import SensedMap
+from cbfsac_cli.modes import ControllerName
+from cbfsac_cli.planning.costmap import ScanPoints, SensedMap
 from cbfsac_cli.planning.planner import GridView, Planner
 from cbfsac_cli.planning.progress import progress, route_speed
 from cbfsac_cli.rl.reward import compute_reward, discounted_return
@@ -38,6 +39,7 @@ from cbfsac_cli.runtime.alpha_sources import AlphaDecision, AlphaSchedule
 from cbfsac_cli.runtime.cycle import Controller, ControlStep, EpisodeParams, Perception, PolicyState
 from cbfsac_cli.runtime.episode_records import Odometry, Trace, Transitions, episode_row
 from cbfsac_cli.sim.env import JackalSim, Status, StepResult
+from cbfsac_cli.sim.lidar import Scan
 
 
 @dataclass(frozen=True)
@@ -269,9 +271,10 @@ class EpisodeLoop:
         traj = self.planner.update(x, GridView(occupied | self.outside, grid.origin, grid.resolution), t)
         sample = distance.sample(st.x, st.y)
         h, lf, lg = self.ep.barrier.evaluate(x, distance, sample)
+        returns = _returns(scan) if self.controller.name == ControllerName.dwa.value else None  # its obstacle layer's
         return Perception(x=x, field=distance, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=traj, t=t,
                           goal=np.asarray(result.goal, dtype=float),
-                          sensed=SensedMap(occupied, self.outside, grid.origin, grid.resolution))
+                          sensed=SensedMap(occupied, self.outside, grid.origin, grid.resolution, returns))
 
     # -------------------------------------------------------------------------------------------- reward
     def reward(self, nxt: Observation, step: ControlStep, decision: AlphaDecision | None,
@@ -286,6 +289,14 @@ class EpisodeLoop:
         return compute_reward(d_o=p.d_o, rho=rho, alpha_dot=alpha_dot, alpha_unclipped=unclipped,
                               bounds=ep.alpha_bounds, dt=self.dt, cbf_constraint=c if math.isfinite(c) else 0.0,
                               h=p.h, collided=collided, weights=ep.reward)
+
+
+def _returns(scan: Scan) -> ScanPoints:
+    """The scan's returns as an obstacle layer takes them (laser_geometry drops the beams with no return)."""
+    hit = scan.ranges < scan.range_max
+    angles = scan.world_angles[hit]
+    points = scan.origin + scan.ranges[hit, None] * np.column_stack([np.cos(angles), np.sin(angles)])
+    return ScanPoints(origin=np.asarray(scan.origin, dtype=float), points=points)
 
 
 def _outside(grid: OccupancyGrid, bounds: tuple[float, float, float, float]) -> np.ndarray:

@@ -248,7 +248,7 @@ def move_base_params(cfg: Config) -> MoveBaseParams:
         conservative_reset_distance=d.conservative_reset_distance, prune_distance=d.prune_distance,
         rotate_granularity=d.rotate_granularity, rotate_tolerance=d.rotate_tolerance, costmap=costmap,
         oscillation_timeout=d.oscillation_timeout, oscillation_distance=d.oscillation_distance,
-        mark_within_range=d.mark_within_range,
+        obstacle_layer=d.obstacle_layer, raytrace_range=d.raytrace_range,
     )
 
 

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cbfsac_cli.planning import costmap as cm
 
@@ -87,3 +89,67 @@ def test_clearing_forgets_obstacles_outside_the_square() -> None:
     assert not cleared[50, 50] and not cleared[50, 75] and cleared[90, 50]
     near = cm.within(occupied.shape, np.array([2.525, 2.525]), 2.5, np.zeros(2), RES)
     assert near[90, 50] and not near[99, 99]
+
+
+# ------------------------------------------------------------------------------------------ obstacle layer
+def _layer(shape: tuple[int, int] = (100, 100)) -> cm.ObstacleLayer:
+    return cm.ObstacleLayer(shape, np.zeros(2), RES, obstacle_range=2.5, raytrace_range=3.0)
+
+
+def _bresenham_cells(x0: int, y0: int, x1: int, y1: int, max_length: int) -> set[tuple[int, int]]:
+    """costmap_2d's raytraceLine / bresenham2D written as its loop: the cells it hands its action."""
+    dx, dy = x1 - x0, y1 - y0
+    sx, sy = (dx > 0) - (dx < 0), (dy > 0) - (dy < 0)
+    dist = math.hypot(dx, dy)
+    scale = 1.0 if dist == 0.0 else min(1.0, max_length / dist)
+    if abs(dx) >= abs(dy):
+        da, db, step_a, step_b = abs(dx), abs(dy), (sx, 0), (0, sy)
+    else:
+        da, db, step_a, step_b = abs(dy), abs(dx), (0, sy), (sx, 0)
+    x, y, error, cells = x0, y0, da // 2, set()
+    for _ in range(min(int(scale * da), da)):
+        cells.add((x, y))
+        x, y, error = x + step_a[0], y + step_a[1], error + db
+        if error >= da:
+            x, y, error = x + step_b[0], y + step_b[1], error - da
+    cells.add((x, y))
+    return cells
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.2, 4.8), st.floats(0.2, 4.8), st.floats(-math.pi, math.pi), st.floats(0.05, 4.0))
+def test_a_beam_frees_the_cells_of_costmap_2d_raytrace_line(sx: float, sy: float, angle: float, r: float) -> None:
+    layer = _layer()
+    layer.lethal[:] = True
+    end = np.array([sx + r * math.cos(angle), sy + r * math.sin(angle)])
+    layer._clear(np.array([sx, sy]), end[None, :])
+    start_cell = (int(sx / RES), int(sy / RES))
+    clipped = np.clip(layer._clip_to_map(np.array([sx, sy]), end[None, :])[0], 0.0, 100 * RES - 1e-3)
+    end_cell = (int(clipped[0] / RES), int(clipped[1] / RES))
+    expected = _bresenham_cells(*start_cell, *end_cell, max_length=60)  # ceil(3.0 m / 0.05 m)
+    assert {tuple(c) for c in np.argwhere(~layer.lethal)} == expected
+
+
+def test_a_scan_marks_its_near_returns_frees_what_its_beams_cross_and_keeps_the_rest() -> None:
+    layer = _layer()
+    layer.lethal[30, 50] = True  # an obstacle a beam now passes through (it moved, or was a false return)
+    layer.lethal[95, 50] = True  # beyond raytrace_range of the sensor: no beam frees it
+    layer.lethal[60, 80] = True  # off every beam
+    sensor = np.array([1.0, 2.525])
+    scan = cm.ScanPoints(origin=sensor, points=np.array([[2.0, 2.525], [1.0, 4.9]]))  # 1 m ahead; 2.375 m left
+    lethal = layer.update(scan, np.array([0.9, 2.525, 0.0]), FOOTPRINT)
+    assert lethal[40, 50] and lethal[20, 98]  # both returns are within obstacle_range 2.5 m
+    assert not lethal[30, 50] and lethal[95, 50] and lethal[60, 80]
+    far = cm.ScanPoints(origin=sensor, points=np.array([[3.8, 2.525]]))  # 2.8 m: freed up to its end, not marked
+    lethal = layer.update(far, np.array([0.9, 2.525, 0.0]), FOOTPRINT)
+    assert not lethal[40, 50] and not lethal[75, 50] and lethal[95, 50]
+
+
+def test_the_layer_frees_the_cells_under_the_footprint_and_a_clearing_forgets_outside_the_square() -> None:
+    layer = _layer()
+    layer.lethal[20, 50] = layer.lethal[80, 50] = True  # under the robot at (1, 2.5); 3 m ahead of it
+    empty = cm.ScanPoints(origin=np.array([1.12, 2.5]), points=np.zeros((0, 2)))
+    lethal = layer.update(empty, np.array([1.0, 2.5, 0.0]), FOOTPRINT)
+    assert not lethal[20, 50] and lethal[80, 50]
+    layer.clear_outside(np.array([1.0, 2.5]), 3.0)
+    assert not layer.lethal.any()

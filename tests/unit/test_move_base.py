@@ -1,6 +1,7 @@
 """move_base around the DWA on hand-built grids, closed loop on an ideal unicycle: the recovery ladder in a room
 it cannot leave, a clearing recovery that frees a route, a corridor it must pass and a wall it must not touch, the
-spin before a narrow gap and the oscillation watchdog there, and obstacles marked only within obstacle_range."""
+spin before a narrow gap and the oscillation watchdog there, and the costmaps' own obstacle layer fed by the
+scans."""
 
 from __future__ import annotations
 
@@ -174,16 +175,50 @@ def test_moving_oscillation_distance_resets_a_ladder_the_watchdog_started() -> N
     assert mb.recovery_index == 2
 
 
-def test_obstacles_enter_the_costmaps_only_within_obstacle_range_and_leave_with_the_sensed_map() -> None:
-    world = grid((100, 160), [(0.0, 5.0, 5.0, 5.05)])  # a wall 4 m ahead of the robot
-    mb = MoveBase(replace(PARAMS, mark_within_range=True), DWA_PARAMS)
-    wall = (slice(0, 100), slice(100, 101))
-    assert not (mb._costmap(world, np.array([2.5, 1.0, 0.0]))[wall] == cm.LETHAL).any()
-    near = mb._costmap(world, np.array([2.5, 3.0, 0.0]))  # 2 m from the wall: its cells within 2.5 m are marked
-    assert (near[40:60, 100] == cm.LETHAL).all() and not (near[:5, 100] == cm.LETHAL).any()
-    far = mb._costmap(world, np.array([2.5, 1.0, 0.0]))  # marks stay when the robot leaves
-    assert (far[40:60, 100] == cm.LETHAL).all()
-    gone = cm.SensedMap(np.zeros_like(world.occupied), world.closed, world.origin, world.resolution)
-    assert not (mb._costmap(gone, np.array([2.5, 3.0, 0.0])) == cm.LETHAL).any()
-    every = MoveBase(PARAMS, DWA_PARAMS)._costmap(world, np.array([2.5, 1.0, 0.0]))
-    assert (every[:, 100] == cm.LETHAL).all()
+def test_with_the_obstacle_layer_the_costmaps_come_from_the_scans_and_a_clearing_empties_them() -> None:
+    wall = grid((100, 160), [(0.0, 5.0, 5.0, 5.05)])  # in the sensed map, not in any scan
+    pose = np.array([2.5, 3.0, math.pi / 2])
+    scan = cm.ScanPoints(origin=np.array([2.5, 3.12]), points=np.array([[2.5, 4.0], [2.5, 7.9]]))
+    sensed = replace(wall, scan=scan)
+    mb = MoveBase(replace(PARAMS, obstacle_layer=True), DWA_PARAMS)
+    cost = mb._costmap(sensed, pose)
+    assert cost[50, 80] == cm.LETHAL  # the return 0.88 m ahead
+    assert (cost == cm.LETHAL).sum() == 1  # not the sensed wall, not the return beyond obstacle_range
+    mb._clearing(np.array([2.5, 0.5, 0.0]), sensed, cost, 0.0)  # conservative_reset 2.5 m behind: 3 m square
+    assert mb.layer is not None and not mb.layer.lethal.any()
+    unscanned = MoveBase(replace(PARAMS, obstacle_layer=True), DWA_PARAMS)._costmap(wall, pose)
+    assert (unscanned[:, 100] == cm.LETHAL).all()  # no scan given: the sensed map, as with the layer off
+
+
+def test_finds_the_gap_in_a_wall_of_cylinders_on_the_obstacle_layer_its_lidar_builds() -> None:
+    # BARN's obstacles (cylinders of 0.075 m radius on a 0.15 m grid) as a wall across the straight line to the
+    # goal, with a 1.5 m gap between centres 1 m to the side, seen only by a 720-beam 270-degree LiDAR 0.12 m
+    # ahead of the centre: the sensed map stays empty, so the costmaps hold only what the layer marks
+    from cbfsac_cli.geometry.raycast import beam_angles, cast_circles
+
+    xs = np.arange(0.0, 4.01, 0.15)
+    xs = xs[np.abs(xs - 3.0) > 0.75 - 1e-9]
+    centres = np.column_stack([xs, np.full(xs.size, 2.5)])
+    empty = grid((80, 120), [])
+    mb = MoveBase(replace(PARAMS, obstacle_layer=True), DWA_PARAMS)
+    pose, v, w, dt, goal = np.array([2.0, 0.6, math.pi / 2]), 0.0, 0.0, 0.1, np.array([2.0, 5.0])
+    beams = beam_angles(270.0, 720)
+    closest = math.inf
+    for k in range(400):
+        sensor = pose[:2] + 0.12 * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        angles = pose[2] + beams
+        ranges = cast_circles(sensor, angles, centres, 0.075, 30.0)
+        hit = ranges < 30.0
+        points = sensor + ranges[hit, None] * np.column_stack([np.cos(angles[hit]), np.sin(angles[hit])])
+        cmd = mb.step(pose, np.array([v, w]), replace(empty, scan=cm.ScanPoints(sensor, points)), goal, k * dt)
+        v, w = v + float(np.clip(cmd.vx - v, -3.0 * dt, 3.0 * dt)), cmd.vtheta
+        for _ in range(5):
+            pose = pose + dt / 5 * np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), w])
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        body = (centres - pose[:2]) @ np.array([[c, -s], [s, c]])  # cylinder centres in the robot frame
+        outside = np.maximum(np.abs(body) - np.array(CHASSIS) / 2, 0.0)
+        closest = min(closest, float(np.linalg.norm(outside, axis=1).min()))
+        if np.linalg.norm(pose[:2] - goal) < 0.3:
+            break
+    assert np.linalg.norm(pose[:2] - goal) < 0.3
+    assert closest > 0.075  # the chassis never reached a cylinder's surface

@@ -197,12 +197,18 @@ def clear_outside(occupied: np.ndarray, cleared: np.ndarray, xy: np.ndarray, sid
                   resolution: float) -> np.ndarray:
     """ClearCostmapRecovery: `cleared` with every occupied cell outside the axis-aligned square of `side` [m]
     centred on xy (2,) [m] added (those obstacles are forgotten until sensed again)."""
-    nx, ny = occupied.shape
+    return cleared | (occupied & ~kept_square(occupied.shape, xy, side, origin, resolution))
+
+
+def kept_square(shape: tuple[int, int], xy: np.ndarray, side: float, origin: np.ndarray,
+                resolution: float) -> np.ndarray:
+    """(nx, ny) bool: the cells a ClearCostmapRecovery keeps, those of the axis-aligned square of `side` [m]
+    centred on xy (2,) [m]."""
     lo = np.floor((np.asarray(xy) - 0.5 * side - origin) / resolution).astype(int)
     hi = np.floor((np.asarray(xy) + 0.5 * side - origin) / resolution).astype(int)
-    keep = np.zeros((nx, ny), dtype=bool)
+    keep = np.zeros(shape, dtype=bool)
     keep[max(lo[0], 0):max(hi[0] + 1, 0), max(lo[1], 0):max(hi[1] + 1, 0)] = True
-    return cleared | (occupied & ~keep)
+    return keep
 
 
 def within(shape: tuple[int, int], xy: np.ndarray, radius: float, origin: np.ndarray,
@@ -250,8 +256,7 @@ class ObstacleLayer:
 
     def clear_outside(self, xy: np.ndarray, side: float) -> None:
         """ClearCostmapRecovery on this layer: forget every obstacle outside the square of `side` [m] on xy."""
-        nothing = np.zeros(self.lethal.shape, dtype=bool)
-        self.lethal &= ~clear_outside(self.lethal, nothing, xy, side, self.origin, self.resolution)
+        self.lethal &= kept_square(self.lethal.shape, xy, side, self.origin, self.resolution)
 
     def _clear(self, sensor: np.ndarray, points: np.ndarray) -> None:
         """Step 1 of the class doc, every beam at once."""

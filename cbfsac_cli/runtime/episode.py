@@ -39,7 +39,6 @@ from cbfsac_cli.runtime.alpha_sources import AlphaDecision, AlphaSchedule
 from cbfsac_cli.runtime.cycle import Controller, ControlStep, EpisodeParams, Perception, PolicyState
 from cbfsac_cli.runtime.episode_records import Odometry, Trace, Transitions, episode_row
 from cbfsac_cli.sim.env import JackalSim, Status, StepResult
-from cbfsac_cli.sim.lidar import Scan
 
 
 @dataclass(frozen=True)
@@ -271,7 +270,8 @@ class EpisodeLoop:
         traj = self.planner.update(x, GridView(occupied | self.outside, grid.origin, grid.resolution), t)
         sample = distance.sample(st.x, st.y)
         h, lf, lg = self.ep.barrier.evaluate(x, distance, sample)
-        returns = _returns(scan) if self.controller.name == ControllerName.dwa.value else None  # its obstacle layer's
+        # the DWA's obstacle layer takes the returns (laser_geometry drops the beams with no return)
+        returns = ScanPoints(scan.origin, scan.hit_points) if self.controller.name == ControllerName.dwa.value else None
         return Perception(x=x, field=distance, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=traj, t=t,
                           goal=np.asarray(result.goal, dtype=float),
                           sensed=SensedMap(occupied, self.outside, grid.origin, grid.resolution, returns))
@@ -289,14 +289,6 @@ class EpisodeLoop:
         return compute_reward(d_o=p.d_o, rho=rho, alpha_dot=alpha_dot, alpha_unclipped=unclipped,
                               bounds=ep.alpha_bounds, dt=self.dt, cbf_constraint=c if math.isfinite(c) else 0.0,
                               h=p.h, collided=collided, weights=ep.reward)
-
-
-def _returns(scan: Scan) -> ScanPoints:
-    """The scan's returns as an obstacle layer takes them (laser_geometry drops the beams with no return)."""
-    hit = scan.ranges < scan.range_max
-    angles = scan.world_angles[hit]
-    points = scan.origin + scan.ranges[hit, None] * np.column_stack([np.cos(angles), np.sin(angles)])
-    return ScanPoints(origin=np.asarray(scan.origin, dtype=float), points=points)
 
 
 def _outside(grid: OccupancyGrid, bounds: tuple[float, float, float, float]) -> np.ndarray:

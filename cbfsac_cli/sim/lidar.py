@@ -55,6 +55,13 @@ class Scan:
         """(n,) bool: beams that returned."""
         return self.ranges < self.range_max
 
+    @property
+    def hit_points(self) -> np.ndarray:
+        """(k, 2) world end points of the beams that returned [m]."""
+        hit = self.hits
+        angles = self.world_angles[hit]
+        return self.origin + self.ranges[hit, None] * np.column_stack([np.cos(angles), np.sin(angles)])
+
 
 class Lidar:
     """A LiDAR over one WorldGeometry (ground truth: only the simulator holds it)."""

@@ -2,6 +2,10 @@
 
     .venv/bin/python bench/sim.py [--cycles 150] [--world 1]
 
+Two runs on the same world and commands: `ideal` (the true pose, no latency, the nominal robot, no movers) and
+`realism` (the shipped realism profile: the pose estimate, robot.latency_s, the model spread, and the dynamic
+family's movers.dynamic_count movers); the JSON holds both and their ratio per figure.
+
 One "cycle" = the physics steps of one 0.1 s control cycle + contact checks + a 720-beam scan + true
 clearance (JackalSim.step), then the occupancy update and the incremental ESDF (what the runtime does each
 cycle; a full distance transform only on the first scans after a reset, counted as esdf_full_rebuilds).
@@ -29,7 +33,8 @@ from cbfsac_cli.config import load_config  # noqa: E402
 from cbfsac_cli.geometry.esdf import IncrementalEsdf  # noqa: E402
 from cbfsac_cli.geometry.occupancy import MapParams, OccupancyGrid  # noqa: E402
 from cbfsac_cli.geometry.world import WorldGeometry  # noqa: E402
-from cbfsac_cli.sim.env import JackalSim, SimParams  # noqa: E402
+from cbfsac_cli.runtime import params  # noqa: E402
+from cbfsac_cli.sim.env import IDEAL, JackalSim, Realism, SimParams  # noqa: E402
 from cbfsac_cli.sim.lidar import LidarParams  # noqa: E402
 from cbfsac_cli.sim.robot import RobotProfile  # noqa: E402
 
@@ -74,16 +79,32 @@ def main() -> None:
                         help="LiDAR range noise [m] (default: sensor.noise_std of the shipped config)")
     args = parser.parse_args()
     world, name = load_world(args.world)
-    noise = load_config().sensor.noise_std if args.noise is None else args.noise
-    sim = JackalSim(world, JACKAL, dataclasses.replace(LIDAR, noise_std=noise), SIM)
+    cfg = load_config()
+    noise = cfg.sensor.noise_std if args.noise is None else args.noise
+    movers = params.mover_params(cfg, cfg.movers.dynamic_count)
+    runs = {"ideal": measure(world, noise, args.cycles, IDEAL, None),
+            "realism": measure(world, noise, args.cycles, params.realism(cfg), movers)}
+    figures: dict[str, object] = {"world": name, "lidar_noise_m": noise, "cycles": args.cycles,
+                                  "physics_hz": SIM.physics_hz, "movers": movers.count}
+    for key in runs["ideal"]:
+        ideal, real = runs["ideal"][key], runs["realism"][key]
+        print(f"{key:>24}: ideal {ideal:>9}  realism {real:>9}  ratio {real / ideal if ideal else math.nan:.3f}")
+        figures[key] = {"ideal": ideal, "realism": real, "ratio": round(real / ideal, 3) if ideal else None}
+    print(json.dumps(figures))
+
+
+def measure(world: WorldGeometry, noise: float, cycles: int, realism: Realism,
+            movers: object) -> dict[str, float]:
+    """The timings of `cycles` cycles under `realism` with `movers` (MoverParams or None)."""
+    sim = JackalSim(world, JACKAL, dataclasses.replace(LIDAR, noise_std=noise), SIM, realism)
     noise_rng = np.random.default_rng(0)  # for the separately timed scans
-    obs = sim.reset(0)
+    obs = sim.reset(0, movers, "bench")
     grid = OccupancyGrid(world.bounds, MAP.resolution, MAP.margin)
     esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, MAP.esdf_max_distance)
     rebuilds = 0
     t_step, t_scan, t_map, t_esdf, t_cycle = [], [], [], [], []
     resets = 0
-    for k in range(args.cycles):
+    for k in range(cycles):
         # Weave forward at ~0.8 m/s through the open 2 m before the obstacle field; restart before it.
         u = np.array([0.8 - obs.state.v if k % 25 else 0.0, 0.5 * math.sin(0.3 * k)])
         t0 = time.perf_counter()
@@ -101,7 +122,7 @@ def main() -> None:
         sim.lidar.scan(res.state.pose, noise_rng)
         t_scan.append(time.perf_counter() - ts)
         if res.status.value != "running" or res.state.y > world.start[1] + 1.8:
-            obs = sim.reset(0)  # not timed
+            obs = sim.reset(0, movers, "bench")  # not timed
             grid = OccupancyGrid(world.bounds, MAP.resolution, MAP.margin)
             rebuilds += esdf.rebuilds
             esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, MAP.esdf_max_distance)
@@ -117,12 +138,8 @@ def main() -> None:
     steps_per_s = n_raw / (time.perf_counter() - t0)
     sim.close()
 
-    figures = {
-        "world": name,
-        "lidar_noise_m": noise,
-        "cycles": args.cycles,
+    return {
         "resets": resets,
-        "physics_hz": SIM.physics_hz,
         "physics_steps_per_s": round(steps_per_s),
         "ms_per_sim_step_cycle": round(_ms(t_step), 3),
         "ms_per_scan": round(_ms(t_scan), 3),
@@ -134,9 +151,6 @@ def main() -> None:
         "ms_per_full_cycle": round(_ms(t_cycle), 3),
         "real_time_factor": round(0.1 / statistics.median(t_cycle), 1),
     }
-    for key, value in figures.items():
-        print(f"{key:>24}: {value}")
-    print(json.dumps(figures))
 
 
 if __name__ == "__main__":

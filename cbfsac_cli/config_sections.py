@@ -44,6 +44,7 @@ class Robot(_Section):
     wheel_torque_limit: Pos
     effective_track_factor: Annotated[float, Field(ge=1.0, le=2.0)]
     omega_accel_max: Pos
+    latency_s: Annotated[float, Field(ge=0, le=1.0, description="s, from a command's decision to the wheels")]
 
     @model_validator(mode="after")
     def _speeds(self) -> Robot:
@@ -67,6 +68,69 @@ class Sensor(_Section):
     def _ranges(self) -> Sensor:
         if self.range_min >= self.range_max:
             raise ValueError(f"range_min ({self.range_min}) must be below range_max ({self.range_max})")
+        return self
+
+
+Range = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+def _check_range(name: str, bounds: list[float], lo: float, hi: float) -> None:
+    """`bounds` = [low, high] within [lo, hi] and low <= high, or ValueError naming the key."""
+    if not lo <= bounds[0] <= bounds[1] <= hi:
+        raise ValueError(f"{name} = {bounds} must be [low, high] with {lo:g} <= low <= high <= {hi:g}")
+
+
+class Odometry(_Section):
+    """The pose estimate the controllers act on: wheel encoders and a gyro (sim/odometry.py)."""
+
+    estimate: bool = Field(description="act on the estimate; false: on the true pose (the ideal profile)")
+    rate_hz: Annotated[float, Field(gt=0, le=1000)]
+    wheel_radius_error: NonNeg = Field(description="-, std of the per-episode relative wheel-radius error")
+    wheel_speed_noise: NonNeg = Field(description="rad/s, std of each wheel-speed reading")
+    gyro_bias: NonNeg = Field(description="rad/s, std of the per-episode gyro bias")
+    gyro_noise: NonNeg = Field(description="rad/s, std of each gyro reading")
+
+
+class Spread(_Section):
+    """The robot drawn per episode unlike its model (domain randomisation)."""
+
+    enabled: bool
+    payload_kg: Range
+    friction: Range
+    torque_scale: Range
+
+    @model_validator(mode="after")
+    def _ranges(self) -> Spread:
+        _check_range("spread.payload_kg", self.payload_kg, 0.0, 1000.0)
+        _check_range("spread.friction", self.friction, 0.05, 2.0)
+        _check_range("spread.torque_scale", self.torque_scale, 0.05, 2.0)
+        return self
+
+
+class Movers(_Section):
+    """Moving cylinders (geometry/movers.py): how many, how fast, on which motion profiles."""
+
+    count: Annotated[int, Field(ge=0, le=100, description="movers in every world outside the dynamic family")]
+    dynamic_count: Annotated[int, Field(ge=0, le=100, description="movers in every world of the dynamic family")]
+    radius: Pos
+    speed_min: NonNeg
+    speed_max: NonNeg
+    profiles: Annotated[list[Literal["sweep", "circle", "waypoints"]], Field(min_length=1)]
+    start_clearance: NonNeg
+    goal_clearance: NonNeg
+    circle_radius_min: Pos
+    circle_radius_max: Pos
+    x_margin: NonNeg
+    region_start_margin: NonNeg
+    region_goal_margin: NonNeg
+    sweep_overhang: Pos
+    waypoint_leg_min: Pos
+
+    @model_validator(mode="after")
+    def _speeds(self) -> Movers:
+        _check_range("[movers.speed_min, movers.speed_max]", [self.speed_min, self.speed_max], 0.0, 10.0)
+        _check_range("[movers.circle_radius_min, movers.circle_radius_max]",
+                     [self.circle_radius_min, self.circle_radius_max], 0.0, 10.0)
         return self
 
 
@@ -322,6 +386,9 @@ class Config(_Section):
     """The whole resolved configuration."""
 
     robot: Robot
+    odometry: Odometry
+    spread: Spread
+    movers: Movers
     sensor: Sensor
     rates: Rates
     map: MapCfg

@@ -67,10 +67,11 @@ NEXT_STATE_FIELDS: tuple[str, ...] = tuple(f"next_{name}" for name in STATE_FIEL
 #: Order of the arrays in a transitions tuple zeta_k = (s, a, r, s_next, done, truncated).
 TRANSITION_PARTS: tuple[str, ...] = ("s", "a", "r", "s_next", "done", "truncated")
 
-#: Trace channels the episode loop keeps per control cycle: t [s], x y [m], theta [rad], v [m/s], omega [rad/s],
+#: Trace channels the episode loop keeps per control cycle: t [s], the TRUE x y [m], theta [rad], v [m/s],
+#: omega [rad/s]; the pose estimate the controllers acted on x_est y_est [m], theta_est [rad], v_est [m/s];
 #: alpha [1/s], h [m], d_o [m], rho [-], a_nom [m/s^2], omega_nom [rad/s], a_cmd [m/s^2], omega_cmd [rad/s],
 #: clearance [m], intervened [0/1], solve_ms [ms]. The store accepts any 1-D arrays beside them.
 TRACE_FIELDS: tuple[str, ...] = (
-    "t", "x", "y", "theta", "v", "omega", "alpha", "h", "d_o", "rho", "a_nom", "omega_nom", "a_cmd", "omega_cmd",
-    "clearance", "intervened", "solve_ms",
+    "t", "x", "y", "theta", "v", "omega", "x_est", "y_est", "theta_est", "v_est", "alpha", "h", "d_o", "rho", "a_nom",
+    "omega_nom", "a_cmd", "omega_cmd", "clearance", "intervened", "solve_ms",
 )

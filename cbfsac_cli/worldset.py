@@ -2,11 +2,17 @@
 
 The project's set "own" lives in `worlds/worlds.npz` + `worlds/manifest.json` (written by
 scripts/generate_worlds.py), installed as package `cbfsac_cli.resources.worlds`; from a checkout it is read
-from the repository's `worlds/` directory.
+from the repository's `worlds/` directory. Its 300 worlds have a fixed split: train (40), val (50), test (50).
 
-A world spec names worlds everywhere in the tool: `SET:SELECTOR` or a bare `SELECTOR` (the project's own set),
-SELECTOR = `train` | `test` | `all` | a list of ids and inclusive ranges such as `3,7,12`, `0-49`, `1-3,9`.
-A bare set name (`barn`) means that whole set (`barn:all`).
+The project's worlds come in two families, each a set name no store is needed for:
+  `static` (alias `own`): the worlds as generated; their set name is "own" (world keys `own:12`);
+  `dynamic`: the same grids, set name "dynamic" (world keys `dynamic:12`) and World.family "dynamic": the
+  episode adds moving obstacles. Both share the split. Every other set (imported BARN ...) is static.
+
+A world spec names worlds everywhere in the tool: `SET:SELECTOR` or a bare `SELECTOR` (the static family),
+SELECTOR = `train` | `val` | `test` | `all` | a list of ids and inclusive ranges such as `3,7,12`, `0-49`,
+`1-3,9`. Examples: `test`, `own:0-49`, `static:train`, `dynamic:val`, `dynamic:3,7`, `barn:all`.
+A bare set name (`barn`, `dynamic`) means that whole set (`barn:all`).
 """
 
 from __future__ import annotations
@@ -27,10 +33,17 @@ from cbfsac_cli.errors import CbfsacError, UsageError
 from cbfsac_cli.geometry.generator import configuration_space
 from cbfsac_cli.geometry.world import METRIC_NAMES, World
 
-#: Name of the project's own world set.
+#: Name of the project's own world set: the set name its static worlds carry (world keys `own:12`).
 OWN_SET: str = "own"
+#: The project's worlds by family: `static` is `own`; `dynamic` the same grids with moving obstacles.
+STATIC_SET: str = "static"
+DYNAMIC_SET: str = "dynamic"
+#: Set names of the project's own worlds (no store needed) -> their family.
+PROJECT_SETS: dict[str, str] = {OWN_SET: "static", STATIC_SET: "static", DYNAMIC_SET: "dynamic"}
+#: Family -> the set name its worlds carry.
+_FAMILY_SET: dict[str, str] = {"static": OWN_SET, "dynamic": DYNAMIC_SET}
 #: Named selectors every spec understands.
-SPLIT_NAMES: tuple[str, ...] = ("train", "test")
+SPLIT_NAMES: tuple[str, ...] = ("train", "val", "test")
 ALL: str = "all"
 WORLDS_FILE: str = "worlds.npz"
 MANIFEST_FILE: str = "manifest.json"
@@ -40,16 +53,19 @@ BARN_SHAPE: tuple[int, int] = (30, 30)
 #: Most problems listed in one error message.
 _MAX_LISTED: int = 10
 
-_SPEC_FORMS = "expected SET:train, SET:test, SET:all, SET:3,7,12, SET:0-49 or SET:1-3,9 (SET: may be left out)"
+_SELECTORS = ", ".join((*SPLIT_NAMES, ALL))
+_SPEC_FORMS = (f"expected {', '.join(f'SET:{name}' for name in (*SPLIT_NAMES, ALL))}, SET:3,7,12, SET:0-49 or "
+               "SET:1-3,9 (SET: may be left out)")
 _SET_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_.-]*\Z")
 _ID_ITEM = re.compile(r"(\d+)(?:-(\d+))?\Z")
 
 
 # ---------------------------------------------------------------------------------------------- world specs
 def parse_world_spec(spec: str, default_set: str = OWN_SET) -> tuple[str, str | list[int]]:
-    """`SET:SELECTOR` or `SELECTOR` -> (set name, "train" | "test" | "all" | ids in the order given, no repeats).
+    """`SET:SELECTOR` or `SELECTOR` -> (set name as given, a split name | "all" | ids in the order given, no
+    repeats).
 
-    Raises UsageError naming the spec and the expected forms.
+    Raises UsageError naming the spec and the expected forms (and the selector meant, for a typo like `vall`).
     """
     text = spec.strip()
     set_name, sep, selector = text.partition(":")
@@ -60,7 +76,16 @@ def parse_world_spec(spec: str, default_set: str = OWN_SET) -> tuple[str, str | 
         raise UsageError(f"bad world spec {spec!r}: bad set name {set_name!r}; {_SPEC_FORMS}")
     if selector in (*SPLIT_NAMES, ALL):
         return set_name, selector
+    if _SET_NAME.match(selector):
+        raise _unknown_selector(spec, selector)
     return set_name, _parse_ids(spec, selector)
+
+
+def _unknown_selector(spec: str, selector: str) -> UsageError:
+    """The error for a word that is no selector (`dynamic:vall`), naming the one meant when it is close."""
+    close = difflib.get_close_matches(selector, (*SPLIT_NAMES, ALL), n=1, cutoff=0.6)
+    meant = f"did you mean {close[0]!r}?" if close else f"selectors are {_SELECTORS} or ids;"
+    return UsageError(f"bad world spec {spec!r}: unknown selector {selector!r}, {meant} {_SPEC_FORMS}")
 
 
 def _bare(spec: str, text: str, default_set: str) -> tuple[str, str]:
@@ -105,7 +130,7 @@ def select_worlds(
         if selector == ALL:
             return list(worlds)
         if selector not in SPLIT_NAMES:
-            raise UsageError(f"unknown selector {selector!r} for set {set_name!r}; use train, test, all or ids")
+            raise UsageError(f"unknown selector {selector!r} for set {set_name!r}; use {_SELECTORS} or ids")
         if split is None or selector not in split:
             have = ", ".join(sorted(split)) if split else "none"
             raise UsageError(f"set {set_name!r} has no {selector!r} split (splits: {have}); use ids or 'all'")
@@ -144,14 +169,31 @@ def project_manifest() -> dict[str, Any]:
     return json.loads(_worlds_dir().joinpath(MANIFEST_FILE).read_text(encoding="utf-8"))
 
 
-def load_project_worlds() -> list[World]:
-    """The project's own world set ("own"), in id order."""
+def project_family(set_name: str) -> str | None:
+    """The family of a set of the project's own worlds (`own`, `static` -> "static"; `dynamic`), None for any
+    other set (a stored one)."""
+    return PROJECT_SETS.get(set_name)
+
+
+def load_project_set(set_name: str) -> list[World]:
+    """The project's worlds under a set name of PROJECT_SETS (`own`, `static`, `dynamic`), in id order."""
+    family = project_family(set_name)
+    if family is None:
+        raise UsageError(f"{set_name!r} is not one of the project's sets ({', '.join(PROJECT_SETS)})")
+    return load_project_worlds(family)
+
+
+def load_project_worlds(family: str = "static") -> list[World]:
+    """The project's own worlds of a family, in id order: "static" (set name "own"), "dynamic" (set name
+    "dynamic", same grids)."""
+    if family not in _FAMILY_SET:
+        raise ValueError(f"unknown world family {family!r}; families: {', '.join(_FAMILY_SET)}")
     with _worlds_dir().joinpath(WORLDS_FILE).open("rb") as handle:
         data = np.load(io.BytesIO(handle.read()), allow_pickle=False)
         arrays = {key: data[key] for key in data.files}
     return [
         World(
-            set_name=OWN_SET,
+            set_name=_FAMILY_SET[family],
             world_id=int(arrays["world_ids"][k]),
             grid=arrays["grids"][k].astype(np.uint8),
             cspace=arrays["cspaces"][k].astype(np.uint8),
@@ -159,6 +201,7 @@ def load_project_worlds() -> list[World]:
             metrics=arrays["metrics"][k].astype(np.float64),
             fill=float(arrays["fill"][k]),
             smoothing=int(arrays["smoothing"][k]),
+            family=family,
         )
         for k in range(len(arrays["world_ids"]))
     ]
@@ -170,9 +213,10 @@ def project_world_count() -> int:
 
 
 def project_split() -> dict[str, list[int]]:
-    """The project's fixed split: {"train": 40 ids, "test": 50 ids}, disjoint."""
+    """The project's fixed split, shared by both families: {"train": 40 ids, "val": 50, "test": 50}, disjoint,
+    in SPLIT_NAMES order (a manifest written before val existed gives train and test only)."""
     split = project_manifest()["split"]
-    return {name: [int(i) for i in split[name]] for name in SPLIT_NAMES}
+    return {name: [int(i) for i in split[name]] for name in SPLIT_NAMES if name in split}
 
 
 # ----------------------------------------------------------------------------------------- BARN directories

@@ -3,7 +3,8 @@
     .venv/bin/python scripts/generate_worlds.py [--seed 7] [--out worlds]
 
 300 worlds (25 per (fill p, smoothing s) pair), their C-spaces, A* paths and BARN metrics, plus a fixed
-train/test split (40/50 worlds, stratified by difficulty). Deterministic for a seed.
+train/val/test split (40/50/50 worlds, stratified by difficulty; val drawn after train/test from the rest, so
+train and test are those of the set before val existed). Deterministic for a seed.
 """
 
 from __future__ import annotations
@@ -23,18 +24,16 @@ from cbfsac_cli.geometry.barn import challenge_path_m, optimal_time, path_length
 from cbfsac_cli.geometry.generator import (  # noqa: E402
     GENERATOR_VERSION,
     N_WORLDS,
+    SPLIT_RULE,
     WORLDS_PER_PAIR,
     GeneratedWorld,
     difficulty_scores,
     generate_world,
-    stratified_split,
+    project_splits,
 )
 from cbfsac_cli.geometry.world import METRIC_NAMES  # noqa: E402
 
 DEFAULT_SEED = 7
-N_TRAIN, N_TEST = 40, 50
-#: Stream of the split draw, apart from the worlds' streams (which use (seed, world_id)).
-SPLIT_STREAM = 1_000_000
 
 
 def world_arrays(worlds: list[GeneratedWorld]) -> dict[str, np.ndarray]:
@@ -81,8 +80,7 @@ def manifest(worlds: list[GeneratedWorld], seed: int, split: dict[str, list[int]
         "seed": seed,
         "n_worlds": len(worlds),
         "metric_names": list(METRIC_NAMES),
-        "split_rule": f"{N_TRAIN} train / {N_TEST} test, even share per (fill, smoothing) pair, one world per "
-        f"difficulty stratum within a pair; rng SeedSequence([seed, {SPLIT_STREAM}])",
+        "split_rule": SPLIT_RULE,
         "split": split,
         "worlds": entries,
     }
@@ -99,9 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     elapsed = time.perf_counter() - started
     metrics = np.stack([w.metrics for w in worlds])
     difficulty = difficulty_scores(metrics)
-    split_rng = np.random.default_rng(np.random.SeedSequence([args.seed, SPLIT_STREAM]))
     pair_index = np.array([k // WORLDS_PER_PAIR for k in range(N_WORLDS)])
-    split = stratified_split(difficulty, pair_index, split_rng, N_TRAIN, N_TEST)
+    split = project_splits(args.seed, difficulty, pair_index)
 
     args.out.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(args.out / "worlds.npz", **world_arrays(worlds))

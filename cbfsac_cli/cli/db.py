@@ -90,7 +90,9 @@ def stats_tables(stats: StoreStats) -> list[Table]:
     sets.add_column("worlds", justify="right")
     sets.add_column("where")
     # The project's own set is package data, not rows of the store, yet every world spec can name it.
-    sets.add_row(worldset.OWN_SET, "missing" if own is None else str(own), "built in")
+    shown = "missing" if own is None else str(own)
+    sets.add_row(worldset.OWN_SET, shown, "built in")
+    sets.add_row(worldset.DYNAMIC_SET, shown, "built in (own's grids, moving obstacles)")
     for name, count in stats.world_sets:
         sets.add_row(name, str(count), "imported")
     return [summary, counts, sets]

@@ -24,9 +24,12 @@ if TYPE_CHECKING:
     from cbfsac_cli.geometry.world import World
 
 app = typer.Typer(
-    help="World sets: the project's own 300 generated worlds (train/test split) and imported BARN sets.\n\n"
-    "World specs everywhere: SET:train, SET:test, SET:all, SET:3,7,12, SET:0-49; a bare train, test, all or id "
-    "list means the project's own set ('own').",
+    help="World sets: the project's own 300 generated worlds (train/val/test split) in two families, and "
+    "imported BARN sets.\n\n"
+    "Families: static (set 'own', alias 'static') and dynamic (set 'dynamic': the same grids and split, with "
+    "moving obstacles).\n\n"
+    "World specs everywhere: SET:train, SET:val, SET:test, SET:all, SET:3,7,12, SET:0-49, e.g. dynamic:val, "
+    "static:test; a bare train, val, test, all or id list means the static family ('own').",
     no_args_is_help=True,
 )
 
@@ -69,18 +72,29 @@ def _record(world: World, split: str | None) -> dict[str, object]:
     ot = barn.optimal_time(barn.challenge_path_m(world.path))
     metrics = {name: (None if math.isnan(v) else round(float(v), 6)) for name, v in zip(METRIC_NAMES, world.metrics,
                                                                                        strict=True)}
-    return {"set": world.set_name, "id": world.world_id, "split": split, "fill": world.fill,
-            "smoothing": world.smoothing, "optimal_time_s": round(ot, 4), **metrics}
+    return {"set": world.set_name, "family": world.family, "id": world.world_id, "split": split,
+            "fill": world.fill, "smoothing": world.smoothing, "optimal_time_s": round(ot, 4), **metrics}
+
+
+def _caption(records: list[dict[str, object]], project: bool) -> str:
+    """Under the table: how many listed worlds each split holds, and (for the project's worlds) the families."""
+    from cbfsac_cli import worldset
+
+    counts = {name: sum(1 for r in records if r["split"] == name) for name in worldset.SPLIT_NAMES}
+    line = "splits: " + ", ".join(f"{name} {n}" for name, n in counts.items())
+    line += f", none {sum(1 for r in records if r['split'] is None)}"
+    if project:
+        line += "\nfamilies: static (set 'own'), dynamic (same grids and split)"
+    return line
 
 
 @app.command("list")
 def list_worlds(
     ctx: typer.Context,
-    spec: str = typer.Argument("all", help="World spec, e.g. test, own:0-49, barn:all."),
+    spec: str = typer.Argument("all", help="World spec, e.g. test, val, own:0-49, dynamic:val, barn:all."),
     as_json: bool = typer.Option(False, "--json", help="Print a JSON array, one object per world."),
 ) -> None:
-    """List worlds with their split and the five BARN difficulty metrics (cell units)."""
-    from cbfsac_cli import worldset
+    """List worlds with their family, split and the five BARN difficulty metrics (cell units)."""
     from cbfsac_cli.geometry.world import METRIC_NAMES
     from cbfsac_cli.runtime import worlds as world_runtime
     from cbfsac_cli.store import schema
@@ -88,13 +102,15 @@ def list_worlds(
     state: AppState = ctx.obj
     worlds = world_runtime.resolve(spec, _engine_factory(state, spec))
     set_name = worlds[0].set_name
-    engine = None if set_name == worldset.OWN_SET else schema.open_store(state.db_url)
+    project = not world_runtime.needs_store(set_name)
+    engine = None if project else schema.open_store(state.db_url)
     split_of = _split_of(worlds, world_runtime.set_splits(set_name, engine))
     records = [_record(w, split_of.get(w.world_id)) for w in worlds]
     if as_json:
         typer.echo(json.dumps(records))
         return
-    table = Table(title=f"{len(records)} worlds of set '{set_name}' ({spec})")
+    table = Table(title=f"{len(records)} worlds of set '{set_name}', family {worlds[0].family} ({spec})",
+                  caption=_caption(records, project))
     for col in ("id", "split", "fill", "s", *(_SHORT[m] for m in METRIC_NAMES), "OT (s)"):
         table.add_column(col, justify="right")
     for r in records:
@@ -107,7 +123,8 @@ def list_worlds(
 @app.command("show")
 def show(
     ctx: typer.Context,
-    world_id: str = typer.Argument(..., metavar="ID", help="One world: 7 (own set) or SET:ID, e.g. barn:42."),
+    world_id: str = typer.Argument(..., metavar="ID",
+                                   help="One world: 7 (own set) or SET:ID, e.g. dynamic:7, barn:42."),
     png: Path | None = typer.Option(None, "--png", metavar="FILE",
                                     help="Also write a PNG with obstacles, start, goal and the A* path."),
 ) -> None:
@@ -122,7 +139,7 @@ def show(
         raise UsageError(f"worlds show takes one world, {world_id!r} names {len(worlds)}")
     world = worlds[0]
     console = Console()
-    console.print(f"[bold]{world.key}[/bold]  fill {world.fill}  smoothing {world.smoothing}")
+    console.print(f"[bold]{world.key}[/bold]  family {world.family}  fill {world.fill}  smoothing {world.smoothing}")
     console.print(world_text(world), highlight=False)
     metrics = ", ".join(f"{_SHORT[m]} {v:.3f}" for m, v in zip(METRIC_NAMES, world.metrics, strict=True))
     console.print(f"metrics: {metrics}")
@@ -160,8 +177,9 @@ def import_barn(
     from cbfsac_cli.store import worlds as world_store
 
     state: AppState = ctx.obj
-    if name == worldset.OWN_SET:
-        raise UsageError(f"--name {name!r} is the project's own set; choose another name")
+    if worldset.project_family(name) is not None:
+        raise UsageError(f"--name {name!r} names the project's own worlds ({', '.join(worldset.PROJECT_SETS)}); "
+                         "choose another name")
     worlds = worldset.read_barn_dir(directory, set_name=name)
     splits = {i: "train" for i in _ids_option(train, "train")}
     for i in _ids_option(test, "test"):

@@ -12,11 +12,15 @@ first point, as BARN's path files do.
 World k of a set uses pair (p, s) = PARAMETER_PAIRS[k // WORLDS_PER_PAIR] and its own generator seeded from
 (seed, k), so any world can be regenerated alone.
 
+The set's splits (project_splits): train and test drawn together by stratified_split, then val from the worlds
+neither uses by stratified_pick, each from its own random stream, so adding val left train and test as they were.
+
 Pure: numpy and scipy.ndimage; randomness only from the Generator passed in or derived from the seed.
 """
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 
 import numpy as np
@@ -199,12 +203,66 @@ def stratified_split(
     train: list[int] = []
     test: list[int] = []
     for group, k_train, k_test in zip(labels, train_counts, test_counts, strict=True):
-        members = np.flatnonzero(groups == group)
-        if len(members) < k_train + k_test:
-            raise ValueError(f"group {group} has {len(members)} worlds, fewer than {k_train + k_test}")
-        ranked = members[np.argsort(difficulty[members], kind="stable")]
-        picks = [int(rng.choice(stratum)) for stratum in np.array_split(ranked, k_train + k_test)]
-        dealt = rng.permutation(picks)
+        members = _members(groups, group, k_train + k_test)
+        dealt = rng.permutation(_one_per_stratum(members, difficulty, k_train + k_test, rng))
         train.extend(int(k) for k in dealt[:k_train])
         test.extend(int(k) for k in dealt[k_train:])
     return {"train": sorted(train), "test": sorted(test)}
+
+
+def stratified_pick(
+    difficulty: np.ndarray, groups: np.ndarray, rng: np.random.Generator, n: int, taken: Collection[int] = ()
+) -> list[int]:
+    """`n` world indices outside `taken`, sorted, spread over generator parameters and difficulty.
+
+    stratified_split's rule for one more split: each group gets an even share of the n worlds (the remainder
+    to random groups); within a group, its worlds not taken, sorted by difficulty, are cut into as many strata
+    as it contributes and one world is drawn from each stratum.
+    """
+    groups = np.asarray(groups)
+    labels = np.unique(groups)
+    free = ~np.isin(np.arange(len(groups)), np.asarray(list(taken), dtype=int))
+    picks: list[int] = []
+    for group, k in zip(labels, _share(n, len(labels), rng), strict=True):
+        picks.extend(_one_per_stratum(_members(groups, group, int(k), free), difficulty, int(k), rng))
+    return sorted(picks)
+
+
+def _members(groups: np.ndarray, group: int, needed: int, free: np.ndarray | None = None) -> np.ndarray:
+    """Indices of the (free) worlds of `group`; ValueError when fewer than `needed`."""
+    mask = groups == group if free is None else (groups == group) & free
+    members = np.flatnonzero(mask)
+    if len(members) < needed:
+        raise ValueError(f"group {group} has {len(members)} worlds, fewer than {needed}")
+    return members
+
+
+def _one_per_stratum(members: np.ndarray, difficulty: np.ndarray, k: int, rng: np.random.Generator) -> list[int]:
+    """`members` sorted by difficulty, cut into k strata, one world drawn from each (in stratum order)."""
+    if k == 0:
+        return []
+    ranked = members[np.argsort(difficulty[members], kind="stable")]
+    return [int(rng.choice(stratum)) for stratum in np.array_split(ranked, k)]
+
+
+#: The project's split sizes.
+N_TRAIN: int = 40
+N_VAL: int = 50
+N_TEST: int = 50
+#: Random streams of the split draws, apart from the worlds' streams (which use (seed, world_id)).
+SPLIT_STREAM: int = 1_000_000
+VAL_STREAM: int = 1_000_001
+SPLIT_RULE: str = (
+    f"{N_TRAIN} train / {N_TEST} test, even share per (fill, smoothing) pair, one world per difficulty stratum "
+    f"within a pair; rng SeedSequence([seed, {SPLIT_STREAM}]); then {N_VAL} val from the worlds neither uses, "
+    f"by the same rule; rng SeedSequence([seed, {VAL_STREAM}])"
+)
+
+
+def project_splits(seed: int, difficulty: np.ndarray, groups: np.ndarray) -> dict[str, list[int]]:
+    """The set's splits {"train", "val", "test"} (sorted ids each, disjoint), as SPLIT_RULE states."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, SPLIT_STREAM]))
+    split = stratified_split(difficulty, groups, rng, N_TRAIN, N_TEST)
+    val_rng = np.random.default_rng(np.random.SeedSequence([seed, VAL_STREAM]))
+    val = stratified_pick(difficulty, groups, val_rng, N_VAL, taken=split["train"] + split["test"])
+    return {"train": split["train"], "val": val, "test": split["test"]}

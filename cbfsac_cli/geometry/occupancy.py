@@ -7,10 +7,14 @@ log-odds is > 0 and FREE otherwise. Ground truth never enters here.
 Inverse sensor model, per scan: every cell a beam passes through before its end point gains L_FREE (once per
 scan, however many beams cross it); the cell holding a beam's end point gains L_HIT, and is not freed by
 the same scan. A beam with no return (range >= range_max) frees cells up to range_max and hits nothing.
-Log-odds stay within [-L_CLAMP, L_CLAMP] so the map can change its mind.
+Log-odds stay within [-L_CLAMP, L_CLAMP_OCCUPIED] so the map can change its mind; the occupied side is
+bounded low (two hits' worth) so that the cells a moving obstacle left are freed by 5 passes, 0.5 s at 10 Hz
+(scripts/vacated_cells.py measures it).
 
 Beam traversal is sampled: points every SAMPLE_STEP_CELLS cells along each beam, so a cell a beam only
-clips may be skipped (never marked), but a cell is never marked that no beam reaches.
+clips may be skipped in a scan, but a cell is never marked that no beam reaches. The samples' phase along
+the beams moves by SAMPLE_PHASE_STEP of a step every scan, so a sensor at rest does not skip the same cells
+for ever (with a fixed phase 2-4 % of the crossed cells were never freed: a mover's hit there stayed).
 
 Near the sensor evenly spaced beams are far denser than the grid (720 beams over 270 degrees lie 0.7 cm
 apart at 1 m), so free space is traced with beams thinned by distance: at range r only every m-th beam,
@@ -33,8 +37,13 @@ L_HIT: float = 0.85
 #: Log-odds added to a cell a beam passes through (p = 0.40 per pass) [-]; weaker than a hit because beams
 #: grazing a thin cylinder cross the cells of its rim.
 L_FREE: float = -0.4
-#: Bound on |log-odds| [-]: about 6 scans of contrary evidence flip a cell.
+#: Bound on the free side [-]: the log-odds stay >= -L_CLAMP, so 5 hits turn a long-free cell occupied.
 L_CLAMP: float = 3.5
+#: Bound on the occupied side [-]: 5 passes (0.5 s) free a cell a mover left, however long it stood there (3.5: 9).
+L_CLAMP_OCCUPIED: float = 1.7
+#: Per-scan shift of the free samples' phase along the beams [samples] (golden ratio): at a fixed phase a resting
+#: sensor never frees the 2-4 % of crossed cells its samples skip, so a mover's hit there stays for good.
+SAMPLE_PHASE_STEP: float = 0.6180339887
 #: Spacing of the free-space samples along a beam [cells]. One cell, not half: within 7.6 m the 720 beams
 #: are closer together than a cell, so neighbours fill what one beam skips, at half the cost (6 -> 3 ms).
 SAMPLE_STEP_CELLS: float = 1.0
@@ -68,6 +77,7 @@ class OccupancyGrid:
         self.known = np.zeros((nx, ny), dtype=bool)
         self._trace_key: tuple[int, float] | None = None
         self._trace = np.zeros(0)
+        self._scans = 0  # scans fused so far: sets the free samples' phase
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -111,14 +121,16 @@ class OccupancyGrid:
         hit = ranges < range_max
         reach = np.minimum(np.where(hit, ranges, range_max), self._exit_distance(origin, trig))
         hit_cells = self._hit_cells(origin, trig[0][hit], trig[1][hit], ranges[hit])  # repeats: same value
-        free_mask = self._free_mask(origin, trig, reach, self._trace_start(angles)).reshape(-1)
+        phase = (self._scans * SAMPLE_PHASE_STEP) % 1.0
+        self._scans += 1
+        free_mask = self._free_mask(origin, trig, reach, self._trace_start(angles), phase).reshape(-1)
         # Whole-grid float32 passes: a scan touches ~1/3 of a BARN map, where gathering and scattering the
         # touched cells costs ~3x more than sweeping them all.
         delta = np.where(free_mask, np.float32(L_FREE), np.float32(0.0))
         delta[hit_cells] = L_HIT  # once per cell, however many beams end in it; not freed by its own scan
         flat = self.log_odds.reshape(-1)
         flat += delta
-        np.minimum(flat, np.float32(L_CLAMP), out=flat)
+        np.minimum(flat, np.float32(L_CLAMP_OCCUPIED), out=flat)
         np.maximum(flat, np.float32(-L_CLAMP), out=flat)
         known = self.known.reshape(-1)
         known |= free_mask
@@ -154,20 +166,23 @@ class OccupancyGrid:
         return np.maximum(t_far, 0.0)
 
     def _free_mask(self, origin: np.ndarray, trig: tuple[np.ndarray, np.ndarray], reach: np.ndarray,
-                   trace_start: np.ndarray) -> np.ndarray:
+                   trace_start: np.ndarray, phase: float = 0.0) -> np.ndarray:
         """(nx, ny) bool: cells holding a sample strictly before some beam's reach (beams as cos, sin).
 
-        Sample k of a beam lies at floor(u0 + k du) (float32, k0 <= k < ceil(reach / step), k0 the first sample
-        at or beyond the beam's trace_start [m]).
+        Sample k of a beam lies at floor(u0 + (k + phase) du) (float32, phase in [0, 1) [samples],
+        k0 <= k < ceil(reach / step - phase), k0 the first sample at or beyond the beam's trace_start [m]).
         """
         step = SAMPLE_STEP_CELLS
-        last = np.ceil(reach / (step * self.resolution)).astype(np.int64)  # samples k step, k < last
-        first = np.minimum(np.ceil(trace_start / (step * self.resolution)).astype(np.int64), last)
+        size = step * self.resolution  # [m]
+        last = np.maximum(np.ceil(reach / size - phase), 0).astype(np.int64)  # samples (k + phase) step, k < last
+        first = np.minimum(np.maximum(np.ceil(trace_start / size - phase), 0).astype(np.int64), last)
         counts = last - first
         # k = first + (position within the beam's run); exact in float32: sample counts stay far below 2**24
         offsets = (np.cumsum(counts) - counts - first).astype(np.float32)
         k = np.arange(int(counts.sum()), dtype=np.float32)
         k -= np.repeat(offsets, counts)
+        if phase:
+            k += np.float32(phase)  # after: k is small here, so the fraction keeps its float32 precision
         u0 = (origin - self.origin) / self.resolution  # [cells]
         nx, ny = self.shape
         index = []

@@ -17,6 +17,9 @@ METRIC_NAMES: tuple[str, ...] = (
     "characteristic_dimension",
     "tortuosity",
 )
+#: World families: "static" (the grid is all there is) and "dynamic" (the same grids, with moving obstacles added
+#: by whoever runs the episode).
+WORLD_FAMILIES: tuple[str, ...] = ("static", "dynamic")
 
 
 @dataclass(frozen=True)
@@ -27,6 +30,7 @@ class World:
     cspace: grid dilated by a 5x5 square (robot = 2 cells each side of its centre).
     path: (n, 2) int (row, col) C-space cells of an 8-connected A* path from column 0 to column 29.
     metrics: the five BARN difficulty metrics (see METRIC_NAMES), NaN where unknown.
+    family: one of WORLD_FAMILIES; "dynamic" worlds get moving obstacles besides the grid's.
     """
 
     set_name: str
@@ -37,6 +41,11 @@ class World:
     metrics: np.ndarray = field(default_factory=lambda: np.full(5, np.nan))
     fill: float | None = None  # fill probability p of the generator, when known
     smoothing: int | None = None  # smoothing iterations s of the generator, when known
+    family: str = "static"
+
+    def __post_init__(self) -> None:
+        if self.family not in WORLD_FAMILIES:
+            raise ValueError(f"world {self.key}: family {self.family!r} is not one of {WORLD_FAMILIES}")
 
     @property
     def key(self) -> str:

@@ -41,11 +41,11 @@ class AlphaAdaptationEnv(gymnasium.Env):
       "collision", "h", "alpha", "alpha_dot", "outcome" (success / collision / timeout, or None while running),
       "intervened", "infeasible", "fallback" (what the ZCBF and the solver did), "world" and "state".
 
-    worlds: a spec of the project's own set (`train`, `test`, `own:0-9`, ...) or World objects; reset picks one
-    at random (options={"world": World} picks it). The simulator's seed comes from the reset's seed, so a seeded
-    reset repeats the episode exactly. After an episode ends, `episode_result` holds what `cbfsac collect` would
-    store of it (row, trace, transitions): `cbfsac_cli.store.episodes.record_episode(engine, run_id,
-    result.meta, result.transitions, result.trace)` writes it into a store.
+    worlds: a spec of the project's own worlds (`train`, `val`, `own:0-9`, `dynamic:test`, ...) or World objects;
+    reset picks one at random (options={"world": World} picks it). The simulator's seed comes from the reset's
+    seed, so a seeded reset repeats the episode exactly. After an episode ends, `episode_result` holds what
+    `cbfsac collect` would store of it (row, trace, transitions): `cbfsac_cli.store.episodes.record_episode(engine,
+    run_id, result.meta, result.transitions, result.trace)` writes it into a store.
     """
 
     metadata = {"render_modes": []}
@@ -142,13 +142,14 @@ class AlphaAdaptationEnv(gymnasium.Env):
 
 
 def _worlds(worlds: str | Sequence[World]) -> list[World]:
-    """The worlds to draw from: a spec of the project's own set, or World objects."""
+    """The worlds to draw from: a spec of the project's own worlds (either family: `val`, `dynamic:train`), or
+    World objects."""
     if isinstance(worlds, str):
         set_name, selector = worldset.parse_world_spec(worlds)
-        if set_name != worldset.OWN_SET:
-            raise ValueError(f"only the project's own set ({worldset.OWN_SET}) is read from a spec; pass World "
-                             f"objects for {set_name!r}")
-        chosen = worldset.select_worlds(worldset.load_project_worlds(), worldset.project_split(), selector)
+        if worldset.project_family(set_name) is None:
+            raise ValueError(f"only the project's own sets ({', '.join(worldset.PROJECT_SETS)}) are read from a "
+                             f"spec; pass World objects for {set_name!r}")
+        chosen = worldset.select_worlds(worldset.load_project_set(set_name), worldset.project_split(), selector)
     else:
         chosen = list(worlds)
     if not chosen:

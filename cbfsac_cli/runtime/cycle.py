@@ -18,11 +18,12 @@ from cbfsac_cli.rl.state import build_state
 
 if TYPE_CHECKING:  # the parameter types only: importing the simulator's modules loads PyBullet
     from cbfsac_cli.control.barrier import Barrier
+    from cbfsac_cli.geometry.movers import MoverParams
     from cbfsac_cli.geometry.occupancy import MapParams
     from cbfsac_cli.planning.planner import PlannerParams
     from cbfsac_cli.rl.alpha_update import AlphaBounds
     from cbfsac_cli.rl.reward import RewardWeights
-    from cbfsac_cli.sim.env import SimParams
+    from cbfsac_cli.sim.env import Realism, SimParams
     from cbfsac_cli.sim.lidar import LidarParams
     from cbfsac_cli.sim.robot import RobotProfile
 
@@ -110,7 +111,8 @@ class EpisodeParams:
     the sensed map's grid, the barrier, alpha's bounds, the reward's weights and forms (progress: reward.progress,
     psi_input: reward.psi_input), v_max [m/s] (the route speed's scale), gamma (the episode's discounted
     return), the robot's profile name, the planner, the simulated body, the simulator's rates, the LiDAR and the
-    control rate [Hz]."""
+    control rate [Hz], the realism the simulated robot runs under, and the movers of a world outside / inside the
+    dynamic family (movers.count / movers.dynamic_count)."""
 
     controller: str
     map: MapParams
@@ -127,3 +129,6 @@ class EpisodeParams:
     sim: SimParams
     lidar: LidarParams
     control_hz: float
+    realism: Realism
+    movers: MoverParams
+    dynamic_movers: MoverParams

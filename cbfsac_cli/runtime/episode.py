@@ -10,7 +10,8 @@ Per cycle k (paper Fig. 2), in the order `EpisodeRunner.run` reads:
   5. step: the simulator advances one cycle of real physics;
   6. record: perceive and plan again at the new state (steps 1-2 of cycle k+1), score the reward r_k on what
      happened, keep the trace and the transition zeta_k.
-Only what the LiDAR has seen reaches steps 1-4; ground truth is used for collision, clearance and metrics.
+Only what the LiDAR has seen and the pose estimate (sim.env.Sensed) reach steps 1-4; ground truth (the true
+pose, the movers) is used for collision, clearance and metrics: `perceive` takes a Sensed, never a StepResult.
 `EpisodeLoop` holds one episode's pieces and offers the stages one by one (the Gymnasium environment,
 cbfsac_cli.gym, drives the same stages with an external action).
 """
@@ -38,7 +39,7 @@ from cbfsac_cli.runtime import params
 from cbfsac_cli.runtime.alpha_sources import AlphaDecision, AlphaSchedule
 from cbfsac_cli.runtime.cycle import Controller, ControlStep, EpisodeParams, Perception, PolicyState
 from cbfsac_cli.runtime.episode_records import Odometry, Trace, Transitions, episode_row
-from cbfsac_cli.sim.env import JackalSim, Status, StepResult
+from cbfsac_cli.sim.env import JackalSim, RobotState, Sensed, Status, StepResult
 
 
 @dataclass(frozen=True)
@@ -126,11 +127,11 @@ class EpisodeRunner:
         """The kept simulator when `world` and the controller's limits and rate are the ones it was built for,
         else a new one (kept unless gui)."""
         key = (world.set_name, world.world_id, zlib.crc32(np.ascontiguousarray(world.grid).tobytes()),
-               ep.robot_profile, ep.sim)
+               ep.robot_profile, ep.sim, ep.realism)
         if self._sim is not None and self._sim[0] == key:
             return self._sim[1]
         self.close()
-        sim = JackalSim(geometry, ep.robot_profile, ep.lidar, ep.sim, gui=self.gui)
+        sim = JackalSim(geometry, ep.robot_profile, ep.lidar, ep.sim, ep.realism, gui=self.gui)
         if not self.gui:
             self._sim = (key, sim)
         return sim
@@ -177,6 +178,7 @@ class EpisodeLoop:
         self.sim = runner.simulator(spec.world, self.geometry, ep)
         self.last: StepResult | None = None
         self.final: Observation | None = None  # the latest observation (s_k+1 of the last transition)
+        self.truth: RobotState | None = None  # the true state at the latest observation (trace and metrics only)
         self.odometry: Odometry | None = None
 
     @property
@@ -186,9 +188,12 @@ class EpisodeLoop:
     # --------------------------------------------------------------------------------------- the stages
     def begin(self) -> Observation:
         """Reset the simulator with the episode's seed; the first observation."""
-        self.last = result = self.sim.reset(self.spec.seed)
-        self.final = now = self.observe(result, 0.0, self.alpha0)
-        self.odometry = Odometry(last_xy=now.p.x[:2].copy(), min_clearance=result.clearance)
+        world = self.spec.world
+        movers = self.ep.dynamic_movers if world.family == "dynamic" else self.ep.movers
+        self.last = result = self.sim.reset(self.spec.seed, movers, world.key)
+        self.final = now = self.observe(result.sensed, 0.0, self.alpha0)
+        self.truth = result.state
+        self.odometry = Odometry(last_xy=np.array([result.state.x, result.state.y]), min_clearance=result.clearance)
         return now
 
     def decide_alpha(self, now: Observation) -> AlphaDecision | None:
@@ -212,10 +217,11 @@ class EpisodeLoop:
                result: StepResult) -> CycleResult:
         """Perceive and plan at the new state, score r_k, keep the trace and the transition zeta_k."""
         alpha_now = decision.alpha if decision is not None else None
-        self.trace.add(now.p, now.state, now.u_nominal, step, alpha_now, result)
-        nxt = self.observe(result, result.time, alpha_now if alpha_now is not None else self.alpha0)
-        assert self.odometry is not None
-        self.odometry.add(nxt.p.x[:2], result.clearance)
+        assert self.odometry is not None and self.truth is not None
+        self.trace.add(now.p, now.state, now.u_nominal, step, alpha_now, result, self.truth)
+        nxt = self.observe(result.sensed, result.time, alpha_now if alpha_now is not None else self.alpha0)
+        self.truth = result.state
+        self.odometry.add(np.array([result.state.x, result.state.y]), result.clearance)
         reward, terms = self.reward(nxt, step, decision, result.status is Status.COLLISION)
         self.rewards.append(reward)
         for key, value in terms.items():
@@ -237,6 +243,8 @@ class EpisodeLoop:
         extra: dict[str, object] = meta["extra"]  # type: ignore[assignment]
         extra.update({"return": discounted_return(self.rewards, self.ep.gamma),
                       "reward_terms": {k: round(v, 3) for k, v in self.reward_sums.items()}})
+        extra.update({k: round(v, 6) for k, v in self.sim.draws.items()})  # the model spread's and movers' draws
+        extra["pose_error"] = round(self.trace.pose_error(), 4)
         diagnostics = getattr(self.controller, "diagnostics", None)
         if diagnostics is not None:  # the controller's own counts (the DWA's recoveries, escapes, ...)
             extra.update(diagnostics())
@@ -249,20 +257,21 @@ class EpisodeLoop:
         self.runner.release(self.sim, keep=False)
 
     # ------------------------------------------------------------------------------------ perceive, plan
-    def observe(self, result: StepResult, t: float, alpha: float | None) -> Observation:
-        """Perceive and plan at the simulator's state: the Observation s_t is built from (alpha: the one in
+    def observe(self, sensed: Sensed, t: float, alpha: float | None) -> Observation:
+        """Perceive and plan at what the robot senses: the Observation s_t is built from (alpha: the one in
         force; None, no ZCBF, puts alpha_max in the state)."""
-        p = self.perceive(result, t)
+        p = self.perceive(sensed, t)
         u_nominal = self.controller.nominal(p)
         rho = progress(p.traj, p.x[:2])
         state = PolicyState.of(p, u_nominal, rho, self.ep.alpha_bounds.alpha_max if alpha is None else alpha)
         return Observation(p=p, u_nominal=u_nominal, state=state)
 
-    def perceive(self, result: StepResult, t: float) -> Perception:
-        """Fuse the scan into the sensed map and the ESDF, replan when due, and evaluate the barrier at x."""
-        st = result.state
+    def perceive(self, sensed: Sensed, t: float) -> Perception:
+        """Fuse the scan into the sensed map and the ESDF, replan when due, and evaluate the barrier at x, the
+        pose estimate (the scan is placed at it)."""
+        st = sensed.estimate
         x = np.array([st.x, st.y, st.theta, st.v])
-        scan = result.scan
+        scan = sensed.scan
         self.grid.update(scan.origin, scan.world_angles, scan.ranges, scan.range_max)
         occupied = self.grid.occupied
         distance = self.esdf.update(occupied)
@@ -273,7 +282,7 @@ class EpisodeLoop:
         # the DWA's obstacle layer takes the returns (laser_geometry drops the beams with no return)
         returns = ScanPoints(scan.origin, scan.hit_points) if self.controller.name == ControllerName.dwa.value else None
         return Perception(x=x, field=distance, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=traj, t=t,
-                          goal=np.asarray(result.goal, dtype=float),
+                          goal=np.asarray(sensed.goal, dtype=float),
                           sensed=SensedMap(occupied, self.outside, grid.origin, grid.resolution, returns))
 
     # -------------------------------------------------------------------------------------------- reward

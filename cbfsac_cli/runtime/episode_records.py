@@ -15,7 +15,7 @@ from cbfsac_cli.modes import STATE_DIM, TERMINAL_OUTCOMES, TRACE_FIELDS, Outcome
 from cbfsac_cli.planning.planner import Planner
 from cbfsac_cli.runtime.alpha_sources import AlphaDecision
 from cbfsac_cli.runtime.cycle import ControlStep, Perception, PolicyState
-from cbfsac_cli.sim.env import StepResult
+from cbfsac_cli.sim.env import RobotState, StepResult
 
 
 class Trace:
@@ -25,17 +25,26 @@ class Trace:
         self.channels: dict[str, list[float]] = {k: [] for k in TRACE_FIELDS}
 
     def add(self, p: Perception, s: PolicyState, u_nominal: np.ndarray, step: ControlStep, alpha: float | None,
-            result: StepResult) -> None:
-        """One cycle: what was perceived (p, s), wanted (u_nominal) and sent (step), and what the simulator
-        measured after it (result: the turn rate reached, the true clearance)."""
+            result: StepResult, truth: RobotState) -> None:
+        """One cycle: where the robot truly was (truth: x, y, theta, v at the cycle's start) and thought it was
+        (p.x: the estimate, the *_est channels), what was perceived (p, s), wanted (u_nominal) and sent (step),
+        and what the simulator measured after it (result: the turn rate reached, the true clearance)."""
         values = {
-            "t": p.t, "x": p.x[0], "y": p.x[1], "theta": p.x[2], "v": p.x[3], "omega": result.state.omega,
+            "t": p.t, "x": truth.x, "y": truth.y, "theta": truth.theta, "v": truth.v, "omega": result.state.omega,
+            "x_est": p.x[0], "y_est": p.x[1], "theta_est": p.x[2], "v_est": p.x[3],
             "alpha": math.nan if alpha is None else alpha, "h": p.h, "d_o": p.d_o, "rho": s.rho,
             "a_nom": u_nominal[0], "omega_nom": u_nominal[1], "a_cmd": step.u[0], "omega_cmd": step.u[1],
             "clearance": result.clearance, "intervened": float(step.intervened), "solve_ms": step.solve_ms,
         }
         for key, value in values.items():
             self.channels[key].append(float(value))
+
+    def pose_error(self) -> float:
+        """The largest distance between the estimated and the true position over the episode [m] (0 if empty)."""
+        c = self.channels
+        if not c["x"]:
+            return 0.0
+        return float(np.hypot(np.subtract(c["x_est"], c["x"]), np.subtract(c["y_est"], c["y"])).max())
 
     def arrays(self, grid: OccupancyGrid) -> dict[str, np.ndarray]:
         """The channels as float64 arrays, with the sensed map at the end (what the LiDAR had seen), flattened:

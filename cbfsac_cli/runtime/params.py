@@ -20,6 +20,8 @@ from cbfsac_cli.control.pd import PDGains
 from cbfsac_cli.control.qp_filter import FilterParams
 from cbfsac_cli.control.unicycle import InputBounds
 from cbfsac_cli.control.unstick import UnstickParams
+from cbfsac_cli.errors import ConfigError
+from cbfsac_cli.geometry.movers import MoverParams
 from cbfsac_cli.geometry.occupancy import MapParams
 from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, CbfMode, ControllerName
 from cbfsac_cli.planning.costmap import CostmapParams, padded_footprint
@@ -39,9 +41,10 @@ from cbfsac_cli.runtime.controllers import (
 )
 from cbfsac_cli.runtime.cycle import Controller, EpisodeParams
 from cbfsac_cli.runtime.dwa_adapter import DWAController, DWASetup
-from cbfsac_cli.sim.env import SimParams
+from cbfsac_cli.sim.env import ModelSpread, Realism, SimParams, worst_braking
 from cbfsac_cli.sim.lidar import LidarParams
-from cbfsac_cli.sim.robot import RobotProfile
+from cbfsac_cli.sim.odometry import OdometryNoise
+from cbfsac_cli.sim.robot import WHEEL_LATERAL_FRICTION, RobotProfile
 
 
 def robot_profile(cfg: Config, controller: str = ControllerName.mpc) -> RobotProfile:
@@ -55,6 +58,29 @@ def robot_profile(cfg: Config, controller: str = ControllerName.mpc) -> RobotPro
         v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, wheel_torque_limit=r.wheel_torque_limit,
         effective_track_factor=r.effective_track_factor, omega_accel_max=r.omega_accel_max,
     )
+
+
+def realism(cfg: Config) -> Realism:
+    """How the simulated robot differs from its controllers' ideal: the latency, the pose estimate's errors
+    (odometry.estimate) and the model spread (spread.enabled); configs/ideal.toml turns all three off."""
+    o, s = cfg.odometry, cfg.spread
+    odometry = OdometryNoise(rate_hz=o.rate_hz, wheel_radius_error=o.wheel_radius_error,
+                             wheel_speed_noise=o.wheel_speed_noise, gyro_bias=o.gyro_bias,
+                             gyro_noise=o.gyro_noise) if o.estimate else None
+    spread = ModelSpread(payload_kg=(s.payload_kg[0], s.payload_kg[1]), friction=(s.friction[0], s.friction[1]),
+                         torque_scale=(s.torque_scale[0], s.torque_scale[1])) if s.enabled else None
+    return Realism(latency_s=cfg.robot.latency_s, odometry=odometry, spread=spread)
+
+
+def mover_params(cfg: Config, count: int) -> MoverParams:
+    """`count` movers drawn as movers.* says."""
+    m = cfg.movers
+    return MoverParams(count=count, radius=m.radius, speed_min=m.speed_min, speed_max=m.speed_max,
+                       profiles=tuple(m.profiles), start_clearance=m.start_clearance, goal_clearance=m.goal_clearance,
+                       circle_radius_min=m.circle_radius_min, circle_radius_max=m.circle_radius_max,
+                       x_margin=m.x_margin, region_start_margin=m.region_start_margin,
+                       region_goal_margin=m.region_goal_margin, sweep_overhang=m.sweep_overhang,
+                       waypoint_leg_min=m.waypoint_leg_min)
 
 
 def robot_name(cfg: Config) -> str:
@@ -112,10 +138,21 @@ def planner_params(cfg: Config, controller: str = ControllerName.mpc) -> Planner
 
 
 def barrier(cfg: Config) -> Barrier:
-    """The ZCBF of zcbf.form, built once per episode runner / controller."""
+    """The ZCBF of zcbf.form, built once per episode runner / controller. What it assumes of the robot: it reacts
+    within zcbf.reaction_time plus the command latency robot.latency_s (the distance covered before braking
+    bites), and brakes at zcbf.a_brake, which every robot the model spread draws must deliver (ConfigError
+    otherwise, with the worst case's figure: sim.env.worst_braking)."""
     z = cfg.zcbf
+    if z.form in ("stopping", "braking"):
+        realism_now = realism(cfg)
+        worst = worst_braking(robot_profile(cfg), realism_now.spread, WHEEL_LATERAL_FRICTION)
+        if z.a_brake > worst:
+            raise ConfigError(f"zcbf.a_brake ({z.a_brake:g} m/s^2) is more than the worst robot of the model spread "
+                              f"can brake ({worst:.3g} m/s^2: the heaviest payload on the weakest motors, or the "
+                              "slickest floor): lower it or narrow spread.*")
     half_length = capsule_half_length(cfg.robot.length, cfg.robot.width, z.capsule_radius) if cfg.capsule else 0.0
-    return make_barrier(z.form, cfg.barrier_radius, z.d1, z.a_brake, z.reaction_time, z.recovery_rate, half_length)
+    return make_barrier(z.form, cfg.barrier_radius, z.d1, z.a_brake, z.reaction_time + cfg.robot.latency_s,
+                        z.recovery_rate, half_length)
 
 
 def pd_gains(cfg: Config) -> PDGains:
@@ -323,4 +360,6 @@ def episode_params(cfg: Config, controller: str) -> EpisodeParams:
         v_max=cfg.robot.v_max, gamma=cfg.sac.gamma, robot=cfg.robot.name,
         planner=planner_params(cfg, controller), robot_profile=robot_profile(cfg, controller),
         sim=sim_params(cfg, controller), lidar=lidar_params(cfg), control_hz=control_hz(cfg, controller),
+        realism=realism(cfg), movers=mover_params(cfg, cfg.movers.count),
+        dynamic_movers=mover_params(cfg, cfg.movers.dynamic_count),
     )

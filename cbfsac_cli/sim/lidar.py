@@ -1,4 +1,4 @@
-"""The simulated 2-D LiDAR: 270-degree scan from the true pose, cast exactly on the world's geometry.
+"""The simulated 2-D LiDAR: 270-degree scan from the true pose, cast exactly on the world's geometry and movers.
 
 The beams are horizontal at mount_z, below the obstacles' height, so the planar cast of
 geometry/raycast.py is exact for the PyBullet geometry too (tests/integration/test_sim_lidar.py checks it
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbfsac_cli.geometry.raycast import WorldCaster, beam_angles
+from cbfsac_cli.geometry.raycast import WorldCaster, beam_angles, cast_circles
 from cbfsac_cli.geometry.world import WorldGeometry
 
 
@@ -72,12 +72,21 @@ class Lidar:
         self.angles = beam_angles(params.fov_deg, params.beams)
         self._cast = WorldCaster(geometry)
 
-    def scan(self, pose: tuple[float, float, float], rng: np.random.Generator | None = None) -> Scan:
-        """A scan from robot pose (x [m], y [m], theta [rad]); `rng` draws the range noise (if noise_std > 0)."""
+    def scan(self, pose: tuple[float, float, float], rng: np.random.Generator | None = None,
+             movers: tuple[np.ndarray, float] | None = None,
+             frame: tuple[float, float, float] | None = None) -> Scan:
+        """A scan from robot pose (x [m], y [m], theta [rad]); `rng` draws the range noise (if noise_std > 0).
+
+        movers: (centres (K, 2) [m], radius [m]) of the moving cylinders, seen as the static ones are.
+        frame: the pose the scan is reported at (origin, heading), the robot's estimate of `pose`: a real robot
+        knows where its beams went only through its pose estimate, so drift bends the map. Default: `pose`."""
         prm = self.params
-        x, y, theta = pose
-        origin = np.array([x + prm.mount_x * math.cos(theta), y + prm.mount_x * math.sin(theta)])
-        exact = self._cast(origin, self.angles + theta, prm.range_max)
+        theta = pose[2]
+        origin = self._origin(pose)
+        angles = self.angles + theta
+        exact = self._cast(origin, angles, prm.range_max)
+        if movers is not None and movers[0].shape[0]:
+            exact = np.minimum(exact, cast_circles(origin, angles, movers[0], movers[1], prm.range_max))
         ranges = np.minimum(exact, prm.range_max)
         if prm.noise_std > 0.0:
             if rng is None:
@@ -85,4 +94,11 @@ class Lidar:
             hit = ranges < prm.range_max
             ranges = np.where(hit, ranges + rng.normal(0.0, prm.noise_std, ranges.shape), ranges)
         ranges = np.clip(ranges, prm.range_min, prm.range_max)
+        if frame is not None:
+            origin, theta = self._origin(frame), frame[2]
         return Scan(ranges=ranges, angles=self.angles, origin=origin, heading=theta, range_max=prm.range_max)
+
+    def _origin(self, pose: tuple[float, float, float]) -> np.ndarray:
+        """The sensor's position [m] on a robot at pose."""
+        x, y, theta = pose
+        return np.array([x + self.params.mount_x * math.cos(theta), y + self.params.mount_x * math.sin(theta)])

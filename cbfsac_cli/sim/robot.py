@@ -51,7 +51,8 @@ class RobotProfile:
     length, width, height: chassis box = footprint x height above ground; ground_clearance: chassis underside
     height; track: lateral, wheelbase: longitudinal wheel separation; v_min/v_max [m/s], a_max [m/s^2],
     omega_max [rad/s]: bounds of u and v; wheel_torque_limit [N m] per motor; effective_track_factor [-]:
-    skid-steer slip (effective / geometric track); omega_accel_max [rad/s^2]: ramp of the omega command.
+    skid-steer slip (effective / geometric track); omega_accel_max [rad/s^2]: ramp of the omega command;
+    payload [kg]: carried on the chassis, at its centre, beyond `mass` (the model spread's draw; 0 nominal).
     """
 
     name: str
@@ -70,6 +71,7 @@ class RobotProfile:
     wheel_torque_limit: float
     effective_track_factor: float
     omega_accel_max: float
+    payload: float = 0.0
 
 
 def _box_inertia(mass: float, a: float, b: float) -> float:
@@ -83,7 +85,7 @@ def urdf_text(profile: RobotProfile) -> str:
     body = Template((assets / "skid_steer.urdf.template").read_text())
     wheel = Template((assets / "wheel.urdf.template").read_text())
     wheel_mass = WHEEL_MASS_FRACTION * profile.mass
-    chassis_mass = profile.mass - 4.0 * wheel_mass
+    chassis_mass = profile.mass - 4.0 * wheel_mass + profile.payload
     chassis_h = profile.height - profile.ground_clearance
     wheel_i = 0.4 * wheel_mass * profile.wheel_radius**2  # solid sphere, matching the collision shape
     wheels = "".join(
@@ -178,6 +180,20 @@ class SkidSteerBody:
         theta = p.getEulerFromQuaternion(quat, physicsClientId=c)[2]
         v = lin[0] * math.cos(theta) + lin[1] * math.sin(theta)
         return float(pos[0]), float(pos[1]), float(theta), float(v), float(ang[2])
+
+    def odometry_readings(self) -> tuple[float, float, float]:
+        """What the wheel encoders and the gyro read, before their errors: the mean true angular speed of the left
+        and of the right wheels [rad/s], and the base's true yaw rate [rad/s]."""
+        c = self._client
+        states = p.getJointStates(self.body, self._joints, physicsClientId=c)
+        left = right = 0.0
+        for state, is_left in zip(states, self._left, strict=True):
+            if is_left:
+                left += state[1]
+            else:
+                right += state[1]
+        yaw_rate = p.getBaseVelocity(self.body, physicsClientId=c)[1][2]
+        return 0.5 * left, 0.5 * right, float(yaw_rate)
 
     def touching(self, other: int) -> bool:
         """True when the robot penetrates body `other` (contact points with distance <= 0)."""

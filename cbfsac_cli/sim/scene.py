@@ -27,6 +27,7 @@ from cbfsac_cli.sim.robot import CHASSIS_GROUP, GROUND_GROUP, OBSTACLE_GROUP, PL
 CYLINDER_SIDES: int = 64
 
 _OBSTACLE_RGBA = [0.55, 0.55, 0.6, 1.0]
+_MOVER_RGBA = [0.85, 0.35, 0.2, 1.0]
 
 
 def add_ground(client: int) -> int:
@@ -103,3 +104,27 @@ def add_obstacles(client: int, geometry: WorldGeometry, visual: bool = False) ->
     # (ground, obstacles) are never tested anyway.
     p.setCollisionFilterGroupMask(body, -1, OBSTACLE_GROUP, CHASSIS_GROUP | GROUND_GROUP, physicsClientId=client)
     return [body]
+
+
+def add_movers(client: int, centres: np.ndarray, radius: float, height: float, visual: bool = False) -> list[int]:
+    """One kinematic cylinder body per mover (mass 0: moved by the simulator, pushed by nothing), at `centres`
+    (K, 2) [m]. Separate bodies, not a compound: rays and contacts miss a compound's children (module doc)."""
+    shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=radius, height=height, physicsClientId=client)
+    shape_visual = -1
+    if visual:
+        shape_visual = p.createVisualShape(p.GEOM_CYLINDER, radius=radius, length=height, rgbaColor=_MOVER_RGBA,
+                                           physicsClientId=client)
+    bodies = []
+    for x, y in np.asarray(centres, dtype=float).reshape(-1, 2).tolist():
+        body = p.createMultiBody(0.0, shape, shape_visual, basePosition=[x, y, 0.5 * height],
+                                 physicsClientId=client)
+        p.setCollisionFilterGroupMask(body, -1, OBSTACLE_GROUP, CHASSIS_GROUP | GROUND_GROUP,
+                                      physicsClientId=client)
+        bodies.append(body)
+    return bodies
+
+
+def remove_bodies(client: int, bodies: list[int]) -> None:
+    """Remove bodies (the last episode's movers) from the client."""
+    for body in bodies:
+        p.removeBody(body, physicsClientId=client)

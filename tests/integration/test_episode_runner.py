@@ -99,9 +99,10 @@ def test_the_default_reward_ranks_a_run_to_the_goal_above_a_wait_at_a_wall(worke
     assert (goal.meta["outcome"], wait.meta["outcome"]) == ("success", "timeout")
     assert goal.meta["extra"]["return"] > wait.meta["extra"]["return"]
     assert wait.meta["extra"]["reward_terms"]["r_psi"] < 0.0 and goal.meta["extra"]["reward_terms"]["r_rho"] > 0.0
-    # the paper's loop, held at the wall (no deadlock manoeuvre: its steps meet their own floor, not the row)
-    paper = EpisodeWorker(WorkerSetup.of(load_config([Path("paper")], overrides=["episode.timeout_s=12.0",
-                                                                                 "unstick.enabled=false"])))
+    # the paper's loop on the ideal robot, held at the wall (no deadlock manoeuvre: its steps meet their own
+    # floor, not the row); under realism psi also charges what the pose estimate and the latency do to h
+    paper = EpisodeWorker(WorkerSetup.of(load_config([Path("paper"), Path("ideal")],
+                                                     overrides=["episode.timeout_s=12.0", "unstick.enabled=false"])))
     goal_p = paper.run(Job(world=empty_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.0))
     wait_p = paper.run(Job(world=wall_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.0))
     # at the applied input psi fires only on the certificate's round-off (inputs within TOLERANCE of the target)

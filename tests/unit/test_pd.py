@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -107,9 +108,9 @@ def _perception_at_wall(d_o: float, v: float, heading: float) -> Perception:
                       t=0.0, goal=np.array([10.0, 0.0]))
 
 
-def _perception(field, x: np.ndarray) -> Perception:
+def _perception(field, x: np.ndarray, cfg=None) -> Perception:
     sample = field.sample(float(x[0]), float(x[1]))
-    h, lf, lg = barrier(load_config()).evaluate(x, field, sample)
+    h, lf, lg = barrier(cfg or load_config()).evaluate(x, field, sample)
     return Perception(x=x, field=field, d_o=sample.d, grad=sample.grad, h=h, lf=lf, lg=lg, traj=_line(1.0, 4.0),
                       t=0.0, goal=np.array([10.0, 0.0]))
 
@@ -174,8 +175,9 @@ def test_pd_one_step_answer_passing_u_lambda_after_a_second_tangent_is_checked_o
     field = DiscField(np.array([[0.521, 0.696], [0.787, 0.202], [0.735, -0.924], [1.187, 0.518], [1.733, -0.4]]),
                       np.array([0.068, 0.116, 0.171, 0.274, 0.257]))
     x = np.array([0.0, 0.0, -0.507, 1.457])
-    pd = PDController(params.pd_setup(load_config()))
-    p = _perception(field, x)
+    ideal = load_config([Path("ideal")])  # traced before the barrier budgeted robot.latency_s
+    pd = PDController(params.pd_setup(ideal))
+    p = _perception(field, x, ideal)
     u_lambda, alpha = np.array([2.338, -0.419]), 1.66
     target = pd.barrier.one_step_target(p.h, alpha, x[3], DT)
     assert pd.barrier.h_after(x, u_lambda, field, DT) < target - 0.1

@@ -154,8 +154,10 @@ def test_a_stalled_robot_creeps_along_the_route_and_h_never_falls_below_zero() -
 
 def test_the_creep_stops_before_h_would_cross_zero_and_is_refused_where_it_cannot_advance() -> None:
     h_of = _h_of(WALL)
-    toward = _below_wall(math.pi / 2, 0.1)  # facing the wall, 0.1 m of h left, the route through it
-    m = creep(toward, 0.1, np.array([0.0, 5.0]), h_of, PARAMS, DT)
+    # facing the wall, 0.2 m of h left, the route through it (at 0.1 m the first step is refused: the shipped
+    # barrier budgets robot.latency_s of reaction at creep speed)
+    toward = _below_wall(math.pi / 2, 0.2)
+    m = creep(toward, 0.2, np.array([0.0, 5.0]), h_of, PARAMS, DT)
     assert m is not None and 0 < m.commands.shape[0] < int(round(PARAMS.duration_s / DT))
     states = rollout(toward, PARAMS.speed, 0.0, m.commands.shape[0], DT)
     assert h_of(states).min() >= -H_TOLERANCE

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cbfsac_cli.config import Config
+from cbfsac_cli.control.latency import CommandsInFlight
 from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.esdf import IncrementalEsdf
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
@@ -180,6 +181,11 @@ class EpisodeLoop:
         self.final: Observation | None = None  # the latest observation (s_k+1 of the last transition)
         self.truth: RobotState | None = None  # the true state at the latest observation (trace and metrics only)
         self.odometry: Odometry | None = None
+        # the latency's compensation: the controllers act on the state at the command's arrival (control/latency.py)
+        self.in_flight = CommandsInFlight(ep.realism.latency_s, self.dt, ep.robot_profile.a_max)
+        self.estimate = np.zeros(4)  # the latest pose estimate [x, y, theta, v] (the trace's *_est channels)
+        self.acting = np.zeros(4)  # the state the latest perception was evaluated at: the estimate at arrival
+        self.time_now = 0.0  # [s] of the latest perception
 
     @property
     def running(self) -> bool:
@@ -210,15 +216,26 @@ class EpisodeLoop:
 
     def step(self, step: ControlStep) -> StepResult:
         """One control period of physics."""
+        self.send(step)
         self.last = self.sim.step(step.u, step.v_floor)
         return self.last
+
+    def send(self, step: ControlStep) -> None:
+        """Put step's command in flight: the drive's speed command builds on the speed at arrival, as the
+        simulated drive's does (sim/env.py JackalSim._speed_at_arrival)."""
+        prof = self.ep.robot_profile
+        a = min(max(float(step.u[0]), -prof.a_max), prof.a_max)
+        omega = min(max(float(step.u[1]), -prof.omega_max), prof.omega_max)
+        v_min = prof.v_min if step.v_floor is None else min(prof.v_min, step.v_floor)
+        v_cmd = min(max(float(self.acting[3]) + a * self.dt, v_min), prof.v_max)
+        self.in_flight.send(self.time_now, v_cmd, omega)
 
     def record(self, now: Observation, decision: AlphaDecision | None, step: ControlStep,
                result: StepResult) -> CycleResult:
         """Perceive and plan at the new state, score r_k, keep the trace and the transition zeta_k."""
         alpha_now = decision.alpha if decision is not None else None
         assert self.odometry is not None and self.truth is not None
-        self.trace.add(now.p, now.state, now.u_nominal, step, alpha_now, result, self.truth)
+        self.trace.add(now.p, self.estimate, now.state, now.u_nominal, step, alpha_now, result, self.truth)
         nxt = self.observe(result.sensed, result.time, alpha_now if alpha_now is not None else self.alpha0)
         self.truth = result.state
         self.odometry.add(np.array([result.state.x, result.state.y]), result.clearance)
@@ -267,17 +284,20 @@ class EpisodeLoop:
         return Observation(p=p, u_nominal=u_nominal, state=state)
 
     def perceive(self, sensed: Sensed, t: float) -> Perception:
-        """Fuse the scan into the sensed map and the ESDF, replan when due, and evaluate the barrier at x, the
-        pose estimate (the scan is placed at it)."""
+        """Fuse the scan into the sensed map and the ESDF (the scan is placed at the pose estimate), replan when
+        due, and evaluate the barrier at x, the estimate moved on by the commands in flight to when a command
+        chosen now reaches the wheels (the estimate itself without latency)."""
         st = sensed.estimate
-        x = np.array([st.x, st.y, st.theta, st.v])
+        self.estimate = np.array([st.x, st.y, st.theta, st.v])
+        self.time_now = t
+        self.acting = x = self.in_flight.arrival(self.estimate, t)
         scan = sensed.scan
         self.grid.update(scan.origin, scan.world_angles, scan.ranges, scan.range_max)
         occupied = self.grid.occupied
         distance = self.esdf.update(occupied)
         grid = self.grid
         traj = self.planner.update(x, GridView(occupied | self.outside, grid.origin, grid.resolution), t)
-        sample = distance.sample(st.x, st.y)
+        sample = distance.sample(float(x[0]), float(x[1]))
         h, lf, lg = self.ep.barrier.evaluate(x, distance, sample)
         # the DWA's obstacle layer takes the returns (laser_geometry drops the beams with no return)
         returns = ScanPoints(scan.origin, scan.hit_points) if self.controller.name == ControllerName.dwa.value else None

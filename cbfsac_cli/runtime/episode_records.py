@@ -24,14 +24,15 @@ class Trace:
     def __init__(self) -> None:
         self.channels: dict[str, list[float]] = {k: [] for k in TRACE_FIELDS}
 
-    def add(self, p: Perception, s: PolicyState, u_nominal: np.ndarray, step: ControlStep, alpha: float | None,
-            result: StepResult, truth: RobotState) -> None:
+    def add(self, p: Perception, estimate: np.ndarray, s: PolicyState, u_nominal: np.ndarray, step: ControlStep,
+            alpha: float | None, result: StepResult, truth: RobotState) -> None:
         """One cycle: where the robot truly was (truth: x, y, theta, v at the cycle's start) and thought it was
-        (p.x: the estimate, the *_est channels), what was perceived (p, s), wanted (u_nominal) and sent (step),
+        (estimate: the pose estimate, the *_est channels; p.x is it at the command's arrival), what was perceived
+        (p, s), wanted (u_nominal) and sent (step),
         and what the simulator measured after it (result: the turn rate reached, the true clearance)."""
         values = {
             "t": p.t, "x": truth.x, "y": truth.y, "theta": truth.theta, "v": truth.v, "omega": result.state.omega,
-            "x_est": p.x[0], "y_est": p.x[1], "theta_est": p.x[2], "v_est": p.x[3],
+            "x_est": estimate[0], "y_est": estimate[1], "theta_est": estimate[2], "v_est": estimate[3],
             "alpha": math.nan if alpha is None else alpha, "h": p.h, "d_o": p.d_o, "rho": s.rho,
             "a_nom": u_nominal[0], "omega_nom": u_nominal[1], "a_cmd": step.u[0], "omega_cmd": step.u[1],
             "clearance": result.clearance, "intervened": float(step.intervened), "solve_ms": step.solve_ms,

@@ -7,9 +7,10 @@ log-odds is > 0 and FREE otherwise. Ground truth never enters here.
 Inverse sensor model, per scan: every cell a beam passes through before its end point gains L_FREE (once per
 scan, however many beams cross it); the cell holding a beam's end point gains L_HIT, and is not freed by
 the same scan. A beam with no return (range >= range_max) frees cells up to range_max and hits nothing.
-Log-odds stay within [-L_CLAMP, L_CLAMP_OCCUPIED] so the map can change its mind; the occupied side is
-bounded low (two hits' worth) so that the cells a moving obstacle left are freed by 5 passes, 0.5 s at 10 Hz
-(scripts/vacated_cells.py measures it).
+Log-odds stay within [-L_CLAMP, L_CLAMP_OCCUPIED] so the map can change its mind: the free side is bounded
+above -L_HIT, so one hit marks a cell however long it was seen free (a mover at 1 m/s crosses a 5 cm cell in
+half a scan period; at -3.5 it took 5 hits and a crossing mover never entered the map), and the occupied side
+at two hits' worth, so 5 passes (0.5 s at 10 Hz) free the cells a mover left (scripts/vacated_cells.py).
 
 Beam traversal is sampled: points every SAMPLE_STEP_CELLS cells along each beam, so a cell a beam only
 clips may be skipped in a scan, but a cell is never marked that no beam reaches. The samples' phase along
@@ -37,8 +38,8 @@ L_HIT: float = 0.85
 #: Log-odds added to a cell a beam passes through (p = 0.40 per pass) [-]; weaker than a hit because beams
 #: grazing a thin cylinder cross the cells of its rim.
 L_FREE: float = -0.4
-#: Bound on the free side [-]: the log-odds stay >= -L_CLAMP, so 5 hits turn a long-free cell occupied.
-L_CLAMP: float = 3.5
+#: Bound on the free side [-]: the log-odds stay >= -L_CLAMP > -L_HIT, so one hit marks a long-free cell.
+L_CLAMP: float = 0.8
 #: Bound on the occupied side [-]: 5 passes (0.5 s) free a cell a mover left, however long it stood there (3.5: 9).
 L_CLAMP_OCCUPIED: float = 1.7
 #: Per-scan shift of the free samples' phase along the beams [samples] (golden ratio): at a fixed phase a resting

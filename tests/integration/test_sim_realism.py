@@ -9,6 +9,7 @@ import numpy as np
 import pybullet as p
 from _sim_params import JACKAL, LIDAR, SIM, open_world
 
+from cbfsac_cli.config import load_config
 from cbfsac_cli.geometry.movers import CircleMover, MoverField, MoverParams, SweepMover
 from cbfsac_cli.sim.env import IDEAL, JackalSim, ModelSpread, Realism, Status, worst_braking
 from cbfsac_cli.sim.odometry import OdometryNoise
@@ -193,21 +194,26 @@ def test_model_spread_draws_are_seeded_and_within_their_ranges() -> None:
 
 
 def test_the_barriers_braking_budget_holds_at_the_worst_robot_of_the_spread() -> None:
-    """The heaviest payload on the weakest motors on the slickest floor, braking from 2 m/s at a_max: it stops
-    within the stopping distance the barrier budgets at zcbf.a_brake = 2.0 m/s^2 (configs/default.toml)."""
-    worst = ModelSpread(payload_kg=(20.0, 20.0), friction=(0.6, 0.6), torque_scale=(0.8, 0.8))
-    a_brake = 2.0
+    """The heaviest payload on the weakest motors, on the slickest and the nominal floor, with the shipped
+    latency: braking at a_max from 1, 1.5 and 2 m/s stops within the distance the barrier budgets,
+    v (zcbf.reaction_time + robot.latency_s) + v^2 / (2 zcbf.a_brake) (configs/default.toml)."""
+    cfg = load_config()
+    a_brake, reaction = cfg.zcbf.a_brake, cfg.zcbf.reaction_time + cfg.robot.latency_s
     assert worst_braking(JACKAL, SPREAD, WHEEL_LATERAL_FRICTION) >= a_brake
-    with JackalSim(_world(), JACKAL, LIDAR, replace(SIM, timeout_s=30.0), Realism(spread=worst)) as sim:
-        sim.reset(0)
-        for _ in range(60):
-            res = sim.step(np.array([JACKAL.a_max, 0.0]))
-            if res.state.v >= 1.95:
-                break
-        v0, y0 = res.state.v, res.state.y
-        assert v0 >= 1.95  # the heavy robot still reaches the speed it must brake from
-        for _ in range(40):
-            res = sim.step(np.array([-JACKAL.a_max, 0.0]))
-        stop = res.state.y - y0
-    assert abs(res.state.v) < 0.05
-    assert stop <= v0 * v0 / (2.0 * a_brake)
+    for friction in (0.6, 1.0):
+        worst = ModelSpread(payload_kg=(20.0, 20.0), friction=(friction, friction), torque_scale=(0.8, 0.8))
+        realism = Realism(latency_s=cfg.robot.latency_s, spread=worst)
+        with JackalSim(_world(), JACKAL, LIDAR, replace(SIM, timeout_s=30.0), realism) as sim:
+            for target in (1.0, 1.5, 2.0):
+                res = sim.reset(0)
+                for _ in range(60):
+                    res = sim.step(np.array([min(JACKAL.a_max, (target - res.state.v) * SIM.control_hz), 0.0]))
+                    if res.state.v >= target - 0.05:
+                        break
+                v0, y0 = res.state.v, res.state.y
+                assert v0 >= target - 0.05  # the heavy robot still reaches the speed it must brake from
+                for _ in range(40):
+                    res = sim.step(np.array([-JACKAL.a_max, 0.0]))
+                stop = res.state.y - y0
+                assert abs(res.state.v) < 0.05
+                assert stop <= v0 * reaction + v0 * v0 / (2.0 * a_brake), (friction, target, stop)

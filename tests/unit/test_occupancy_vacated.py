@@ -127,3 +127,16 @@ def test_incremental_esdf_grows_back_as_a_vacated_cylinder_clears() -> None:
     assert field.rebuilds == rebuilds  # the clearing went through the incremental path, not a full rebuild
     after = float(esdf.distance(probe)[0])
     assert before < 0.3 and after > 1.0  # the cylinder's pull is gone: the nearest surface is now the wall
+
+
+def test_a_cylinder_entering_long_free_space_is_on_the_map_after_one_scan() -> None:
+    """A mover crosses cells the sensor has seen free for 10 s: the first scan that hits it marks it (with the
+    free side clamped at -3.5, 5 hits were needed and a mover crossing at 1 m/s never appeared)."""
+    rng = np.random.default_rng(11)
+    empty = _exact(open_world(np.zeros((0, 2)), walls=WALL))
+    for centre in _placements(5, 10):
+        grid = OccupancyGrid(open_world([centre]).bounds, RES, 0.5)
+        for _ in range(100):
+            grid.update(ORIGIN, ANGLES, _noisy(empty, rng), RANGE_MAX)
+        grid.update(ORIGIN, ANGLES, _noisy(_exact(open_world([centre], walls=WALL)), rng), RANGE_MAX)
+        assert _cylinder_cells(grid, centre).shape[0] >= 1, f"cylinder at {centre} not on the map"

@@ -34,7 +34,6 @@ import math
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import distance_transform_edt
-from scipy.spatial import cKDTree
 
 from cbfsac_cli.geometry.field import FieldSample
 
@@ -261,18 +260,17 @@ class IncrementalEsdf:
         targets = np.flatnonzero(stale)
         if targets.shape[0] == 0:
             return
-        # Only occupied cells within the disc radius of a target can be its nearest unsaturated source.
+        # Only occupied cells within the disc radius of a target can be its nearest unsaturated source, so the
+        # distance transform of the targets' box grown by that radius is exact for them; cheaper than a k-d tree
+        # over the box's sources once a mover has left (thousands of targets: bench/sim.py).
         ti, tj = np.divmod(targets, ny)
         r = self._radius
         i0, i1 = max(int(ti.min()) - r, 0), min(int(ti.max()) + r + 1, nx)
         j0, j1 = max(int(tj.min()) - r, 0), min(int(tj.max()) + r + 1, ny)
-        si, sj = np.divmod(np.flatnonzero(occupied[i0:i1, j0:j1]), j1 - j0)
+        box = occupied[i0:i1, j0:j1]
         fresh = np.full(targets.shape[0], self.max_distance)
-        if si.shape[0]:
+        if box.any():
             offset = SURFACE_OFFSET_CELLS * self.resolution
-            bound = (self.max_distance + offset) / self.resolution + 1e-6  # [cells]: farther ones saturate
-            tree = cKDTree(np.stack([si + i0, sj + j0], axis=1).astype(float))
-            dist, _ = tree.query(np.stack([ti, tj], axis=1).astype(float), k=1, distance_upper_bound=bound)
-            near = np.isfinite(dist)
-            fresh[near] = np.minimum(dist[near] * self.resolution - offset, self.max_distance)
+            centre = distance_transform_edt(~box)[ti - i0, tj - j0] * self.resolution
+            fresh = np.minimum(centre - offset, self.max_distance)
         self.values.reshape(-1)[targets] = fresh

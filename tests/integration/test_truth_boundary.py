@@ -11,6 +11,7 @@ import pytest
 from test_episode_runner import empty_world
 
 from cbfsac_cli.config import load_config
+from cbfsac_cli.control.latency import CommandsInFlight
 from cbfsac_cli.runtime import controllers
 from cbfsac_cli.runtime.episode import EpisodeLoop
 from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup
@@ -43,6 +44,15 @@ def test_controllers_act_on_the_estimate_not_the_truth(monkeypatch: pytest.Monke
     truth = np.column_stack([trace["x"], trace["y"], trace["theta"], trace["v"]])
     n = min(len(acted), len(estimate))
     assert n > 20
-    assert np.array_equal(acted[:n], estimate[:n])
+    # what they act on is the estimate moved on by the commands in flight (robot.latency_s), and nothing else
+    flight = CommandsInFlight(cfg.robot.latency_s, cfg.rates.control_dt, cfg.robot.a_max)
+    for k in range(n):
+        if k:
+            a = float(np.clip(trace["a_cmd"][k - 1], -cfg.robot.a_max, cfg.robot.a_max))
+            omega = float(np.clip(trace["omega_cmd"][k - 1], -cfg.robot.omega_max, cfg.robot.omega_max))
+            v_cmd = float(np.clip(acted[k - 1][3] + a * cfg.rates.control_dt, cfg.robot.v_min, cfg.robot.v_max))
+            flight.send(float(trace["t"][k - 1]), v_cmd, omega)
+        np.testing.assert_allclose(acted[k], flight.arrival(estimate[k], float(trace["t"][k])), rtol=0, atol=1e-12)
+    assert not np.allclose(acted[1:n], estimate[1:n])  # the latency is compensated, not ignored
     assert np.abs(acted[n // 2:n, :2] - truth[n // 2:n, :2]).max() > 0.01  # the estimate has drifted off the truth
     assert result.meta["extra"]["pose_error"] > 0.01

@@ -98,12 +98,12 @@ def test_feed_forward_alone_on_a_perfectly_tracked_circle() -> None:
     assert u[1] == pytest.approx(0.5, abs=1e-3) and abs(u[0]) < 1e-2
 
 
-def _perception_at_wall(d_o: float, v: float, heading: float) -> Perception:
+def _perception_at_wall(d_o: float, v: float, heading: float, cfg=None) -> Perception:
     """The loop's view at distance d_o [m] above the wall y = 0, speed v, heading [rad]."""
     field = WallField(np.array([0.0, 1.0]), 0.0)
     x = np.array([0.0, d_o, heading, v])
     sample = field.sample(0.0, d_o)
-    h, lf, lg = barrier(load_config()).evaluate(x, field, sample)
+    h, lf, lg = barrier(cfg or load_config()).evaluate(x, field, sample)
     return Perception(x=x, field=field, d_o=d_o, grad=sample.grad, h=h, lf=lf, lg=lg, traj=_line(1.0, 4.0),
                       t=0.0, goal=np.array([10.0, 0.0]))
 
@@ -118,13 +118,15 @@ def _perception(field, x: np.ndarray, cfg=None) -> Perception:
 def test_pd_inside_the_barrier_radius_counts_infeasible_only_where_the_recovery_misses_the_condition() -> None:
     """The continuous row (pd.barrier_form = continuous) with its recovery outside C: at rest inside r_v +
     margin, standing still meets "h must not fall": not an infeasible cycle (it was counted as one every cycle,
-    hundreds per episode). Closing in fast there, braking cannot meet it."""
-    pd = PDController(params.pd_setup(load_config(overrides=["pd.barrier_form=continuous"])))
+    hundreds per episode). Closing in fast there, braking cannot meet it (at the nominal robot's a_brake 2.0:
+    with the shipped 1.0 the row's braking term outgrows the approach)."""
+    cfg = load_config([Path("ideal")], overrides=["pd.barrier_form=continuous"])
+    pd = PDController(params.pd_setup(cfg))
     radius = pd.barrier.r_v
-    at_rest = _perception_at_wall(radius - 0.01, 0.0, 0.0)
+    at_rest = _perception_at_wall(radius - 0.01, 0.0, 0.0, cfg)
     step = pd.act(at_rest, np.array([1.0, 0.0]), 1.0)
     assert step.intervened and not step.infeasible
-    closing = _perception_at_wall(radius - 0.01, 1.5, -math.pi / 2)
+    closing = _perception_at_wall(radius - 0.01, 1.5, -math.pi / 2, cfg)
     step = pd.act(closing, np.array([1.0, 0.0]), 1.0)
     assert step.infeasible and step.u[0] < 0.0
 

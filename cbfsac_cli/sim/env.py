@@ -327,7 +327,8 @@ class JackalSim:
         """The speed [m/s] a command given now builds on: the estimated speed, or with a latency, the estimate
         moved toward the speed command still in flight by what the drive can change in latency_s (a_max, the
         nominal model). Without it a braking command v + a dt arrives when v already is about v + a dt, and the
-        robot brakes at half its budget (traced: a wall met head-on at 1.7 m/s, README "Realism")."""
+        robot brakes at half its budget (traced: a wall met head-on at 1.7 m/s; the wall tests of
+        tests/integration/test_episode_runner.py)."""
         v = self._estimate.v
         if self._latency_steps == 0:
             return v

@@ -161,12 +161,23 @@ class WorldCaster:
         walls = np.asarray(geometry.walls, dtype=float).reshape(-1, 2, 2)
         self.frames = box_frames(walls, geometry.wall_thickness) if walls.shape[0] else None
 
-    def __call__(self, origin: np.ndarray, angles: np.ndarray, range_max: float) -> np.ndarray:
-        """Exact range to the first obstacle along each world-frame beam [m]; inf = no hit."""
+    def __call__(self, origin: np.ndarray, angles: np.ndarray, range_max: float,
+                 circles: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+        """Exact range to the first obstacle along each world-frame beam [m]; inf = no hit. circles: (centres
+        (K, 2) [m], radius [m]) of more cylinders (the movers), cast with the world's in one pass when their
+        radius is the world's (a beam's range is the least over the circles either way)."""
         origin = np.asarray(origin, dtype=float)
         angles = np.asarray(angles, dtype=float)
         trig = (np.cos(angles), np.sin(angles))
-        ranges = cast_circles(origin, angles, self.centres, self.radius, range_max, trig)
+        centres, more = self.centres, None
+        if circles is not None and circles[0].shape[0]:
+            if circles[1] == self.radius:
+                centres = np.concatenate([centres, np.asarray(circles[0], dtype=float).reshape(-1, 2)])
+            else:
+                more = circles
+        ranges = cast_circles(origin, angles, centres, self.radius, range_max, trig)
+        if more is not None:
+            ranges = np.minimum(ranges, cast_circles(origin, angles, more[0], more[1], range_max, trig))
         if self.frames is not None and angles.shape[0]:
             ranges = np.minimum(ranges, cast_box_frames(origin, *trig, self.frames, range_max))
         return ranges

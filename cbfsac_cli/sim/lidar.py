@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbfsac_cli.geometry.raycast import WorldCaster, beam_angles, cast_circles
+from cbfsac_cli.geometry.raycast import WorldCaster, beam_angles
 from cbfsac_cli.geometry.world import WorldGeometry
 
 
@@ -84,9 +84,7 @@ class Lidar:
         theta = pose[2]
         origin = self._origin(pose)
         angles = self.angles + theta
-        exact = self._cast(origin, angles, prm.range_max)
-        if movers is not None and movers[0].shape[0]:
-            exact = np.minimum(exact, cast_circles(origin, angles, movers[0], movers[1], prm.range_max))
+        exact = self._cast(origin, angles, prm.range_max, movers)
         ranges = np.minimum(exact, prm.range_max)
         if prm.noise_std > 0.0:
             if rng is None:

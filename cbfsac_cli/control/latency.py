@@ -23,6 +23,18 @@ import numpy as np
 PREDICTION_STEP_S: float = 0.025
 
 
+def drive_command(v_base: float, u: tuple[float, float], dt: float, a_max: float, omega_max: float,
+                  v_min: float, v_max: float, v_floor: float | None = None) -> tuple[float, float]:
+    """The drive's (speed command [m/s], turn rate [rad/s]) for u = [a, omega] over one period dt [s], built on
+    the speed v_base [m/s]: a within +-a_max, omega within +-omega_max, v_base + a dt within [v_min, v_max]
+    (v_floor [m/s]: a lower speed limit for this period, a manoeuvre backing up). The simulated drive and the
+    commands-in-flight record both use it, so the prediction builds on the command the wheels get."""
+    a = min(max(float(u[0]), -a_max), a_max)
+    omega = min(max(float(u[1]), -omega_max), omega_max)
+    low = v_min if v_floor is None else min(v_min, v_floor)
+    return min(max(v_base + a * dt, low), v_max), omega
+
+
 @dataclass(frozen=True)
 class Command:
     """One command sent to the drive: at t_sent [s], speed command v [m/s] and turn rate omega [rad/s], held for

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cbfsac_cli.config import Config
-from cbfsac_cli.control.latency import CommandsInFlight
+from cbfsac_cli.control.latency import CommandsInFlight, drive_command
 from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.esdf import IncrementalEsdf
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
@@ -224,10 +224,8 @@ class EpisodeLoop:
         """Put step's command in flight: the drive's speed command builds on the speed at arrival, as the
         simulated drive's does (sim/env.py JackalSim._speed_at_arrival)."""
         prof = self.ep.robot_profile
-        a = min(max(float(step.u[0]), -prof.a_max), prof.a_max)
-        omega = min(max(float(step.u[1]), -prof.omega_max), prof.omega_max)
-        v_min = prof.v_min if step.v_floor is None else min(prof.v_min, step.v_floor)
-        v_cmd = min(max(float(self.acting[3]) + a * self.dt, v_min), prof.v_max)
+        v_cmd, omega = drive_command(float(self.acting[3]), step.u, self.dt, prof.a_max, prof.omega_max,
+                                     prof.v_min, prof.v_max, step.v_floor)
         self.in_flight.send(self.time_now, v_cmd, omega)
 
     def record(self, now: Observation, decision: AlphaDecision | None, step: ControlStep,

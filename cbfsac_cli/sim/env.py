@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cbfsac_cli.control.latency import drive_command
 from cbfsac_cli.geometry.clearance import FootprintClearance, rectangle_to_circles
 from cbfsac_cli.geometry.movers import MoverField, MoverParams, mover_rng, plan_movers
 from cbfsac_cli.geometry.world import WorldGeometry
@@ -299,11 +300,8 @@ class JackalSim:
         if self._status is not Status.RUNNING:
             raise RuntimeError(f"episode ended ({self._status.value}); call reset(seed)")
         prof = self.robot
-        a = float(np.clip(u[0], -prof.a_max, prof.a_max))
-        omega = float(np.clip(u[1], -prof.omega_max, prof.omega_max))
-        dt_control = 1.0 / self.params.control_hz
-        v_min = prof.v_min if v_floor is None else min(prof.v_min, v_floor)
-        v_cmd = float(np.clip(self._speed_at_arrival() + a * dt_control, v_min, prof.v_max))
+        v_cmd, omega = drive_command(self._speed_at_arrival(), (u[0], u[1]), 1.0 / self.params.control_hz,
+                                     prof.a_max, prof.omega_max, prof.v_min, prof.v_max, v_floor)
         self._v_sent = v_cmd
         contact = False
         dt = 1.0 / self.params.physics_hz

@@ -12,7 +12,7 @@ import numpy as np
 
 from cbfsac_cli.geometry.occupancy import MapParams
 from cbfsac_cli.geometry.world import WorldGeometry
-from cbfsac_cli.sim.env import SimParams
+from cbfsac_cli.sim.env import JackalSim, SimParams, Status
 from cbfsac_cli.sim.lidar import LidarParams
 from cbfsac_cli.sim.robot import RobotProfile
 
@@ -49,3 +49,15 @@ def barn_world(index: int = 1) -> WorldGeometry | None:
     except ImportError:
         return None
     return world_geometry(np.load(path))
+
+
+def drive(sim: JackalSim, u: tuple[float, float], cycles: int) -> list:
+    """Step `sim` with the constant input u = [a, omega] for up to `cycles` cycles; the StepResults, until the
+    episode ends."""
+    out = []
+    for _ in range(cycles):
+        res = sim.step(np.array(u))
+        out.append(res)
+        if res.status is not Status.RUNNING:
+            break
+    return out

@@ -7,27 +7,15 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from _sim_params import JACKAL, LIDAR, SIM, barn_world, open_world
+from _sim_params import JACKAL, LIDAR, SIM, barn_world, drive, open_world
 
 from cbfsac_cli.sim.env import JackalSim, Status
-
-
-def _drive(sim: JackalSim, u: tuple[float, float], cycles: int) -> list:
-    out = []
-    for _ in range(cycles):
-        res = sim.step(np.array(u))
-        out.append(res)
-        if res.status is not Status.RUNNING:
-            break
-    return out
-
-
 
 
 def test_driving_into_a_cylinder_is_a_collision() -> None:
     with JackalSim(open_world([[0.0, 1.5]]), JACKAL, LIDAR, SIM) as sim:
         sim.reset(0)
-        results = _drive(sim, (1.5, 0.0), 30)
+        results = drive(sim, (1.5, 0.0), 30)
     last = results[-1]
     assert last.status is Status.COLLISION and last.contact
     assert last.clearance < 0.01  # touching (signed distance ~0 or below)
@@ -41,7 +29,7 @@ def test_passing_a_cylinder_5cm_off_the_side_is_not_a_collision() -> None:
     x = JACKAL.width / 2 + 0.05 + 0.075
     with JackalSim(open_world([[x, 1.5], [-x, 2.0]]), JACKAL, LIDAR, SIM) as sim:
         sim.reset(0)
-        results = _drive(sim, (1.0, 0.0), 35)
+        results = drive(sim, (1.0, 0.0), 35)
     assert all(r.status is Status.RUNNING and not r.contact for r in results)
     assert results[-1].state.y > 3.0  # it went past both
     min_clearance = min(r.clearance for r in results)
@@ -51,12 +39,12 @@ def test_passing_a_cylinder_5cm_off_the_side_is_not_a_collision() -> None:
 def test_success_near_the_goal_and_timeout() -> None:
     with JackalSim(open_world([], goal=(0.0, 2.0)), JACKAL, LIDAR, SIM) as sim:
         sim.reset(0)
-        results = _drive(sim, (2.0, 0.0), 30)
+        results = drive(sim, (2.0, 0.0), 30)
         assert results[-1].status is Status.SUCCESS
         assert math.hypot(results[-1].state.x, results[-1].state.y - 2.0) <= 1.0
     with JackalSim(open_world([]), JACKAL, LIDAR, replace(SIM, timeout_s=0.5)) as sim:
         sim.reset(0)
-        results = _drive(sim, (0.0, 0.0), 10)
+        results = drive(sim, (0.0, 0.0), 10)
         assert [r.status for r in results] == [Status.RUNNING] * 4 + [Status.TIMEOUT]
         assert math.isclose(results[-1].time, 0.5)
 
@@ -85,11 +73,11 @@ def test_same_seed_gives_a_bit_identical_trajectory() -> None:
 def test_jackal_reaches_v_max_and_turns_in_place() -> None:
     with JackalSim(open_world([]), JACKAL, LIDAR, SIM) as sim:
         sim.reset(0)
-        speeds = [r.state.v for r in _drive(sim, (JACKAL.a_max, 0.0), 15)]
+        speeds = [r.state.v for r in drive(sim, (JACKAL.a_max, 0.0), 15)]
         assert max(speeds) >= 0.97 * JACKAL.v_max
         assert max(speeds) <= JACKAL.v_max + 0.05
         sim.reset(0)
-        results = _drive(sim, (0.0, JACKAL.omega_max), 20)
+        results = drive(sim, (0.0, JACKAL.omega_max), 20)
     late = results[10:]
     rates = [r.state.omega for r in late]
     assert 0.85 * JACKAL.omega_max < np.mean(rates) <= 1.05 * JACKAL.omega_max
@@ -101,10 +89,10 @@ def test_slower_profile_limits_speed_and_turn_rate() -> None:
     spot_like = replace(JACKAL, name="spot", v_max=1.0, a_max=1.0, omega_max=1.0, omega_accel_max=2.0)
     with JackalSim(open_world([]), spot_like, LIDAR, SIM) as sim:
         sim.reset(0)
-        speeds = [r.state.v for r in _drive(sim, (3.0, 0.0), 20)]
+        speeds = [r.state.v for r in drive(sim, (3.0, 0.0), 20)]
         assert max(speeds) < 1.05 and speeds[4] < 0.6  # a clipped to 1 m/s^2
         sim.reset(0)
-        rates = [r.state.omega for r in _drive(sim, (0.0, 1.8), 15)]
+        rates = [r.state.omega for r in drive(sim, (0.0, 1.8), 15)]
         assert max(rates) < 1.05
 
 

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pybullet as p
-from _sim_params import JACKAL, LIDAR, SIM, open_world
+from _sim_params import JACKAL, LIDAR, SIM, drive, open_world
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.geometry.movers import CircleMover, MoverField, MoverParams, SweepMover
@@ -27,23 +27,13 @@ def _world():
     return replace(open_world([], start=(-2.25, 3.0, math.pi / 2), goal=(-2.25, 13.0)), bounds=(-4.5, 0.0, 0.0, 13.5))
 
 
-def _run(sim: JackalSim, u: tuple[float, float], cycles: int) -> list:
-    out = []
-    for _ in range(cycles):
-        res = sim.step(np.array(u))
-        out.append(res)
-        if res.status is not Status.RUNNING:
-            break
-    return out
-
-
 # ------------------------------------------------------------------------------------------------- movers
 def test_mover_motion_and_scans_repeat_per_seed_and_differ_across_seeds() -> None:
     with JackalSim(_world(), JACKAL, replace(LIDAR, noise_std=0.01), SIM) as sim:
         runs = []
         for seed in (3, 3, 4):
             sim.reset(seed, MOVERS, "dynamic:1")
-            res = _run(sim, (0.0, 0.0), 20)
+            res = drive(sim, (0.0, 0.0), 20)
             runs.append((sim.movers.positions(res[-1].time), res[-1].scan.ranges))
     assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
     assert not np.allclose(runs[0][0], runs[2][0])
@@ -52,7 +42,7 @@ def test_mover_motion_and_scans_repeat_per_seed_and_differ_across_seeds() -> Non
 def test_the_scan_sees_a_mover_where_pybullets_ray_test_does() -> None:
     with JackalSim(_world(), JACKAL, LIDAR, SIM) as sim:
         sim.reset(0, MOVERS, "dynamic:7")
-        res = _run(sim, (0.0, 0.0), 15)[-1]
+        res = drive(sim, (0.0, 0.0), 15)[-1]
         scan, client = res.scan, sim._client  # the test reaches into the sim for PyBullet's own rays
         origin = scan.origin
         z = LIDAR.mount_z
@@ -76,7 +66,7 @@ def test_a_mover_hitting_a_robot_at_rest_is_a_collision() -> None:
     with JackalSim(_world(), JACKAL, LIDAR, SIM) as sim:
         sim.reset(0, MOVERS, "x")
         sim._place_field(field)  # one mover on a known line through the robot (the test reaches in)
-        results = _run(sim, (0.0, 0.0), 60)
+        results = drive(sim, (0.0, 0.0), 60)
     last = results[-1]
     assert last.status is Status.COLLISION and last.contact
     assert abs(last.state.x + 2.25) < 0.05 and abs(last.state.y - 3.0) < 0.05  # the robot had not moved
@@ -88,7 +78,7 @@ def test_a_mover_passing_the_robot_is_not_a_collision() -> None:
     with JackalSim(_world(), JACKAL, LIDAR, SIM) as sim:
         sim.reset(0, MOVERS, "x")
         sim._place_field(field)  # circles 0.7 m from the base centre: 0.2 m off the chassis' corners
-        results = _run(sim, (0.0, 0.0), 60)
+        results = drive(sim, (0.0, 0.0), 60)
     assert all(r.status is Status.RUNNING for r in results)
     assert min(r.clearance for r in results) > 0.1
 
@@ -107,12 +97,12 @@ def test_movers_never_start_on_the_robot_or_the_goal() -> None:
 def test_ideal_reports_the_true_pose_and_realism_an_estimate_near_it() -> None:
     with JackalSim(_world(), JACKAL, LIDAR, SIM) as ideal:
         ideal.reset(0)
-        res = _run(ideal, (1.0, 0.3), 30)[-1]
+        res = drive(ideal, (1.0, 0.3), 30)[-1]
     est = res.sensed.estimate
     assert (est.x, est.y, est.theta, est.v) == (res.state.x, res.state.y, res.state.theta, res.state.v)
     with JackalSim(_world(), JACKAL, LIDAR, SIM, Realism(odometry=ODOMETRY)) as real:
         real.reset(0)
-        res = _run(real, (1.0, 0.3), 30)[-1]
+        res = drive(real, (1.0, 0.3), 30)[-1]
     est = res.sensed.estimate
     gap = math.hypot(est.x - res.state.x, est.y - res.state.y)
     assert 1e-4 < gap < 0.3  # an estimate, not the truth, and not a wild one after ~3 m
@@ -130,7 +120,7 @@ def test_heading_drift_at_rest_follows_the_configured_gyro_bias_and_noise() -> N
     with JackalSim(_world(), JACKAL, LIDAR, SIM, Realism(odometry=noise)) as sim:
         for seed in range(60):
             sim.reset(seed)
-            res = _run(sim, (0.0, 0.0), int(t_end * SIM.control_hz))[-1]
+            res = drive(sim, (0.0, 0.0), int(t_end * SIM.control_hz))[-1]
             errors.append(res.sensed.estimate.theta - res.state.theta)
     dt = 1.0 / noise.rate_hz
     expected = math.sqrt((noise.gyro_bias * t_end) ** 2 + noise.gyro_noise**2 * t_end * dt)
@@ -145,7 +135,7 @@ def test_distance_error_follows_the_wheel_radius_error() -> None:
     with JackalSim(_world(), JACKAL, LIDAR, SIM, Realism(odometry=noise)) as sim:
         for seed in range(12):
             sim.reset(seed)
-            res = _run(sim, (1.0, 0.0), 30)[-1]
+            res = drive(sim, (1.0, 0.0), 30)[-1]
             truth = res.state.y - 3.0
             ratios.append((res.sensed.estimate.y - 3.0) / truth)
             scales.append(sim.draws["odometry_radius_scale"])

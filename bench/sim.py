@@ -1,10 +1,11 @@
 """Sim + sensing throughput on a BARN world: physics steps/s, ms per scan, per map+ESDF update, per cycle.
 
-    .venv/bin/python bench/sim.py [--cycles 150] [--world 1]
+    .venv/bin/python bench/sim.py [--cycles 150] [--rounds 3] [--world 1]
 
-Two runs on the same world and commands: `ideal` (the true pose, no latency, the nominal robot, no movers) and
+Runs on the same world and commands: `ideal` (the true pose, no latency, the nominal robot, no movers) and
 `realism` (the shipped realism profile: the pose estimate, robot.latency_s, the model spread, and the dynamic
-family's movers.dynamic_count movers); the JSON holds both and their ratio per figure.
+family's movers.dynamic_count movers), alternated for --rounds rounds (a slow spell of a shared core then
+falls on both); each figure is the median over the rounds, and the JSON holds both and their ratio.
 
 One "cycle" = the physics steps of one 0.1 s control cycle + contact checks + a 720-beam scan + true
 clearance (JackalSim.step), then the occupancy update and the incremental ESDF (what the runtime does each
@@ -30,7 +31,7 @@ import pybullet as p
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cbfsac_cli.config import load_config  # noqa: E402
-from cbfsac_cli.geometry.esdf import IncrementalEsdf  # noqa: E402
+from cbfsac_cli.geometry.esdf import IncrementalEsdf, esdf_from_occupied  # noqa: E402
 from cbfsac_cli.geometry.occupancy import MapParams, OccupancyGrid  # noqa: E402
 from cbfsac_cli.geometry.world import WorldGeometry  # noqa: E402
 from cbfsac_cli.runtime import params  # noqa: E402
@@ -74,6 +75,7 @@ def _ms(samples: list[float]) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=150)
+    parser.add_argument("--rounds", type=int, default=3, help="ideal / realism alternations (medians over them)")
     parser.add_argument("--world", type=int, default=1)
     parser.add_argument("--noise", type=float, default=None,
                         help="LiDAR range noise [m] (default: sensor.noise_std of the shipped config)")
@@ -82,15 +84,31 @@ def main() -> None:
     cfg = load_config()
     noise = cfg.sensor.noise_std if args.noise is None else args.noise
     movers = params.mover_params(cfg, cfg.movers.dynamic_count)
-    runs = {"ideal": measure(world, noise, args.cycles, IDEAL, None),
-            "realism": measure(world, noise, args.cycles, params.realism(cfg), movers)}
+    warm_up()
+    rounds: dict[str, list[dict[str, float]]] = {"ideal": [], "realism": []}
+    for _ in range(args.rounds):
+        rounds["ideal"].append(measure(world, noise, args.cycles, IDEAL, None))
+        rounds["realism"].append(measure(world, noise, args.cycles, params.realism(cfg), movers))
+    runs = {kind: {key: statistics.median(r[key] for r in results) for key in results[0]}
+            for kind, results in rounds.items()}
     figures: dict[str, object] = {"world": name, "lidar_noise_m": noise, "cycles": args.cycles,
-                                  "physics_hz": SIM.physics_hz, "movers": movers.count}
+                                  "rounds": args.rounds, "physics_hz": SIM.physics_hz, "movers": movers.count}
     for key in runs["ideal"]:
         ideal, real = runs["ideal"][key], runs["realism"][key]
         print(f"{key:>24}: ideal {ideal:>9}  realism {real:>9}  ratio {real / ideal if ideal else math.nan:.3f}")
         figures[key] = {"ideal": ideal, "realism": real, "ratio": round(real / ideal, 3) if ideal else None}
     print(json.dumps(figures))
+
+
+def warm_up() -> None:
+    """Load the ESDF's compiled kernels (once per process, ~1 s) before anything is timed."""
+    esdf = IncrementalEsdf((50, 50), np.zeros(2), MAP.resolution, MAP.esdf_max_distance)
+    occupied = np.zeros((50, 50), dtype=bool)
+    occupied[25, 25] = True
+    esdf.update(occupied)
+    occupied[25, 25], occupied[10, 10] = False, True
+    esdf.update(occupied)
+    esdf_from_occupied(occupied, np.zeros(2), MAP.resolution, MAP.esdf_max_distance)
 
 
 def measure(world: WorldGeometry, noise: float, cycles: int, realism: Realism,

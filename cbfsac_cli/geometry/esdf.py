@@ -14,9 +14,9 @@ would otherwise put an obstacle at the robot's back at every start and make h(x)
 everything ahead is seen out to 30 m long before the robot gets there.
 
 Whole map, updated incrementally. The reference is the exact Euclidean distance transform of the occupied
-cells (scipy.ndimage.distance_transform_edt, esdf_from_occupied); the runtime keeps the same values over
-the whole map with IncrementalEsdf, which touches only the cells a scan's changes can affect (bench/sim.py:
-0.26 ms median a cycle instead of ~2 ms for the whole map's transform). Beyond the map the field is
+cells (geometry/esdf_kernels.py, equal to scipy's distance_transform_edt: esdf_from_occupied); the runtime keeps the
+same values over the whole map with IncrementalEsdf, which touches only the cells a scan's changes can affect
+(bench/sim.py: 0.26 ms median a cycle instead of ~2 ms for the whole map's transform). Beyond the map the field is
 extended by its edge values.
 
 Interpolation: Catmull-Rom bicubic over the 4 x 4 nearest grid values. It passes through the grid values,
@@ -24,7 +24,7 @@ reproduces linear fields exactly (a straight wall has grad d_o of unit length), 
 as the ZCBF h(x) needs), and grad / Hessian are the exact derivatives of the interpolant (the Hessian jumps
 across cell boundaries).
 
-Pure: numpy, scipy.ndimage and scipy.spatial only. Units: metres.
+Pure: numpy and geometry/esdf_kernels.py (numba) only. Units: metres.
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ import math
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from scipy.ndimage import distance_transform_edt
 
+from cbfsac_cli.geometry.esdf_kernels import distance_to_occupied, sourced_from, stamp_discs, stamp_reach
 from cbfsac_cli.geometry.field import FieldSample
 
 #: Offset from occupied cell centres to the modelled surface [cells] (see module doc).
@@ -171,7 +171,7 @@ def esdf_from_occupied(occupied: np.ndarray, origin: np.ndarray, resolution: flo
     """ESDF of a boolean occupancy window (nx, ny), cell (0, 0)'s corner at `origin` [m] (see module doc)."""
     occupied = np.asarray(occupied, dtype=bool)
     if occupied.any():
-        centre_dist = distance_transform_edt(~occupied) * resolution
+        centre_dist = distance_to_occupied(occupied) * resolution
         offset = SURFACE_OFFSET_CELLS * resolution
         values = np.where(occupied, -offset, centre_dist - offset)
     else:
@@ -187,7 +187,8 @@ class IncrementalEsdf:
     mostly wasted. Per update:
       - a new occupied cell stamps its disc of radius max_distance: values = min(values, stamp), ~6 us;
       - a cell no longer occupied invalidates only the cells whose value came from it (value equal to the
-        distance to it, within 1e-9 m); those are recomputed from the remaining occupied cells (k-d tree);
+        distance to it, within 1e-9 m); those are recomputed from the remaining occupied cells (the distance
+        transform of their box);
       - more than `rebuild_cells` changes at once (the first scans) fall back to the full transform.
     The values equal esdf_from_occupied of the current map (tests/unit/test_esdf.py checks it on random
     change sequences), over the whole map: no window, no edge effects.
@@ -211,6 +212,7 @@ class IncrementalEsdf:
         # The same arithmetic as esdf_from_occupied: sqrt of the integer square sum, times res, minus offset.
         centre_dist = np.sqrt(k[:, None] ** 2 + k[None, :] ** 2) * self.resolution
         self._stamp = np.minimum(centre_dist - offset, self.max_distance)
+        self._reach = stamp_reach(self._stamp, self.max_distance)
         self._esdf = Esdf(self.values, self.origin, self.resolution)
         self.rebuilds = 0  # full transforms so far
         self.increments = 0  # incremental updates so far
@@ -221,7 +223,6 @@ class IncrementalEsdf:
         changed = np.flatnonzero(occupied != self._occupied)  # flat indices: argwhere is ~20x slower
         if changed.shape[0] == 0:
             return self._esdf
-        ny = self.values.shape[1]
         now = occupied.reshape(-1)[changed]
         added, removed = changed[now], changed[~now]
         if changed.shape[0] > self.rebuild_cells:
@@ -231,32 +232,16 @@ class IncrementalEsdf:
         else:
             if removed.shape[0]:
                 self._clear(removed, occupied)
-            for flat in added.tolist():
-                self._stamp_at(*divmod(flat, ny))
+            stamp_discs(self.values, self._stamp, self._reach, added)
             self.increments += 1
         np.copyto(self._occupied, occupied)
         self._esdf = Esdf(self.values, self.origin, self.resolution)
         return self._esdf
 
-    def _window(self, i: int, j: int) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
-        """(map slices, stamp slices) of the disc around cell (i, j), clipped to the map."""
-        r = self._radius
-        nx, ny = self.values.shape
-        i0, i1, j0, j1 = max(i - r, 0), min(i + r + 1, nx), max(j - r, 0), min(j + r + 1, ny)
-        return (slice(i0, i1), slice(j0, j1)), (slice(i0 - i + r, i1 - i + r), slice(j0 - j + r, j1 - j + r))
-
-    def _stamp_at(self, i: int, j: int) -> None:
-        cells, stamp = self._window(i, j)
-        np.minimum(self.values[cells], self._stamp[stamp], out=self.values[cells])
-
     def _clear(self, removed: np.ndarray, occupied: np.ndarray) -> None:
         """Recompute the cells whose nearest occupied cell was one of `removed` (flat indices)."""
         nx, ny = self.values.shape
-        stale = np.zeros(self.values.shape, dtype=bool)
-        for flat in removed.tolist():
-            cells, stamp = self._window(*divmod(flat, ny))
-            from_it = np.abs(self.values[cells] - self._stamp[stamp]) <= 1e-9
-            stale[cells] |= from_it & (self.values[cells] < self.max_distance)
+        stale = sourced_from(self.values, self._stamp, self._reach, removed, self.max_distance)
         targets = np.flatnonzero(stale)
         if targets.shape[0] == 0:
             return
@@ -271,6 +256,7 @@ class IncrementalEsdf:
         fresh = np.full(targets.shape[0], self.max_distance)
         if box.any():
             offset = SURFACE_OFFSET_CELLS * self.resolution
-            centre = distance_transform_edt(~box)[ti - i0, tj - j0] * self.resolution
+            band = (int(ti.min()) - i0, int(ti.max()) - i0 + 1)  # the targets' rows: all the transform must reach
+            centre = distance_to_occupied(box, band)[ti - i0 - band[0], tj - j0] * self.resolution
             fresh = np.minimum(centre - offset, self.max_distance)
         self.values.reshape(-1)[targets] = fresh

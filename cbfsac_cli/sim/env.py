@@ -47,6 +47,8 @@ from cbfsac_cli.sim.scene import add_ground, add_movers, add_obstacles, remove_b
 #: Tags of the seed's independent random streams (numpy SeedSequence([seed, tag])): the LiDAR noise keeps the
 #: bare seed, as before realism existed.
 _SPREAD_STREAM, _ODOMETRY_STREAM = 0x5F12EAD, 0x0D0E7
+#: Where a mover's body waits while it is out of the robot's reach (x, y) [m]: far off any arena.
+_PARKED_XY: tuple[float, float] = (1.0e4, 1.0e4)
 #: Gravity [m/s^2].
 GRAVITY: float = 9.81
 
@@ -190,7 +192,9 @@ class JackalSim:
         self.movers = MoverField((), 0.0)
         self._mover_bodies: list[int] = []
         self._mover_reach = 0.0
-        self._mover_xy: list[tuple[float, float]] = []  # where the movers' bodies are now [m]
+        self._mover_xy: list[tuple[float, float]] = []  # where the movers are now [m]
+        self._mover_placed: list[bool] = []  # whose body is at its mover's position (not parked off the arena)
+        self._parking = not gui  # park the movers out of reach (_near_movers); the GUI shows them all
         self._cycle_xy = (0.0, 0.0)  # the robot's true position at the cycle's start [m]
         #: The episode's draws (model spread, odometry errors, movers), for the episode's record.
         self.draws: dict[str, float] = {}
@@ -262,6 +266,7 @@ class JackalSim:
         remove_bodies(self._client, self._mover_bodies)
         self.movers, self._mover_bodies = field, []
         self._mover_xy = [m.xy(0.0) for m in field.movers]
+        self._mover_placed = [True] * len(field.movers)
         if not field.movers:
             return
         self._mover_bodies = add_movers(self._client, field.positions(0.0), field.radius,
@@ -308,17 +313,20 @@ class JackalSim:
         odometry, every = self._odometry, self._odometry_every
         normals = odometry.draw(self._substeps // every) if odometry is not None else None
         pending = self._pending
+        near = self._near_movers()
         for i in range(self._substeps):
             pending.append((v_cmd, omega))
             self._body.drive(*pending.popleft(), dt)
-            if self._mover_bodies:
-                self._move_movers((self._steps + 1) * dt)
+            if near:
+                self._move_movers((self._steps + 1) * dt, near)
             p.stepSimulation(physicsClientId=self._client)
             self._steps += 1
-            contact = contact or self._touching()
+            contact = contact or self._touching(near)
             if odometry is not None and (i + 1) % every == 0:
                 assert normals is not None
                 odometry.tick(*self._body.odometry_readings(), every * dt, normals[(i + 1) // every - 1])
+        if self._mover_bodies:  # all of them at the last step's time (steps * dt, not self.time's steps / hz)
+            self._mover_xy = [m.xy(self._steps * dt) for m in self.movers.movers]
         return self._observe(contact)
 
     def _speed_at_arrival(self) -> float:
@@ -333,24 +341,49 @@ class JackalSim:
         reach = self.robot.a_max * self.realism.latency_s
         return v + min(max(self._v_sent - v, -reach), reach)
 
-    def _move_movers(self, t: float) -> None:
-        """Place the movers where they are at time t [s] (kinematic: they push through whatever is there)."""
-        c, z = self._client, 0.5 * self.geometry.cylinder_height
-        self._mover_xy = [m.xy(t) for m in self.movers.movers]  # plain floats: called every physics step
-        for body, (x, y) in zip(self._mover_bodies, self._mover_xy, strict=True):
-            p.resetBasePositionAndOrientation(body, [x, y, z], [0.0, 0.0, 0.0, 1.0], physicsClientId=c)
+    def _near_movers(self) -> list[int]:
+        """The movers that may come within _mover_reach of the robot during the cycle starting now (their reach
+        plus their own travel in a cycle), placed every physics step; the others cannot touch the chassis this
+        cycle, so their bodies wait off the arena (moving four bodies every step was half of realism's cost,
+        docs/results.md) and only their positions at the cycle's end are computed, for the LiDAR and the
+        clearance. All of them with the GUI open."""
+        x, y = self._cycle_xy
+        travel = 1.0 / self.params.control_hz
+        near: list[int] = []
+        for k, (mover, (mx, my)) in enumerate(zip(self.movers.movers, self._mover_xy, strict=True)):
+            if not self._parking or math.hypot(mx - x, my - y) < self._mover_reach + mover.speed * travel:
+                near.append(k)
+            elif self._mover_placed[k]:
+                p.resetBasePositionAndOrientation(self._mover_bodies[k], [_PARKED_XY[0] + 10.0 * k, _PARKED_XY[1],
+                                                                          0.5 * self.geometry.cylinder_height],
+                                                  [0.0, 0.0, 0.0, 1.0], physicsClientId=self._client)
+                self._mover_placed[k] = False
+        return near
 
-    def _touching(self) -> bool:
-        """The chassis penetrates a static obstacle or a mover within reach of it (of the robot's position at the
-        cycle's start: _mover_reach covers a cycle's travel)."""
+    def _move_movers(self, t: float, near: list[int]) -> None:
+        """Place the movers `near` (indices) where they are at time t [s] (kinematic: they push through whatever
+        is there); the others keep their last positions in _mover_xy until the cycle's end."""
+        c, z = self._client, 0.5 * self.geometry.cylinder_height
+        movers, bodies, xy = self.movers.movers, self._mover_bodies, self._mover_xy
+        for k in near:
+            xy[k] = movers[k].xy(t)  # plain floats: called every physics step
+            p.resetBasePositionAndOrientation(bodies[k], [*xy[k], z], [0.0, 0.0, 0.0, 1.0], physicsClientId=c)
+            self._mover_placed[k] = True
+
+    def _touching(self, near: list[int]) -> bool:
+        """The chassis penetrates a static obstacle or one of the movers `near` (indices) within reach of it (of
+        the robot's position at the cycle's start: _mover_reach covers a cycle's travel)."""
         body = self._body
         assert body is not None
         if any(body.touching(b) for b in self._obstacles):
             return True
         x, y = self._cycle_xy
         reach = self._mover_reach
-        return any(math.hypot(mx - x, my - y) < reach and body.touching(b)
-                   for b, (mx, my) in zip(self._mover_bodies, self._mover_xy, strict=True))
+        for k in near:
+            mx, my = self._mover_xy[k]
+            if math.hypot(mx - x, my - y) < reach and body.touching(self._mover_bodies[k]):
+                return True
+        return False
 
     def _observe(self, contact: bool) -> StepResult:
         assert self._body is not None

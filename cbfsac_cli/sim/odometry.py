@@ -24,11 +24,12 @@ I/O edge neighbour: no PyBullet here; the simulator (sim/env.py) feeds the readi
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from cbfsac_cli.geometry.angles import wrap_angle
+from cbfsac_cli.geometry.angles import wrap_angle_float
 
 
 @dataclass(frozen=True)
@@ -74,12 +75,13 @@ class WheelOdometry:
         self._v = 0.0
         self._omega = 0.0
 
-    def draw(self, ticks: int) -> np.ndarray:
-        """(ticks, 3) standard normals for the next `ticks` readings (drawn in one call: per-tick draws cost
-        more than the integration)."""
-        return self._rng.standard_normal((ticks, 3))
+    def draw(self, ticks: int) -> list[list[float]]:
+        """`ticks` rows of 3 standard normals for the next `ticks` readings (drawn in one call: per-tick draws
+        cost more than the integration; plain floats: the tick's scalar arithmetic on numpy scalars cost more
+        than the integration too)."""
+        return self._rng.standard_normal((ticks, 3)).tolist()
 
-    def tick(self, left: float, right: float, yaw_rate: float, dt: float, normals: np.ndarray) -> None:
+    def tick(self, left: float, right: float, yaw_rate: float, dt: float, normals: Sequence[float]) -> None:
         """Integrate one tick of dt [s] from the true wheel speeds left / right [rad/s] and yaw rate [rad/s];
         `normals` (3,): this tick's standard normals (see draw)."""
         n = self.noise
@@ -88,7 +90,7 @@ class WheelOdometry:
         mid = self._theta + 0.5 * omega * dt
         self._x += v * dt * math.cos(mid)
         self._y += v * dt * math.sin(mid)
-        self._theta = float(wrap_angle(self._theta + omega * dt))
+        self._theta = wrap_angle_float(self._theta + omega * dt)
         self._v, self._omega = v, omega
 
     @property

@@ -41,6 +41,7 @@ def test_mover_motion_and_scans_repeat_per_seed_and_differ_across_seeds() -> Non
 
 def test_the_scan_sees_a_mover_where_pybullets_ray_test_does() -> None:
     with JackalSim(_world(), JACKAL, LIDAR, SIM) as sim:
+        sim._parking = False  # every mover's body where the mover is, for PyBullet's rays (the test reaches in)
         sim.reset(0, MOVERS, "dynamic:7")
         res = drive(sim, (0.0, 0.0), 15)[-1]
         scan, client = res.scan, sim._client  # the test reaches into the sim for PyBullet's own rays
@@ -81,6 +82,27 @@ def test_a_mover_passing_the_robot_is_not_a_collision() -> None:
         results = drive(sim, (0.0, 0.0), 60)
     assert all(r.status is Status.RUNNING for r in results)
     assert min(r.clearance for r in results) > 0.1
+
+
+def test_parking_the_movers_out_of_reach_changes_nothing() -> None:
+    # Weaving through 8 movers (seeds 1 and 9: passes within 0.1 m, seed 11: a collision): trajectories, scans,
+    # clearances and outcomes are the same bit for bit whether the bodies out of the robot's reach wait off the
+    # arena or follow their movers.
+    runs = []
+    for parking in (True, False):
+        with JackalSim(_world(), JACKAL, LIDAR, SIM, Realism(odometry=ODOMETRY)) as sim:
+            sim._parking = parking  # the test reaches in: the GUI's setting
+            out = []
+            for seed in (1, 9, 11):
+                res = sim.reset(seed, replace(MOVERS, count=8, start_clearance=0.8), f"dynamic:{seed}")
+                for k in range(150):
+                    res = sim.step(np.array([1.0 - res.sensed.estimate.v, 0.6 * math.sin(0.1 * k)]))
+                    out.append((res.state.pose, res.clearance, res.status, res.scan.ranges.tobytes()))
+                    if res.status is not Status.RUNNING:
+                        break
+            runs.append(out)
+    assert runs[0] == runs[1]
+    assert Status.COLLISION in {r[2] for r in runs[0]} and min(r[1] for r in runs[0]) < 0.1
 
 
 def test_movers_never_start_on_the_robot_or_the_goal() -> None:

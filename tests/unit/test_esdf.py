@@ -5,12 +5,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from _geometry_helpers import open_world
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from scipy.ndimage import distance_transform_edt
 
 from cbfsac_cli.geometry.esdf import SURFACE_OFFSET_CELLS, IncrementalEsdf, esdf_from_occupied
+from cbfsac_cli.geometry.esdf_kernels import distance_to_occupied
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.raycast import beam_angles, cast_world
 
@@ -33,6 +36,25 @@ def test_grid_values_match_brute_force(occupied: np.ndarray) -> None:
     else:
         brute = np.full(centres.shape[0], 0.3)
     np.testing.assert_allclose(field.distance(centres), brute, atol=1e-12)  # the interpolant passes nodes
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), nx=st.integers(1, 90), ny=st.integers(1, 90),
+       density=st.sampled_from([0.0005, 0.005, 0.05, 0.5, 1.0]))
+def test_the_compiled_transform_equals_scipys_bit_for_bit(seed: int, nx: int, ny: int, density: float) -> None:
+    rng = np.random.default_rng(seed)
+    occupied = rng.random((nx, ny)) < density
+    occupied[rng.integers(nx), rng.integers(ny)] = True  # the transform needs one occupied cell
+    ref = distance_transform_edt(~occupied)
+    assert np.array_equal(distance_to_occupied(occupied), ref)
+    i0 = int(rng.integers(nx + 1))
+    i1 = int(rng.integers(i0, nx + 1))
+    assert np.array_equal(distance_to_occupied(occupied, (i0, i1)), ref[i0:i1])
+
+
+def test_the_compiled_transform_refuses_a_grid_with_nothing_occupied() -> None:
+    with pytest.raises(ValueError, match="at least one occupied cell"):
+        distance_to_occupied(np.zeros((4, 5), dtype=bool))
 
 
 def _random_field(seed: int):

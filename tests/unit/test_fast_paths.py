@@ -2,7 +2,7 @@
 
 Trajectory scalar queries vs the scipy spline, Esdf.sample vs Esdf.distance and its own finite differences,
 FootprintClearance's wall pruning vs every wall, coarsen vs a block reduction,
-and the planner's search-grid cache vs a fresh build.
+the planner's search-grid cache vs a fresh build, and the float angle wrap vs numpy's.
 """
 
 from __future__ import annotations
@@ -12,7 +12,10 @@ import math
 import numpy as np
 from _control_helpers import planner_params
 from _geometry_helpers import open_world
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from cbfsac_cli.geometry.angles import wrap_angle, wrap_angle_float
 from cbfsac_cli.geometry.clearance import FootprintClearance, polygon_distance, rectangle_to_circles
 from cbfsac_cli.geometry.esdf import esdf_from_occupied
 from cbfsac_cli.planning.planner import GridView, Planner
@@ -138,3 +141,10 @@ def test_esdf_samples_equal_sample_point_by_point() -> None:
         assert math.isclose(d[k], s.d, rel_tol=1e-12, abs_tol=1e-12)
         np.testing.assert_allclose(grad[k], s.grad, rtol=1e-12, atol=1e-10)
         np.testing.assert_allclose(hess[k], s.hess, rtol=1e-12, atol=1e-8)
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.floats(min_value=-1e6, max_value=1e6, allow_nan=False))
+def test_the_float_angle_wrap_equals_the_numpy_wrap_bit_for_bit(theta: float) -> None:
+    assert wrap_angle_float(theta) == float(wrap_angle(theta))
+    assert math.copysign(1.0, wrap_angle_float(theta)) == math.copysign(1.0, float(wrap_angle(theta)))

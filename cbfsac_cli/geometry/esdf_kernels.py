@@ -1,0 +1,137 @@
+"""The ESDF's per-cycle loops, compiled (numba): the exact distance transform, the stamps of new occupied cells,
+and the cells a removed one was the nearest source of.
+
+distance_to_occupied(occupied) equals scipy.ndimage.distance_transform_edt(~occupied) bit for bit (both take
+the square root of the exact integer squared distance; tests/unit/test_esdf.py compares them on random grids)
+at a quarter of its time on the ESDF's boxes: scipy computes the whole feature transform (the nearest cell's
+indices) and the distances from it; this computes only the squared distances, by Felzenszwalb and
+Huttenlocher's lower envelope of parabolas (Theory of Computing 8, 2012), one pass per axis. It can also stop
+at a band of rows, which is all IncrementalEsdf._clear needs (bench/sim.py; docs/results.md).
+
+stamp_discs and sourced_from do per cell what IncrementalEsdf did with numpy window operations (~20 us a cell,
+a dozen cells a cycle), with the same comparisons, so the same values.
+
+Pure: numpy and numba only. Units: cells, except where a docstring says metres.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+def distance_to_occupied(occupied: np.ndarray, rows: tuple[int, int] | None = None) -> np.ndarray:
+    """Distance [cells] from each cell centre of the boolean grid `occupied` (nx, ny) to the nearest True
+    cell's centre; with rows=(i0, i1), only for rows i0 <= i < i1 (an (i1 - i0, ny) array). The grid must
+    hold at least one True cell."""
+    occupied = np.ascontiguousarray(occupied, dtype=np.bool_)
+    if occupied.ndim != 2 or not occupied.any():
+        raise ValueError("distance_to_occupied needs a 2-D grid with at least one occupied cell")
+    i0, i1 = (0, occupied.shape[0]) if rows is None else rows
+    if not 0 <= i0 <= i1 <= occupied.shape[0]:
+        raise ValueError(f"rows {rows} outside the grid's {occupied.shape[0]} rows")
+    return _distance_rows(occupied, i0, i1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _distance_rows(occupied: np.ndarray, i0: int, i1: int) -> np.ndarray:  # pragma: no cover - compiled
+    nx, ny = occupied.shape
+    far = float(nx * nx + ny * ny + 1)  # more than any squared distance on the grid: "no cell in this column"
+    # Pass 1, down each column: squared distance to the nearest occupied cell of the same column.
+    column = np.empty((nx, ny))
+    for j in range(ny):
+        d = -1
+        for i in range(nx):
+            d = 0 if occupied[i, j] else (d + 1 if d >= 0 else -1)
+            column[i, j] = far if d < 0 else float(d * d)
+        d = -1
+        for i in range(nx - 1, -1, -1):
+            d = 0 if occupied[i, j] else (d + 1 if d >= 0 else -1)
+            if d >= 0 and d * d < column[i, j]:
+                column[i, j] = float(d * d)
+    # Pass 2, along each row: the lower envelope of the parabolas (j - q)^2 + column[i, q].
+    out = np.empty((i1 - i0, ny))
+    vertex = np.empty(ny, np.int64)
+    bound = np.empty(ny + 1)
+    for i in range(i0, i1):
+        f = column[i]
+        k = 0
+        vertex[0] = 0
+        bound[0] = -np.inf
+        bound[1] = np.inf
+        for q in range(1, ny):
+            while True:
+                v = vertex[k]
+                s = ((f[q] + q * q) - (f[v] + v * v)) / (2.0 * (q - v))
+                if s > bound[k]:
+                    break
+                k -= 1
+            k += 1
+            vertex[k] = q
+            bound[k] = s
+            bound[k + 1] = np.inf
+        k = 0
+        for q in range(ny):
+            while bound[k + 1] < q:
+                k += 1
+            v = vertex[k]
+            out[i - i0, q] = np.sqrt((q - v) * (q - v) + f[v])
+    return out
+
+
+def stamp_reach(stamp: np.ndarray, saturated: float) -> np.ndarray:
+    """(2r + 1,) per row of `stamp` (2r + 1, 2r + 1): the largest |column offset| from the centre at which the
+    stamp lies below `saturated`, -1 where none does. Beyond it a stamp changes nothing (values never exceed
+    the saturation), so the kernels skip the disc's corners (a fifth of the window)."""
+    r = stamp.shape[0] // 2
+    offsets = np.abs(np.arange(-r, r + 1))
+    return np.array([int(offsets[row < saturated].max()) if (row < saturated).any() else -1 for row in stamp],
+                    dtype=np.int64)
+
+
+def stamp_discs(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray, cells: np.ndarray) -> None:
+    """values = min(values, stamp centred on each cell) in place: values (nx, ny), stamp (2r + 1, 2r + 1) the
+    field of one occupied cell at its centre, reach its stamp_reach, cells (k,) flat indices into values;
+    clipped to the grid."""
+    _stamp_discs(values, stamp, reach, np.ascontiguousarray(cells, dtype=np.int64))
+
+
+def sourced_from(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray, cells: np.ndarray,
+                 saturated: float) -> np.ndarray:
+    """(nx, ny) bool: the grid cells within reach (stamp_reach at `saturated`, the field's max distance) whose
+    value equals, within 1e-9, the stamp of one of `cells` (flat indices) at them and lies below `saturated`:
+    the cells whose nearest occupied cell may be one of `cells`. (A cell beyond reach with a value within 1e-9
+    below saturation took it from another source, so it needs no recomputing.)"""
+    out = np.zeros(values.shape, dtype=np.bool_)
+    _sourced_from(values, stamp, reach, np.ascontiguousarray(cells, dtype=np.int64), saturated, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _stamp_discs(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray,
+                 cells: np.ndarray) -> None:  # pragma: no cover - compiled
+    nx, ny = values.shape
+    r = stamp.shape[0] // 2
+    for flat in cells:
+        ci, cj = flat // ny, flat % ny
+        for i in range(max(ci - r, 0), min(ci + r + 1, nx)):
+            half = reach[i - ci + r]
+            row, line = stamp[i - ci + r], values[i]
+            for j in range(max(cj - half, 0), min(cj + half + 1, ny)):
+                line[j] = min(line[j], row[j - cj + r])
+
+
+@numba.njit(cache=True, nogil=True)
+def _sourced_from(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray, cells: np.ndarray, saturated: float,
+                  out: np.ndarray) -> None:  # pragma: no cover - compiled
+    nx, ny = values.shape
+    r = stamp.shape[0] // 2
+    for flat in cells:
+        ci, cj = flat // ny, flat % ny
+        for i in range(max(ci - r, 0), min(ci + r + 1, nx)):
+            half = reach[i - ci + r]
+            row, line, mark = stamp[i - ci + r], values[i], out[i]
+            for j in range(max(cj - half, 0), min(cj + half + 1, ny)):
+                v = line[j]
+                if abs(v - row[j - cj + r]) <= 1e-9 and v < saturated:
+                    mark[j] = True

@@ -189,16 +189,29 @@ def report_summary(console: Console, frame, rows, run_id: int, as_json: bool) ->
         return
     # Light borders and short headers, as `cbfsac report` prints Table I. A piped run or a log gets 80 columns:
     # the numbers never wrap (rich would otherwise cut them to "0.5..."), a long row label or a two-word header
-    # breaks onto a second line instead.
-    table = Table(title=f"eval run {run_id}", box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False)
+    # breaks onto a second line instead. Each figure has its 95 % interval over worlds on the line below it.
+    worlds = sorted({r["worlds"] for r in per_row})
+    over = f"the {worlds[0]} worlds" if len(worlds) == 1 else "each row's worlds"
+    table = Table(title=f"eval run {run_id}", box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False,
+                  caption=f"below each figure: its 95 % interval over {over} (world-clustered bootstrap)")
     table.add_column("Row", justify="left")
     for col in ("N", "Success", "Coll", "Tout", "BARN", "T succ (s)", "Wall (s)"):
-        table.add_column(col, justify="right", no_wrap=" " not in col, min_width=4)
+        table.add_column(col, justify="right", no_wrap=" " not in col, min_width=9 if col.startswith("T ") else 4)
     for r in per_row:
-        table.add_row(r["row"], str(r["episodes"]), _fmt(r, "success_rate"), _fmt(r, "collision_rate"),
-                      _fmt(r, "timeout_rate"), _fmt(r, "mean_barn_score"), _fmt(r, "mean_sim_time_success", 1),
-                      _fmt(r, "mean_wall_time", 2))
+        table.add_row(r["row"], str(r["episodes"]), *(
+            _with_interval(r, key, digits) for key, digits in (("success_rate", 3), ("collision_rate", 3),
+                                                               ("timeout_rate", 3), ("mean_barn_score", 3),
+                                                               ("mean_sim_time_success", 1))),
+            _fmt(r, "mean_wall_time", 2))
     console.print(table)
+
+
+def _with_interval(row: dict, key: str, digits: int) -> str:
+    """The figure, and below it its interval over worlds."""
+    from cbfsac_cli.report.render import with_interval
+
+    bounds = row.get(f"{key}_world") or (None, None)
+    return with_interval(row[key], *bounds, digits=digits)
 
 
 def _fmt(row: dict, key: str, digits: int = 3) -> str:

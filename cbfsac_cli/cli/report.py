@@ -27,9 +27,10 @@ def report_command(
     fmt: str = typer.Option("all", "--format", metavar="html|md|all",
                             help="report.html (self-contained), report.md (+ figures/), or both."),
 ) -> None:
-    """Build Table I (success rates with 95% Wilson intervals beside the paper's), the alpha sweep (rates
-    against constant alpha from `cbfsac sweep` runs, beside the SAC / schedule rows), Fig. 4(e), alpha(t)/h(t),
-    trajectory and timing figures, as HTML and/or markdown plus CSV files of every table."""
+    """Build Table I (rates and BARN scores with 95% intervals over worlds, the success rate's Wilson interval,
+    the paper's figure beside), the alpha sweep (rates against constant alpha from `cbfsac sweep` runs, beside
+    the SAC / schedule rows), Fig. 4(e), alpha(t)/h(t), trajectory and timing figures, as HTML and/or markdown
+    plus CSV files of every table."""
     from cbfsac_cli.report import build
     from cbfsac_cli.runtime.worlds import load_set
     from cbfsac_cli.store import schema
@@ -54,7 +55,7 @@ def report_command(
 def table_one_rich(result: ReportResult) -> Table:
     """Table I as a rich table, the paper's figure in the last column."""
     from cbfsac_cli.report import build
-    from cbfsac_cli.report.render import format_cell
+    from cbfsac_cli.report.render import format_cell, interval_text, with_interval
 
     # Light borders and short headers: the table should fit an 80-column terminal without wrapping a row.
     # Two decimals (as the paper prints them; the files keep full precision) and short headers.
@@ -62,32 +63,37 @@ def table_one_rich(result: ReportResult) -> Table:
     few = not build.few_rows(result.table1).empty
     # The caption says what a marked N and the BARN column mean: 1.00 beside the paper's 0.71 at N = 3 is noise.
     caption = (f"* fewer than {build.FEW_EPISODES} episodes: too few to compare with the paper\n" if few else "")
-    # one space between columns: the two BARN columns and the runs fit 80 columns with the longest row label
+    # one space between columns: the two BARN columns and the runs fit 80 columns with the longest row label;
+    # below each figure its 95 % interval over worlds
     table = Table(title=title, box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False, padding=(0, 0),
-                  caption=caption + "BARN score: at most 0.5 (a success within 2 OT); 4 OT: the 2022-2023 "
-                  "score, T clipped at 4 OT, at most 0.25")
-    for name in ("Row", "N", "Success", "95% CI", "Coll", "Tout", "BARN", "4 OT", "Paper", "Runs"):
+                  caption=caption + "below each figure: its 95 % interval over worlds; Wilson: the success rate's "
+                  "over episodes\nBARN score: at most 0.5 (a success within 2 OT); 4 OT: the 2022-2023 score, T "
+                  "clipped at 4 OT, at most 0.25")
+    for name in ("Row", "N", "Success", "Wilson", "Coll", "Tout", "BARN", "4 OT", "Paper", "Runs"):
         table.add_column(name, justify="left" if name in ("Row", "Runs") else "right", no_wrap=name != "Runs")
     for row in result.table1.itertuples(index=False):
-        cells = [format_cell(v, 2) for v in (row.success_rate, row.ci_low, row.ci_high, row.collision_rate,
-                                             row.timeout_rate, row.mean_barn_score, row.mean_barn_score_4ot,
-                                             row.paper_success_rate)]
+        r = row._asdict()
+        cells = [with_interval(r[name], r[f"{name}_world_low"], r[f"{name}_world_high"], 2)
+                 for name in ("success_rate", "collision_rate", "timeout_rate", "mean_barn_score")]
         n = f"{row.episodes}*" if row.episodes < build.FEW_EPISODES else str(row.episodes)
-        table.add_row(row.label, n, cells[0], f"[{cells[1]}, {cells[2]}]", *cells[3:], row.runs)
+        table.add_row(row.label, n, cells[0], interval_text(row.ci_low, row.ci_high), *cells[1:],
+                      format_cell(row.mean_barn_score_4ot, 2), format_cell(row.paper_success_rate, 2), row.runs)
     return table
 
 
 def sweep_rich(result: ReportResult) -> Table:
     """The alpha sweep as a rich table: a row per (controller, alpha)."""
-    from cbfsac_cli.report.render import format_cell
+    from cbfsac_cli.report.render import interval_text, with_interval
 
     table = Table(title="Alpha sweep (constant-alpha ZCBF)", box=box.SIMPLE_HEAD, collapse_padding=True,
-                  pad_edge=False)
-    for name in ("Ctrl", "alpha", "N", "Success", "95% CI", "Coll", "Tout", "Runs"):
+                  pad_edge=False, caption="below each figure: its 95 % interval over worlds; Wilson: the success "
+                  "rate's over episodes")
+    for name in ("Ctrl", "alpha", "N", "Success", "Wilson", "Coll", "Tout", "BARN", "Runs"):
         table.add_column(name, justify="left" if name in ("Ctrl", "Runs") else "right", no_wrap=name != "Runs")
     for row in result.sweep.itertuples(index=False):
-        cells = [format_cell(v, 2) for v in (row.success_rate, row.ci_low, row.ci_high, row.collision_rate,
-                                             row.timeout_rate)]
-        table.add_row(row.label, f"{row.alpha:g}", str(row.episodes), cells[0], f"[{cells[1]}, {cells[2]}]",
-                      *cells[3:], row.runs)
+        r = row._asdict()
+        cells = [with_interval(r[name], r[f"{name}_world_low"], r[f"{name}_world_high"], 2)
+                 for name in ("success_rate", "collision_rate", "timeout_rate", "mean_barn_score")]
+        table.add_row(row.label, f"{row.alpha:g}", str(row.episodes), cells[0], interval_text(row.ci_low, row.ci_high),
+                      *cells[1:], row.runs)
     return table

@@ -232,25 +232,43 @@ def _number(value: object) -> float | None:
 
 def print_summary(console: Console, controller: str, summary: list[dict[str, object]], as_json: bool) -> None:
     """One rich table (a row per alpha) or one JSON object."""
+    from cbfsac_cli.report.intervals import FIGURES
+    from cbfsac_cli.report.render import interval_text, with_interval
+
     if as_json:
-        keys = ("alpha", "eval_run_id", "episodes", "success_rate", "collision_rate", "timeout_rate",
-                "infeasible_per_episode", "ci_low", "ci_high", "mean_sim_time_success")
-        payload = {"controller": controller, "runs": [{k: _number(r[k]) for k in keys} for r in summary]}
+        keys = ("alpha", "eval_run_id", "episodes", "worlds", "success_rate", "collision_rate", "timeout_rate",
+                "mean_barn_score", "infeasible_per_episode", "ci_low", "ci_high", "mean_sim_time_success")
+        payload = {"controller": controller, "runs": [
+            {k: _number(r[k]) for k in keys}
+            | {f"{name}_world": _pair(r[f"{name}_world_low"], r[f"{name}_world_high"]) for name in FIGURES}
+            for r in summary]}
         typer.echo(json.dumps(payload))
         return
-    # Light borders and short headers, as `cbfsac report` prints Table I: one row per line in 80 columns.
+    # Light borders and short headers, as `cbfsac report` prints Table I: one row per line in 80 columns, and the
+    # 95 % interval over worlds below each figure. At 80 columns (a piped run, a log) a two-word header breaks
+    # onto a second line; the numbers never wrap.
     table = Table(title=f"{controller.upper()} alpha sweep (constant-alpha ZCBF)", box=box.SIMPLE_HEAD,
-                  collapse_padding=True, pad_edge=False)
-    # At 80 columns (a piped run, a log) a two-word header breaks onto a second line; the numbers never wrap
-    # (the interval's cell has a space, so its header stays whole).
-    for col in ("alpha", "N", "Success", "95% CI", "Coll", "Tout", "T succ (s)", "Infeas/ep", "Eval run"):
-        table.add_column(col, justify="right", no_wrap=col in ("95% CI",) or " " not in col)
+                  collapse_padding=True, pad_edge=False, padding=(0, 0),
+                  caption="below each figure: its 95 % interval over worlds (world-clustered bootstrap)\n"
+                          "Wilson: the success rate's, over episodes; Inf/ep: infeasible cycles / episode")
+    for col in ("alpha", "N", "Success", "Wilson", "Coll", "Tout", "BARN", "T succ (s)", "Inf/ep", "Run"):
+        table.add_column(col, justify="right", no_wrap=" " not in col, min_width=10 if col.startswith("T ") else 3)
+
+    def cell(r: dict[str, object], name: str, digits: int = 2) -> str:
+        return with_interval(_number(r[name]), r[f"{name}_world_low"], r[f"{name}_world_high"], digits)
+
     for r in summary:
-        table.add_row(f"{r['alpha']:g}", str(r["episodes"]), _fmt(r["success_rate"]),
-                      f"[{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}]", _fmt(r["collision_rate"]),
-                      _fmt(r["timeout_rate"]), _fmt(r["mean_sim_time_success"], 1),
+        table.add_row(f"{r['alpha']:g}", str(r["episodes"]), cell(r, "success_rate"),
+                      interval_text(r["ci_low"], r["ci_high"]), cell(r, "collision_rate"),
+                      cell(r, "timeout_rate"), cell(r, "mean_barn_score", 3), cell(r, "mean_sim_time_success", 1),
                       _fmt(r["infeasible_per_episode"], 1), str(r["eval_run_id"]))
     console.print(table)
+
+
+def _pair(low: object, high: object) -> list[float] | None:
+    """An interval as a JSON [low, high], None where a bound is NaN."""
+    a, b = _number(low), _number(high)
+    return None if a is None or b is None else [a, b]
 
 
 def _fmt(value: object, digits: int = 2) -> str:

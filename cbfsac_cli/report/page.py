@@ -17,18 +17,31 @@ from cbfsac_cli.report.render import Document, Section, TableBlock
 from cbfsac_cli.store import RunInfo
 
 
+def _world_cell(table: pd.DataFrame | dict, name: str, digits: int = 3) -> list[str] | str:
+    """A figure's 95 % interval over worlds as one cell ("[0.87, 0.95]"), per row of a table or for one record."""
+    pct = render.format_cell
+    low, high = table[f"{name}_world_low"], table[f"{name}_world_high"]
+    if isinstance(table, dict):
+        return f"[{pct(low, digits)}, {pct(high, digits)}]"
+    return [f"[{pct(lo, digits)}, {pct(hi, digits)}]" for lo, hi in zip(low, high, strict=True)]
+
+
 def _table_one_display(table: pd.DataFrame) -> pd.DataFrame:
-    """Table I for people: rates with 3 decimals, the Wilson interval as one cell with the few-episode mark
-    beside it, the paper's figure beside."""
+    """Table I for people: rates with 3 decimals, each with its 95 % interval over worlds as one cell, the
+    success rate's Wilson interval with the few-episode mark beside it, the paper's figure beside."""
     pct = render.format_cell
     bounds = zip(table["ci_low"], table["ci_high"], strict=True)
     return pd.DataFrame({
         "Row": table["label"], "Episodes": table["episodes"], "Worlds": table["worlds"],
         "Success": [pct(v) for v in table["success_rate"]],
+        "95% over worlds": _world_cell(table, "success_rate"),
         "95% CI (Wilson)": [f"[{pct(lo)}, {pct(hi)}]" for lo, hi in bounds],
         "Sample": [FEW_MARK if n < FEW_EPISODES else "" for n in table["episodes"]],
-        "Collision": [pct(v) for v in table["collision_rate"]], "Timeout": [pct(v) for v in table["timeout_rate"]],
+        "Collision": [pct(v) for v in table["collision_rate"]],
+        "Collision, 95% over worlds": _world_cell(table, "collision_rate"),
+        "Timeout": [pct(v) for v in table["timeout_rate"]],
         "BARN (max 0.5)": [pct(v) for v in table["mean_barn_score"]],
+        "BARN, 95% over worlds": _world_cell(table, "mean_barn_score"),
         "BARN 4 OT (max 0.25)": [pct(v) for v in table["mean_barn_score_4ot"]],
         "Paper": [pct(v) for v in table["paper_success_rate"]], "Runs": table["runs"],
     })
@@ -97,9 +110,13 @@ def _sweep_display(sweep: pd.DataFrame, references: pd.DataFrame) -> pd.DataFram
             rows.append({
                 "Controller": part["label"].iloc[0], "alpha": alpha, "Episodes": r["episodes"],
                 "Worlds": r["worlds"], "Success": pct(r["success_rate"]),
+                "95% over worlds": _world_cell(r, "success_rate"),
                 "95% CI (Wilson)": f"[{pct(r['ci_low'])}, {pct(r['ci_high'])}]",
-                "Collision": pct(r["collision_rate"]), "Timeout": pct(r["timeout_rate"]),
+                "Collision": pct(r["collision_rate"]), "Collision, 95% over worlds": _world_cell(r, "collision_rate"),
+                "Timeout": pct(r["timeout_rate"]), "BARN": pct(r["mean_barn_score"]),
+                "BARN, 95% over worlds": _world_cell(r, "mean_barn_score"),
                 "T succ [s]": pct(r["mean_sim_time_success"], 1),
+                "T succ, 95% over worlds": _world_cell(r, "mean_sim_time_success", 1),
                 "Infeasible / episode": pct(r["infeasible_per_episode"], 1), "Runs": r["runs"],
             })
     return pd.DataFrame(rows)

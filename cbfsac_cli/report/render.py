@@ -62,6 +62,21 @@ def format_cell(value: object, digits: int = 3) -> str:
     return str(value)
 
 
+def interval_text(low: object, high: object, digits: int = 2) -> str:
+    """An interval as compact text for a narrow column, "low-high" with leading zeros dropped (.84-.98); '-' when a
+    bound is missing."""
+    cells = [format_cell(v if v is None else float(v), digits) for v in (low, high)]  # type: ignore[arg-type]
+    if "-" in cells:
+        return "-"
+    return "-".join(c.removeprefix("0") for c in cells)
+
+
+def with_interval(value: object, low: object, high: object, digits: int = 3) -> str:
+    """A figure, and on the line below its interval (interval_text); the figure alone without one."""
+    bounds = interval_text(low, high, 1 if digits == 1 else 2)
+    return format_cell(value, digits) if bounds == "-" or value is None else f"{format_cell(value, digits)}\n{bounds}"
+
+
 _CSS = """
 body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em; color: #222; }
 table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }

@@ -16,9 +16,7 @@ import pandas as pd
 from cbfsac_cli.geometry import barn
 from cbfsac_cli.modes import OUTCOMES, ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome
 from cbfsac_cli.modes import row_label as _row_label
-
-#: Two-sided 95 % standard-normal quantile.
-Z_95: float = 1.959963984540054
+from cbfsac_cli.report.intervals import INTERVAL_COLUMNS, interval_columns, wilson_interval
 
 #: Robot of an episode recorded without one (episodes before the robot column was filled).
 DEFAULT_ROBOT: str = "jackal"
@@ -55,28 +53,6 @@ TABLE_ONE_ROWS: dict[tuple[str, str, str], tuple[str, float | None]] = dict([
 ROW_KEY: list[str] = ["controller", "cbf_mode", "robot"]
 #: Columns that identify a world.
 WORLD_KEY: list[str] = ["world_set", "world_id"]
-
-
-def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
-    """Wilson score interval (lower, upper) of a binomial proportion successes / n; (nan, nan) for n = 0.
-
-    Unlike the normal (Wald) interval it stays inside [0, 1] and does not collapse to zero width at 0 or n
-    successes, which matters here: rows such as the paper's MPC SAC (0.98) sit next to 1.
-    """
-    if n <= 0:
-        return (math.nan, math.nan)
-    if not 0 <= successes <= n:
-        raise ValueError(f"successes must be in [0, n={n}], got {successes}")
-    p = successes / n
-    z2 = z * z
-    denominator = 1.0 + z2 / n
-    centre = (p + z2 / (2.0 * n)) / denominator
-    half = z / denominator * math.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n * n))
-    # The exact bounds are 0 at successes = 0 and 1 at successes = n; centre -/+ half only reaches them up to
-    # round-off (2.8e-17 at 0 of 12), which would put the bound on the wrong side of the estimate.
-    low = 0.0 if successes == 0 else max(0.0, centre - half)
-    high = 1.0 if successes == n else min(1.0, centre + half)
-    return (low, high)
 
 
 def normalise(episodes: pd.DataFrame) -> pd.DataFrame:
@@ -123,12 +99,13 @@ def _row_stats(group: pd.DataFrame) -> dict[str, object]:
         "mean_barn_score": barn_mean(group),
         "mean_barn_score_4ot": barn_mean(group, barn.FASTEST_OT_2022),
         "runs": ", ".join(str(r) for r in sorted(group["run_id"].astype(int).unique())),
+        **interval_columns(group),
     }
 
 
 TABLE_ONE_COLUMNS: list[str] = [
     "label", *ROW_KEY, "episodes", "worlds", "successes", "success_rate", "ci_low", "ci_high", "collision_rate",
-    "timeout_rate", "mean_barn_score", "mean_barn_score_4ot", "paper_success_rate", "runs",
+    "timeout_rate", "mean_barn_score", "mean_barn_score_4ot", "paper_success_rate", "runs", *INTERVAL_COLUMNS,
 ]
 
 
@@ -340,10 +317,13 @@ def trace_events(t: np.ndarray, d_o: np.ndarray, r_v: float, margin: float = 0.1
 def outcome_rates(episodes: pd.DataFrame) -> dict[str, object]:
     """Episodes, successes, and the success, collision and timeout rates of a set of episodes, each with its 95%
     Wilson interval (success: ci_low / ci_high as in Table I; the others: <outcome>_ci_low / _ci_high); also
-    the mean time to goal of the successes [s] and the infeasible control cycles per episode. NaN where n = 0."""
+    the mean time to goal of the successes [s], the mean BARN score and the infeasible control cycles per
+    episode; and the 95 % intervals over worlds of the rates, the score and the time (report.intervals:
+    <figure>_world_low / _high). NaN where n = 0."""
     n = len(episodes)
     outcome = episodes["outcome"]
-    out: dict[str, object] = {"episodes": n, "successes": int((outcome == Outcome.success).sum())}
+    out: dict[str, object] = {"episodes": n, "worlds": int(episodes[WORLD_KEY].drop_duplicates().shape[0]),
+                              "successes": int((outcome == Outcome.success).sum())}
     for name in OUTCOMES:
         count = int((outcome == name).sum())
         low, high = wilson_interval(count, n)
@@ -354,21 +334,21 @@ def outcome_rates(episodes: pd.DataFrame) -> dict[str, object]:
     # Cycles where the ZCBF constraints could not all be met, per episode (episodes that recorded the count).
     infeasible = pd.to_numeric(episodes["infeasible"], errors="coerce").dropna()
     out["infeasible_per_episode"] = float(infeasible.mean()) if len(infeasible) else math.nan
-    return out
+    out["mean_barn_score"] = barn_mean(episodes) if n else math.nan
+    return out | interval_columns(episodes)
 
 
 _RATE_COLUMNS: list[str] = [
     "episodes", "worlds", "successes", "success_rate", "ci_low", "ci_high", "collision_rate", "collision_ci_low",
     "collision_ci_high", "timeout_rate", "timeout_ci_low", "timeout_ci_high", "mean_sim_time_success",
-    "infeasible_per_episode", "runs",
+    "infeasible_per_episode", "mean_barn_score", "runs", *INTERVAL_COLUMNS,
 ]
 SWEEP_COLUMNS: list[str] = ["label", "controller", "robot", "alpha", *_RATE_COLUMNS]
 REFERENCE_COLUMNS: list[str] = ["label", *ROW_KEY, *_RATE_COLUMNS]
 
 
 def _group_stats(group: pd.DataFrame) -> dict[str, object]:
-    return {**outcome_rates(group), "worlds": int(group[WORLD_KEY].drop_duplicates().shape[0]),
-            "runs": ", ".join(str(r) for r in sorted(group["run_id"].astype(int).unique()))}
+    return {**outcome_rates(group), "runs": ", ".join(str(r) for r in sorted(group["run_id"].astype(int).unique()))}
 
 
 def sweep_table(episodes: pd.DataFrame, run_alphas: Mapping[int, float]) -> pd.DataFrame:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 
@@ -14,6 +15,7 @@ from cbfsac_cli.errors import PolicyBlobError, UsageError
 from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.modes import ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome, row_label
+from cbfsac_cli.report import intervals
 from cbfsac_cli.runtime import policy
 from cbfsac_cli.runtime.executor import EpisodeExecutor
 from cbfsac_cli.runtime.pool import Job, episode_seed
@@ -146,19 +148,22 @@ def execute(engine: Engine, plan: EvalPlan, executor: EpisodeExecutor,
 
 
 def summarise(frame: pd.DataFrame) -> dict[str, object]:
-    """Success / collision / timeout rates, mean BARN score and time of a set of episodes."""
+    """Success / collision / timeout rates, mean BARN score and time of a set of episodes, with the 95 %
+    intervals over worlds of each (report.intervals: <figure>_world, a (low, high) pair)."""
     n = int(len(frame))
     if n == 0:
-        return {"episodes": 0, "success_rate": None, "collision_rate": None, "timeout_rate": None,
+        return {"episodes": 0, "worlds": 0, "success_rate": None, "collision_rate": None, "timeout_rate": None,
                 "mean_barn_score": None, "mean_barn_score_4ot": None, "mean_sim_time_success": None,
-                "mean_wall_time": None}
+                "mean_wall_time": None} | {f"{name}_world": None for name in intervals.FIGURES}
     outcome = frame["outcome"]
     # BARN averages the score per world first, then across worlds.
     per_world = frame.groupby(["world_set", "world_id"])["barn_score"].mean()
     per_world_4ot = barn.rescore(frame["barn_score"]).groupby([frame["world_set"], frame["world_id"]]).mean()
     success = frame[outcome == Outcome.success]
+    bounds = intervals.world_intervals(frame)
     return {
         "episodes": n,
+        "worlds": int(len(per_world)),
         "success_rate": float((outcome == Outcome.success).mean()),
         "collision_rate": float((outcome == Outcome.collision).mean()),
         "timeout_rate": float((outcome == Outcome.timeout).mean()),
@@ -166,4 +171,9 @@ def summarise(frame: pd.DataFrame) -> dict[str, object]:
         "mean_barn_score_4ot": float(per_world_4ot.mean()),  # the 2022-2023 clip at 4 OT: at most 0.25
         "mean_sim_time_success": float(success["sim_time"].mean()) if len(success) else None,
         "mean_wall_time": float(frame["wall_time"].mean()),
-    }
+    } | {f"{name}_world": _bounds(bounds[name]) for name in intervals.FIGURES}
+
+
+def _bounds(interval: tuple[float, float]) -> list[float] | None:
+    """An interval as a JSON-ready [low, high], None where it is undefined (NaN)."""
+    return None if any(math.isnan(v) for v in interval) else [interval[0], interval[1]]

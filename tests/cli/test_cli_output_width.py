@@ -35,37 +35,45 @@ def test_eval_summary_keeps_every_value_at_80_columns() -> None:
     # The widest realistic rows: long labels, a four-digit episode count, slow episodes.
     rows = [EvalRow("mpc", "sac", robot="spot"), EvalRow("pd", "const", robot="spot"), EvalRow("dwa", "none")]
     episodes = [{"controller": r.controller, "cbf_mode": r.cbf, "robot": r.robot, "world_set": "own",
-                 "world_id": w % 50, "outcome": "collision" if w == 0 else "success", "barn_score": 0.4567,
+                 "world_id": w % 50, "outcome": "collision" if w % 50 == 0 else "success", "barn_score": 0.4567,
                  "sim_time": 99.94, "wall_time": 1234.567} for r in rows for w in range(1250)]
     console, out = _console()
     report_summary(console, pd.DataFrame(episodes), rows, 12345, as_json=False)
     lines = _lines(out.getvalue())
-    for label in ("MPC SAC (spot)", "DWA"):
+    for label in ("MPC SAC", "PD const", "DWA"):
         line = next(line for line in lines if line.lstrip().startswith(label))
-        # N, success, collision, timeout, BARN, T succ, wall: each whole on the row's line.
-        assert line.split()[-7:] == ["1250", "0.999", "0.001", "0.000", "0.457", "99.9", "1234.57"], line
+        # N, success, collision, timeout, BARN, T succ, wall: each whole on the row's line ...
+        assert line.split()[-7:] == ["1250", "0.980", "0.020", "0.000", "0.457", "99.9", "1234.57"], line
+        # ... and the intervals over worlds whole on the next (one world of 50 collides in all its episodes).
+        below = lines[lines.index(line) + 1].split()
+        assert below[-5:] == [".94-1.00", ".00-.06", ".00-.00", ".46-.46", "99.9-99.9"], below
     # A label too long for its column breaks at a space, its values still on its first line.
-    first = next(line for line in lines if line.lstrip().startswith("PD const alpha"))
-    assert first.split()[-7:] == ["1250", "0.999", "0.001", "0.000", "0.457", "99.9", "1234.57"], first
-    assert "(spot)" in lines[lines.index(first) + 1]
+    assert any("(spot)" in line and "1250" not in line for line in lines)
     header = " ".join(lines)
-    for word in ("N", "Success", "Coll", "Tout", "BARN", "succ", "Wall"):
+    for word in ("N", "Success", "Coll", "Tout", "BARN", "succ", "Wall", "50 worlds"):
         assert f" {word} " in f" {header} "
 
 
 def test_sweep_summary_keeps_every_value_at_80_columns() -> None:
-    summary = [{"alpha": alpha, "eval_run_id": 1000 + i, "episodes": 250, "success_rate": 0.772, "ci_low": 0.7123,
-                "ci_high": 0.8234, "collision_rate": 0.12, "timeout_rate": 0.108, "mean_sim_time_success": 100.46,
-                "infeasible_per_episode": 12.54} for i, alpha in enumerate([0.05559, 0.5477, 3.0])]
+    bounds = {"success_rate_world_low": 0.7123, "success_rate_world_high": 0.8234, "collision_rate_world_low": 0.05,
+              "collision_rate_world_high": 0.2, "timeout_rate_world_low": 0.05, "timeout_rate_world_high": 0.2,
+              "mean_barn_score_world_low": 0.3012, "mean_barn_score_world_high": 0.4567,
+              "mean_sim_time_success_world_low": 90.04, "mean_sim_time_success_world_high": 110.46}
+    summary = [{"alpha": alpha, "eval_run_id": 1000 + i, "episodes": 250, "worlds": 50, "success_rate": 0.772,
+                "ci_low": 0.7123, "ci_high": 0.8234, "collision_rate": 0.12, "timeout_rate": 0.108,
+                "mean_barn_score": 0.3456, "mean_sim_time_success": 100.46, "infeasible_per_episode": 12.54} | bounds
+               for i, alpha in enumerate([0.05559, 0.5477, 3.0])]
     console, out = _console()
     print_summary(console, "mpc", summary, as_json=False)
     lines = _lines(out.getvalue())
     for i, alpha in enumerate(("0.05559", "0.5477", "3")):
         line = next(line for line in lines if line.lstrip().startswith(alpha + " "))
-        assert line.split() == [alpha, "250", "0.77", "[0.71,", "0.82]", "0.12", "0.11", "100.5", "12.5",
+        assert line.split() == [alpha, "250", "0.77", ".71-.82", "0.12", "0.11", "0.346", "100.5", "12.5",
                                 str(1000 + i)], line
+        below = lines[lines.index(line) + 1].split()
+        assert below == [".71-.82", ".05-.20", ".05-.20", ".30-.46", "90.0-110.5"], below
     text = " ".join(" ".join(lines).split())
-    assert "Eval" in text and "run" in text and "Infeas/ep" in text
+    assert "Run" in text and "Inf/ep" in text and "Wilson" in text and "over worlds" in text
 
 
 @pytest.mark.parametrize(

@@ -19,7 +19,7 @@ from cbfsac_cli.cli.report import report_command
 from cbfsac_cli.cli.state import AppState
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.report.build import build_report
-from cbfsac_cli.report.tables import wilson_interval
+from cbfsac_cli.report.intervals import wilson_interval
 from cbfsac_cli.runtime.worlds import load_set
 from cbfsac_cli.store import make_engine, record_episode, start_run, upgrade
 
@@ -165,7 +165,7 @@ def test_outputs_html_markdown_csv_and_figures(store: tuple[Engine, dict[str, in
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
     assert sorted(links) == sorted(f"figures/{p.name}" for p in result.figures.values())
     assert all((out / link).is_file() for link in links)
-    assert "| MPC SAC | 5 | 3 | 0.800 | [0.376, 0.964] |" in md
+    assert "| MPC SAC | 5 | 3 | 0.800 | [0.500, 1.000] | [0.376, 0.964] |" in md  # over worlds, then Wilson
     # CSVs hold the raw tables: the same numbers as the returned frame.
     assert set(result.csvs) == {"table1", "per_world", "success_diff", "wall_times", "solve_times", "alpha_sweep"}
     csv = pd.read_csv(result.csvs["table1"])

@@ -16,7 +16,7 @@ from cbfsac_cli.cli.main import app
 from cbfsac_cli.cli.sweep_cmd import sweep_note
 from cbfsac_cli.report.build import build_report
 from cbfsac_cli.report.gather import sweep_alphas
-from cbfsac_cli.report.tables import wilson_interval
+from cbfsac_cli.report.intervals import wilson_interval
 from cbfsac_cli.store import episodes as episode_store
 from cbfsac_cli.store import list_runs, make_engine, record_episode, start_run, upgrade
 

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from cbfsac_cli.report import tables
+from cbfsac_cli.report import intervals, tables
 
 # Newcombe, "Two-sided confidence intervals for the single proportion", Stat. Med. 17 (1998), Table I,
 # method 3 (Wilson score, no continuity correction), plus the closed forms at 0 and n successes.
@@ -25,28 +25,28 @@ NEWCOMBE = [
 
 @pytest.mark.parametrize(("k", "n", "low", "high"), NEWCOMBE)
 def test_wilson_matches_newcombe(k: int, n: int, low: float, high: float) -> None:
-    got = tables.wilson_interval(k, n)
+    got = intervals.wilson_interval(k, n)
     assert got == pytest.approx((low, high), abs=5e-5)
 
 
 def test_wilson_closed_forms_at_the_ends_and_empty() -> None:
-    z2 = tables.Z_95**2
-    assert tables.wilson_interval(0, 10) == pytest.approx((0.0, z2 / (10 + z2)))
-    assert tables.wilson_interval(10, 10) == pytest.approx((10 / (10 + z2), 1.0))
-    assert all(math.isnan(v) for v in tables.wilson_interval(0, 0))
+    z2 = intervals.Z_95**2
+    assert intervals.wilson_interval(0, 10) == pytest.approx((0.0, z2 / (10 + z2)))
+    assert intervals.wilson_interval(10, 10) == pytest.approx((10 / (10 + z2), 1.0))
+    assert all(math.isnan(v) for v in intervals.wilson_interval(0, 0))
     with pytest.raises(ValueError):
-        tables.wilson_interval(11, 10)
+        intervals.wilson_interval(11, 10)
 
 
 @given(st.integers(1, 2000).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
 def test_wilson_contains_the_estimate_and_is_symmetric(kn: tuple[int, int]) -> None:
     k, n = kn
-    low, high = tables.wilson_interval(k, n)
+    low, high = intervals.wilson_interval(k, n)
     assert 0.0 <= low <= k / n <= high <= 1.0
-    mirrored = tables.wilson_interval(n - k, n)
+    mirrored = intervals.wilson_interval(n - k, n)
     assert mirrored == pytest.approx((1.0 - high, 1.0 - low), abs=1e-12)
     # More data at the same proportion narrows the interval.
-    low4, high4 = tables.wilson_interval(4 * k, 4 * n)
+    low4, high4 = intervals.wilson_interval(4 * k, 4 * n)
     assert high4 - low4 < high - low
 
 
@@ -80,7 +80,7 @@ def test_table_one_counts_rates_and_barn_mean_per_world_first() -> None:
     assert sac["collision_rate"] == 0.5 and sac["timeout_rate"] == 0.25
     # per world: 0.4 and 0.0 -> 0.2; pooling all four episodes would give 0.1
     assert sac["mean_barn_score"] == pytest.approx(0.2)
-    assert (sac["ci_low"], sac["ci_high"]) == pytest.approx(tables.wilson_interval(1, 4))
+    assert (sac["ci_low"], sac["ci_high"]) == pytest.approx(intervals.wilson_interval(1, 4))
     assert sac["paper_success_rate"] == 0.98 and sac["runs"] == "1, 2"
     assert math.isnan(table.loc["MPC SAC (spot)", "paper_success_rate"])
 

@@ -11,7 +11,7 @@ import typer
 from typer.core import TyperGroup
 
 from cbfsac_cli import __version__
-from cbfsac_cli.cli import config_cmd, eval_cmd, learn, report, sweep_cmd
+from cbfsac_cli.cli import compare_cmd, config_cmd, eval_cmd, learn, report, sweep_cmd
 from cbfsac_cli.cli.state import AppState, carry_db, given_db
 from cbfsac_cli.errors import CbfsacError
 
@@ -33,6 +33,7 @@ Typical session:
   cbfsac collect --controller mpc --worlds train  episodes -> replay buffer (+ SAC updates)
   cbfsac eval --controller mpc --cbf sac --worlds test --trials 5
   cbfsac sweep --controller mpc --steps 5         constant alpha: collisions vs deadlock
+  cbfsac compare 3 7                              run 7 against run 3, pair by pair
   cbfsac report --out report/                     Table I, figures, HTML
 
 Config: defaults in configs/default.toml; overlay with --config FILE (repeatable) and --set key.path=value.
@@ -88,6 +89,7 @@ app.command("collect")(learn.collect_command)
 app.command("train")(learn.train_command)
 app.command("eval")(eval_cmd.eval_command)
 app.command("sweep")(sweep_cmd.sweep_command)
+app.command("compare")(compare_cmd.compare_command)
 app.command("report")(report.report_command)
 app.add_typer(learn.policy_app, name="policy")
 

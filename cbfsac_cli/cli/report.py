@@ -43,6 +43,9 @@ def report_command(
     result = build.build_report(engine, eval_run or None, out, fmt, world_loader=lambda name: load_set(name, engine))
     console = Console()
     console.print(table_one_rich(result))
+    against = against_best_rich(result)
+    if against is not None:
+        console.print(against)
     if not result.sweep.empty:
         console.print(sweep_rich(result))
     for note in result.notes:
@@ -78,6 +81,26 @@ def table_one_rich(result: ReportResult) -> Table:
         n = f"{row.episodes}*" if row.episodes < build.FEW_EPISODES else str(row.episodes)
         table.add_row(row.label, n, cells[0], interval_text(row.ci_low, row.ci_high), *cells[1:],
                       format_cell(row.mean_barn_score_4ot, 2), format_cell(row.paper_success_rate, 2), row.runs)
+    return table
+
+
+def against_best_rich(result: ReportResult) -> Table | None:
+    """Each Table I row against its controller's best constant alpha, paired; None when no row has one."""
+    rows = result.table1
+    if "best_const" not in rows or rows["barn_vs_best"].isna().all():
+        return None
+    table = Table(title="Against the best constant alpha of the same controller (paired: row - best)",
+                  box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False,
+                  caption="95 % intervals over worlds; best: the highest BARN score among the sweep's alphas and "
+                  "the const row")
+    for name in ("Row", "Best", "Pairs", "BARN", "95 %", "Success", "95 % "):
+        table.add_column(name, justify="left" if name in ("Row", "Best") else "right", no_wrap=True)
+    for r in rows.to_dict("records"):
+        if r["barn_vs_best"] != r["barn_vs_best"]:
+            continue
+        table.add_row(r["label"], str(r["best_const"]), str(int(r["best_const_pairs"])), f"{r['barn_vs_best']:+.3f}",
+                      f"[{r['barn_vs_best_low']:+.3f}, {r['barn_vs_best_high']:+.3f}]", f"{r['success_vs_best']:+.3f}",
+                      f"[{r['success_vs_best_low']:+.2f}, {r['success_vs_best_high']:+.2f}]")
     return table
 
 

@@ -20,6 +20,7 @@ from sqlalchemy import Engine
 
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.report import render, tables
+from cbfsac_cli.report.compare import against_best_constant
 from cbfsac_cli.report.figure_set import FigureSet, diff_figure, episode_figures, sweep_figure, timing_figure
 from cbfsac_cli.report.gather import Geometries, WorldLoader, resolve_runs, sweep_alphas
 from cbfsac_cli.report.notes import FEW_EPISODES, few_rows, missing_notes, sweep_notes
@@ -85,7 +86,8 @@ def build_report(engine: Engine, run_ids: Sequence[int] | None = None, out: Path
     everything, frame = frame, frame[~frame["run_id"].astype(int).isin(list(run_alphas))]
     sweep = tables.sweep_table(everything, run_alphas)
     references = tables.reference_rows(frame)
-    table1 = tables.table_one(frame)
+    swept = everything[everything["run_id"].astype(int).isin(list(run_alphas))]
+    table1 = against_best_constant(tables.table_one(frame), frame, swept, run_alphas)
     notes += missing_notes(table1)
     worlds = tables.per_world(frame)
     common = tables.success_differences(worlds, nonzero_only=False)

@@ -77,6 +77,18 @@ def paired_intervals(differences: pd.DataFrame, columns: list[str], seed: int = 
     return out
 
 
+def ratio_interval(rows: pd.DataFrame, numerator: str, denominator: str, seed: int = SEED,
+                   n_resamples: int = N_RESAMPLES, confidence: float = CONFIDENCE) -> Interval:
+    """(low, high) of sum(numerator) / sum(denominator) over the rows (a time ratio of paired successes),
+    resampling worlds (world_set, world_id) with all their rows."""
+    if rows.empty:
+        return (math.nan, math.nan)
+    keys = rows[WORLD].apply(tuple, axis=1)
+    top = pd.to_numeric(rows[numerator], errors="coerce").groupby(keys).sum().to_numpy()
+    bottom = pd.to_numeric(rows[denominator], errors="coerce").groupby(keys).sum().to_numpy()
+    return _interval(len(top), _ratio(top, bottom), seed, n_resamples, confidence)
+
+
 def _column(episodes: pd.DataFrame, name: str) -> pd.Series:
     """A numeric column, all NaN where the frame lacks it (hand-built frames of tests and scripts)."""
     if name not in episodes:

@@ -43,8 +43,26 @@ def _table_one_display(table: pd.DataFrame) -> pd.DataFrame:
         "BARN (max 0.5)": [pct(v) for v in table["mean_barn_score"]],
         "BARN, 95% over worlds": _world_cell(table, "mean_barn_score"),
         "BARN 4 OT (max 0.25)": [pct(v) for v in table["mean_barn_score_4ot"]],
+        "BARN vs best const (paired)": _against_best(table),
         "Paper": [pct(v) for v in table["paper_success_rate"]], "Runs": table["runs"],
     })
+
+
+def _against_best(table: pd.DataFrame) -> list[str]:
+    """Each row's BARN score minus its controller's best constant alpha's, paired, with its interval over worlds;
+    '-' without a constant to compare with or a common pair."""
+    if "best_const" not in table:
+        return ["-"] * len(table)
+    cells = []
+    for r in table.to_dict("records"):
+        if r["best_const"] is None or r["barn_vs_best"] != r["barn_vs_best"]:
+            cells.append("-")
+        elif r["cbf_mode"] == "const" and r["best_const"] == "const row":
+            cells.append("the best constant")
+        else:
+            cells.append(f"{r['barn_vs_best']:+.3f} [{r['barn_vs_best_low']:+.3f}, {r['barn_vs_best_high']:+.3f}] "
+                         f"vs {r['best_const']}")
+    return cells
 
 
 def _controller_name(controller: str, robot: str) -> str:

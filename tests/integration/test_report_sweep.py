@@ -105,3 +105,21 @@ def test_without_sweep_the_report_names_the_command(tmp_path: Path) -> None:
     assert cli.exit_code == 0, cli.output
     # the hint carries the --db given, so it works as printed (rich wraps long notes)
     assert f"cbfsac--db{engine.url}sweep--controllermpc" in "".join(cli.output.split())
+
+
+def test_table_one_sets_each_row_against_its_controllers_best_constant(tmp_path: Path) -> None:
+    engine = _store(tmp_path, sweep=True)
+    result = build_report(engine, None, tmp_path / "out", "md", trace_sample=5)
+    table = result.table1.set_index("label")
+    # BARN scores: the const row 0.25 (4 of 4), the sweep's best alpha 0.1 only 0.1875: the const row is the best.
+    assert set(table["best_const"]) == {"const row"}
+    assert table.loc["MPC SAC", "barn_vs_best"] == pytest.approx(-0.0625)  # 3 of 4 against 4 of 4, 0.25 each
+    assert table.loc["MPC SAC", "success_vs_best"] == pytest.approx(-0.25)
+    assert table.loc["MPC schedule", "barn_vs_best"] == pytest.approx(-0.125)
+    assert table.loc["MPC SAC", "best_const_pairs"] == 4
+    low, high = table.loc["MPC SAC", ["barn_vs_best_low", "barn_vs_best_high"]]
+    assert low <= -0.0625 <= high
+    md = result.markdown.read_text(encoding="utf-8")
+    assert "-0.062 [" in md and "vs const row" in md and "the best constant" in md
+    cli = CliRunner().invoke(app, ["--db", str(engine.url), "report", "--out", str(tmp_path / "cli")])
+    assert cli.exit_code == 0 and "Against the best constant alpha" in cli.output

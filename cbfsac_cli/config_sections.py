@@ -21,7 +21,8 @@ NonNeg = Annotated[float, Field(ge=0)]
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    # allow_inf_nan: a value of inf or nan (`--set zcbf.mpc.alpha_const=inf`) is refused here, not met mid-episode.
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
 class Robot(_Section):

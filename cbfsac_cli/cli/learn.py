@@ -12,6 +12,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from cbfsac_cli import __version__
+from cbfsac_cli.cli.outputs import output_file, write_with
 from cbfsac_cli.cli.state import (
     AppState,
     ExecutorName,
@@ -305,8 +306,9 @@ def policy_export(
     number, agent, meta = load_agent(engine, version)  # a store or version problem is named first
     if out.suffix != ".pt2":  # torch.export.load warns on any other name (and means to refuse it)
         raise UsageError(f"--out {out}: the exported actor is a torch.export archive, name it FILE.pt2")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_bytes(export_actor(agent))
+    output_file(out, "--out")
+    blob = export_actor(agent)
+    write_with("--out", out, lambda: out.write_bytes(blob))
     Console().print(f"wrote policy v{number} ({meta.controller}) to {out}: input s = [theta, v, a, omega, d_o, "
                     "gamma_d, rho, alpha, h] (raw units, shape (B, 9)), output alpha_dot (B, 1) (deterministic)",
                     markup=False)

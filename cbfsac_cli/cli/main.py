@@ -39,6 +39,12 @@ Typical session:
 Config: defaults in configs/default.toml; overlay with --config FILE (repeatable) and --set key.path=value.
 """
 
+#: The options of `cbfsac` itself, which go before the command.
+GLOBAL_OPTIONS: frozenset[str] = frozenset({"--db", "--config", "--set", "--version"})
+#: Click's usage error (a missing or unknown option): the base class of typer.BadParameter (Typer vendors Click).
+_CLICK_USAGE_ERROR: type[Exception] = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+
+
 class _Group(TyperGroup):
     """Turns a CbfsacError raised by any command (or a database failure of the user's store) into one line on
     stderr and its exit code, no traceback."""
@@ -57,6 +63,15 @@ class _Group(TyperGroup):
             # project's own checks (`--workers 0` answered so, `--trials 0` with four lines of usage).
             where = exc.ctx.command_path if exc.ctx is not None else "cbfsac"
             typer.echo(f"error: {exc.format_message()} (see `{where} --help`)", err=True)
+            raise typer.Exit(2) from None
+        except _CLICK_USAGE_ERROR as exc:
+            option = getattr(exc, "option_name", None)
+            if option not in GLOBAL_OPTIONS or exc.ctx is None or exc.ctx.parent is None:
+                raise
+            # `cbfsac eval --db URL`: the option exists, before the command.
+            command = exc.ctx.command_path
+            typer.echo(f"error: {option} is an option of cbfsac itself: put it before the command, "
+                       f"`cbfsac {option} ... {command.removeprefix('cbfsac ')} ...`", err=True)
             raise typer.Exit(2) from None
         except Exception as exc:  # the store failing mid-command (server gone, damaged file): one line too
             error = _store_failure(ctx, exc)

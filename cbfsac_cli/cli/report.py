@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from cbfsac_cli.cli.outputs import output_dir, writing
 from cbfsac_cli.cli.state import AppState, hint
 
 # The report (pandas, matplotlib) and the store (SQLAlchemy) are imported inside the command: `cbfsac --help`
@@ -37,10 +38,13 @@ def report_command(
 
     state: AppState = ctx.obj
     build.check_format(fmt)  # before opening the store: a typo should not wait for it
+    output_dir(out, "--out")
     engine = schema.open_store(state.db_url)
     # The worlds as every command loads them (own set from package data, others from the store): the report
     # sits below runtime and is handed the loader.
-    result = build.build_report(engine, eval_run or None, out, fmt, world_loader=lambda name: load_set(name, engine))
+    with writing("--out", out):
+        result = build.build_report(engine, eval_run or None, out, fmt,
+                                    world_loader=lambda name: load_set(name, engine))
     console = Console()
     console.print(table_one_rich(result))
     against = against_best_rich(result)

@@ -104,6 +104,11 @@ def executor_spec(executor: ExecutorName, workers: int | None, ray_address: str 
     if executor is ExecutorName.local:
         if ray_address is not None:
             raise UsageError("--ray-address goes with --executor ray")
+        cpus = os.cpu_count() or 1
+        if workers is not None and workers > cpus:  # more would only share the cores (and slow the MPC's budget)
+            typer.echo(f"note: --workers {workers}: this machine has {cpus} CPUs; running {cpus} local workers",
+                       err=True)
+            workers = cpus
         check_workers(workers or 1, gui)  # first: the fork server's imports overlap everything after
     from cbfsac_cli.runtime.executor import ExecutorSpec
 

@@ -13,6 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cbfsac_cli import __version__
+from cbfsac_cli.cli.outputs import output_file, write_with
 from cbfsac_cli.cli.state import AppState, command_line
 from cbfsac_cli.errors import UsageError
 
@@ -134,6 +135,8 @@ def show(
     from cbfsac_cli.runtime import worlds as world_runtime
 
     state: AppState = ctx.obj
+    if png is not None:
+        output_file(png, "--png")  # before anything is drawn
     worlds = world_runtime.resolve(world_id, _engine_factory(state, world_id))
     if len(worlds) != 1:
         raise UsageError(f"worlds show takes one world, {world_id!r} names {len(worlds)}")
@@ -144,7 +147,7 @@ def show(
     metrics = ", ".join(f"{_SHORT[m]} {v:.3f}" for m, v in zip(METRIC_NAMES, world.metrics, strict=True))
     console.print(f"metrics: {metrics}")
     if png is not None:
-        console.print(f"wrote {world_png(world, png)}")
+        console.print(f"wrote {write_with('--png', png, lambda: world_png(world, png))}")
 
 
 def _ids_option(text: str | None, what: str) -> list[int]:

@@ -114,10 +114,14 @@ class EvalPlan:
 
 def open_eval_run(engine: Engine, jobs: Sequence[Job], sig: dict[str, object], command: str, config_json: str,
                   resume: bool, notes: dict[str, object] | None = None) -> EvalPlan:
-    """Start a new eval run, or with `resume` continue the newest one with the same signature. notes: more
+    """Start a new eval run, or with `resume` continue the newest one with the same signature (UsageError when
+    there is none). notes: more
     entries for a new run's notes beside the signature (e.g. a sweep's mark)."""
     runs.reap_crashed(engine)  # a run whose process died shows as crashed, and may be resumed
     run_id = find_resumable(engine, sig) if resume else None
+    if resume and run_id is None:  # a typo in the command must not start a new run where the user meant to finish one
+        raise UsageError("--resume: no eval run in this store matches this command (its rows, worlds, trials, seed "
+                         "and config); run it without --resume to start one")
     if run_id is not None:
         runs.claim_run(engine, run_id)  # refused while another live process runs it
     if run_id is None:

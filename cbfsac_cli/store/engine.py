@@ -116,6 +116,11 @@ def _create(url: str, parsed: URL, **kwargs: Any) -> Engine:
     """create_engine, with an unknown backend or a missing driver (imported here) said in one line."""
     try:
         return create_engine(url, **kwargs)
+    except ArgumentError as exc:  # e.g. sqlite://x.db: two slashes, a host where SQLite has none
+        slashes = " (SQLite URLs take three slashes before a relative path, four before an absolute one)"
+        hint = slashes if parsed.get_backend_name() == "sqlite" else ""
+        raise UsageError(f"store URL {display_url(url)} is not valid: {str(exc).splitlines()[0]}{hint}; "
+                         f"{_URL_FORMS}") from None
     except NoSuchModuleError:
         hint = "; did you mean postgresql://?" if parsed.get_backend_name() == "postgres" else ""
         raise UsageError(f"store URL {display_url(url)}: unknown database kind {parsed.drivername!r}{hint} "

@@ -46,7 +46,10 @@ def report_command(
         result = build.build_report(engine, eval_run or None, out, fmt,
                                     world_loader=lambda name: load_set(name, engine))
     console = Console()
-    console.print(table_one_rich(result))
+    if result.table1.empty:
+        console.print("Table I: no eval runs besides the sweep's (the report's notes say which commands fill it)")
+    else:
+        console.print(table_one_rich(result))
     against = against_best_rich(result)
     if against is not None:
         console.print(against)
@@ -66,7 +69,7 @@ def table_one_rich(result: ReportResult) -> Table:
 
     # Light borders and short headers: the table should fit an 80-column terminal without wrapping a row.
     # Two decimals (as the paper prints them; the files keep full precision) and short headers.
-    title = f"Table I (eval runs {', '.join(map(str, result.run_ids))})"
+    title = f"Table I (eval runs {', '.join(map(str, result.table1_run_ids))})"
     few = not build.few_rows(result.table1).empty
     # The caption says what a marked N and the BARN column mean: 1.00 beside the paper's 0.71 at N = 3 is noise.
     caption = (f"* fewer than {build.FEW_EPISODES} episodes: too few to compare with the paper\n" if few else "")
@@ -112,7 +115,9 @@ def sweep_rich(result: ReportResult) -> Table:
     """The alpha sweep as a rich table: a row per (controller, alpha)."""
     from cbfsac_cli.report.render import interval_text, with_interval
 
-    table = Table(title="Alpha sweep (constant-alpha ZCBF)", box=box.SIMPLE_HEAD, collapse_padding=True,
+    swept = sorted({int(r) for runs in result.sweep["runs"] for r in str(runs).split(", ") if r})
+    table = Table(title=f"Alpha sweep (constant-alpha ZCBF; eval runs {', '.join(map(str, swept))})",
+                  box=box.SIMPLE_HEAD, collapse_padding=True,
                   pad_edge=False, caption="below each figure: its 95 % interval over worlds; Wilson: the success "
                   "rate's over episodes")
     for name in ("Ctrl", "alpha", "N", "Success", "Wilson", "Coll", "Tout", "BARN", "Runs"):

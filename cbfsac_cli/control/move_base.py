@@ -1,5 +1,5 @@
 """move_base around the DWA: costmaps on the sensed map, navfn's global plan, the local planner and the recovery
-ladder: the BARN organisers' navigation stack (README "DWA baseline").
+ladder: the BARN organisers' navigation stack (docs/dwa.md).
 
 Per control cycle (MoveBase::executeCycle):
   costmaps   with obstacle_layer (BARN's), the costmaps' own obstacle layer fed by this cycle's scan

@@ -35,6 +35,19 @@ __all__ = ["FEW_EPISODES", "FORMATS", "TRACE_SAMPLE", "ReportResult", "WorldLoad
 FORMATS: tuple[str, ...] = ("html", "md", "all")
 #: Most traces read for the solve-time figure: enough for stable quantiles, fast on a 2-core machine.
 TRACE_SAMPLE: int = 200
+#: The CSV files a report writes (one per table).
+CSV_NAMES: tuple[str, ...] = ("table1", "per_world", "success_diff", "wall_times", "solve_times", "alpha_sweep")
+
+
+def clear_previous(out: Path) -> None:
+    """Remove what an earlier report wrote into `out` (report.html, report.md, its CSVs, figures/*.png), so a
+    report into the same folder leaves none of the last one's files beside its own; nothing else is touched."""
+    for name in ("report.html", "report.md", *(f"{n}.csv" for n in CSV_NAMES)):
+        (out / name).unlink(missing_ok=True)
+    figures = out / "figures"
+    if figures.is_dir():
+        for png in figures.glob("*.png"):
+            png.unlink()
 
 
 @dataclass(frozen=True)
@@ -54,6 +67,8 @@ class ReportResult:
     table1: pd.DataFrame
     run_ids: list[int]
     notes: list[str] = field(default_factory=list)
+    #: The runs Table I pooled (run_ids less the sweep runs, which have their own section).
+    table1_run_ids: list[int] = field(default_factory=list)
     sweep: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=tables.SWEEP_COLUMNS))
 
 
@@ -79,6 +94,7 @@ def build_report(engine: Engine, run_ids: Sequence[int] | None = None, out: Path
     frame = tables.normalise(frame)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    clear_previous(out)
     notes: list[str] = []
     # Sweep runs have their own section: pooled into Table I, their alphas would turn the const row into an
     # average over the sweep.
@@ -104,8 +120,7 @@ def build_report(engine: Engine, run_ids: Sequence[int] | None = None, out: Path
         geometries = Geometries(world_loader, notes)
         episode_figures(engine, frame, runs, geometries, figs, notes)
         solve = timing_figure(engine, frame, trace_sample, np.random.default_rng(seed), figs)
-        csv_frames = {"table1": table1, "per_world": worlds, "success_diff": diffs, "wall_times": walls,
-                      "solve_times": solve, "alpha_sweep": sweep}
+        csv_frames = dict(zip(CSV_NAMES, (table1, worlds, diffs, walls, solve, sweep), strict=True))
         csvs = dict(zip(csv_frames, render.write_csvs(csv_frames, out), strict=True))
         doc = document(runs, everything, table1, worlds, diffs, walls, solve, figs, notes,
                        sweep_section(sweep, references, run_alphas, figs, missing_sweeps), no_diff)
@@ -118,4 +133,5 @@ def build_report(engine: Engine, run_ids: Sequence[int] | None = None, out: Path
             md_path.write_text(render.render_markdown(doc, out), encoding="utf-8")
         kept = figs.paths if fmt in ("md", "all") else {}
     return ReportResult(out_dir=out, html=html_path, markdown=md_path, csvs=csvs, figures=kept, table1=table1,
-                        run_ids=[r.id for r in runs], notes=notes, sweep=sweep)
+                        run_ids=[r.id for r in runs], notes=notes, sweep=sweep,
+                        table1_run_ids=sorted(int(r) for r in frame["run_id"].unique()))

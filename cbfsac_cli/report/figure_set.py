@@ -161,3 +161,8 @@ def sweep_figure(sweep: pd.DataFrame, references: pd.DataFrame, figs: FigureSet)
                + (f"Horizontal lines (band: 95% Wilson): {marks}." if marks
                   else "No SAC or schedule row of the same controller to compare with."))
     figs.add("sweep", "alpha_sweep", path, "Alpha sweep: collisions versus deadlock over constant alpha", caption)
+    frontier = figures.frontier_png(sweep, references, figs.directory / "frontier.png")
+    figs.add("sweep", "frontier", frontier, "The frontier: what a constant alpha trades, and what adapting it buys",
+             "Left: each constant alpha (label) as time to goal on successes against failure rate; stars: the "
+             "schedule and SAC rows of the same controller. Right: the BARN score against alpha, those rows as "
+             "lines. Error bars and bands: 95 % intervals over worlds (world-clustered bootstrap).")

@@ -278,6 +278,68 @@ def alpha_sweep_png(sweep: pd.DataFrame, references: pd.DataFrame, out: Path) ->
             ax.set_ylim(-0.03, 1.03)
             ax.grid(alpha=0.3)
             ax.set_title(f"{name}: {title}", fontsize=9)
+            ax.set_ylabel(title, fontsize=8)
             ax.set_xlabel("constant alpha [1/s] (log scale)", fontsize=8)
+            ax.legend(fontsize=6, loc="best")
+    return _save(fig, out)
+
+
+def _bars(frame: pd.DataFrame, name: str, flip: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(value, [below, above]) of a figure with its interval over worlds; flip: of 1 - the figure (failure)."""
+    value = frame[name].to_numpy(dtype=float)
+    low = frame[f"{name}_world_low"].to_numpy(dtype=float)
+    high = frame[f"{name}_world_high"].to_numpy(dtype=float)
+    if flip:
+        value, low, high = 1.0 - value, 1.0 - high, 1.0 - low
+    return value, np.nan_to_num(np.vstack([value - low, high - value]), nan=0.0)
+
+
+def frontier_png(sweep: pd.DataFrame, references: pd.DataFrame, out: Path) -> Path:
+    """The trade-off a constant alpha makes, a row of two panels per (controller, robot): each swept alpha as a
+    point of time to goal (on successes) against failure rate, and the BARN score against alpha; the schedule and
+    SAC rows of the same controller as markers (left) and lines with their band (right). Error bars and bands:
+    95 % intervals over worlds."""
+    groups = list(sweep.groupby(["controller", "robot"], sort=False))
+    fig = _figure(11.0, 3.6 * len(groups) + 0.4)
+    fig.set_layout_engine("constrained")
+    axes = np.atleast_2d(fig.subplots(len(groups), 2, squeeze=False))
+    for row, ((controller, robot), part) in enumerate(groups):
+        part = part.sort_values("alpha")
+        refs = references[(references["controller"] == controller) & (references["robot"] == robot)]
+        name, left, right = part["label"].iloc[0], axes[row, 0], axes[row, 1]
+        fail, fail_err = _bars(part, "success_rate", flip=True)
+        time, time_err = _bars(part, "mean_sim_time_success")
+        left.errorbar(fail, time, xerr=fail_err, yerr=time_err, color="tab:blue", marker="o", ms=4, capsize=3,
+                      lw=1.0, ls="none", label="constant alpha")
+        for a, x, y in zip(part["alpha"], fail, time, strict=True):
+            left.annotate(f"{a:g}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=7)
+        alpha = part["alpha"].to_numpy(dtype=float)
+        barn, barn_err = _bars(part, "mean_barn_score")
+        right.errorbar(alpha, barn, yerr=barn_err, color="tab:blue", marker="o", ms=4, capsize=3, lw=1.3,
+                       label="constant alpha")
+        for ref in refs.to_dict("records"):
+            colour, style = _REFERENCE_STYLES.get(ref["cbf_mode"], ("0.4", ":"))
+            one = pd.DataFrame([ref])
+            (x,), rx = _bars(one, "success_rate", flip=True)
+            (y,), ry = _bars(one, "mean_sim_time_success")
+            left.errorbar([x], [y], xerr=rx, yerr=ry, color=colour, marker="*", ms=11, capsize=3, ls="none",
+                          label=ref["label"])
+            (b,), _ = _bars(one, "mean_barn_score")
+            right.axhline(b, color=colour, ls=style, lw=1.2, label=f"{ref['label']}: {b:.3f}")
+            right.axhspan(ref["mean_barn_score_world_low"], ref["mean_barn_score_world_high"], color=colour,
+                          alpha=0.08, lw=0)
+        left.set_xlabel("failure rate (collisions + timeouts)", fontsize=8)
+        left.set_ylabel("time to goal on successes [s]", fontsize=8)
+        left.set_title(f"{name}: time to goal against failures (labels: alpha)", fontsize=9)
+        right.set_xscale("log")
+        right.set_xticks(alpha, [f"{a:g}" for a in alpha], fontsize=7)
+        right.xaxis.set_minor_formatter(NullFormatter())
+        if alpha.size == 1:
+            right.set_xlim(alpha[0] / 2.0, alpha[0] * 2.0)
+        right.set_xlabel("constant alpha [1/s] (log scale)", fontsize=8)
+        right.set_ylabel("BARN score (max 0.5)", fontsize=8)
+        right.set_title(f"{name}: BARN score against alpha", fontsize=9)
+        for ax in (left, right):
+            ax.grid(alpha=0.3)
             ax.legend(fontsize=6, loc="best")
     return _save(fig, out)

@@ -186,8 +186,12 @@ def document(runs: Sequence[RunInfo], frame: pd.DataFrame, table1: pd.DataFrame,
                         "too few to compare with the paper's figures (see Table I).")
     sections = [
         Section("Table I: success rate", [
-            "Success, collision and timeout rates per controller and ZCBF mode; 95% Wilson interval on the success "
-            "rate; the paper's success rate beside.", *([few] if few is not None else []), BARN_SCORE_NOTE,
+            "Success, collision and timeout rates and the BARN score per controller and ZCBF mode. \"95% over "
+            "worlds\": the interval of a world-clustered bootstrap (2,000 resamples of the worlds, each with all its "
+            "trials: a world's trials are not independent samples); the success rate's Wilson interval (over "
+            "episodes) beside it. \"BARN vs best const\": the row's BARN score minus that of its controller's best "
+            "constant alpha (the sweep's alphas and the const row), paired on the same worlds, trials and seeds. "
+            "The paper's success rate beside.", *([few] if few is not None else []), BARN_SCORE_NOTE,
         ], [TableBlock("Table I", _table_one_display(table1), "Runs: the eval runs whose episodes the row pools.")]),
     ]
     if notes:

@@ -28,7 +28,8 @@ class AlphaBounds:
     """Bounds on the ZCBF class-K gain and on its rate.
 
     alpha_min, alpha_max: [alpha^-, alpha^+] (paper: MPC [0.025, 0.5], PD [1.5, 8.0]) [controller's unit].
-    alpha_dot_min, alpha_dot_max: range of the action alpha_dot [controller's unit / s] (MPC +-0.3 /s).
+    alpha_dot_min, alpha_dot_max: range of the action alpha_dot [controller's unit / s] (shipped: MPC +-3.9 /s,
+    PD +-3.0 /s; the paper's MPC +-0.3 /s in configs/paper.toml).
     """
 
     alpha_min: float

@@ -5,20 +5,21 @@
 Choices the paper leaves open (documented here, tested in tests/unit/test_rl_alpha_reward.py):
 
 * Collision: the paper says the d_o term "imposes a large negative reward in the event of a collision", so on
-  a collision the d_o term is REPLACED by `collision_reward` (-100); the other terms still apply.
+  a collision the d_o term is REPLACED by `collision_reward` (reward.collision: -500 shipped, the paper gives no
+  number); the other terms still apply.
 * b(alpha): the amount by which the unclipped update alpha_k + alpha_dot_k dt leaves [alpha_min, alpha_max],
   divided by the largest step the action allows, max|alpha_dot| dt. So b is 0 inside the bounds and at most 1
   for any admissible action, whatever the controller's alpha unit (MPC and PD share mu_b).
-* psi(h): penalises VIOLATION of eq:cbf_const, c = L_f h + L_g h u + alpha h >= 0 (evaluated with the input u
-  actually applied and the alpha in force), and leaving the safe set h < 0:
+* psi(h): penalises VIOLATION of eq:cbf_const, c = L_f h + L_g h u + alpha h >= 0 (evaluated with the alpha in
+  force, at the input reward.psi_input names), and leaving the safe set h < 0:
       psi = max(0, -c) + max(0, -h)
   It is zero while the constraint holds (the reference code penalised satisfaction: a sign slip). Which input c
-  is read at is the caller's (reward.psi_input): the applied one, which the filter makes meet c >= 0 so psi only
-  sees h < 0, or the one the controller wanted before filtering (u_Lambda), which the paper's "penalises the
-  violation" needs to carry a signal.
+  is read at is the caller's (reward.psi_input): shipped, the one the controller wanted before filtering
+  (u_Lambda, "wanted"), which the paper's "penalises the violation" needs to carry a signal; or the applied one
+  ("applied", the paper's), which the filter makes meet c >= 0 so psi only sees h < 0.
 * d_o term: mu_d d_o as the paper writes it (d_o_cap = 0), or mu_d (min(d_o, d_o_cap) - d_o_cap) <= 0: the
   same slope near obstacles, but no reward for merely existing, so a robot at rest does not out-earn one that
-  reaches the goal (the paper's form pays +5 d_o every step, and a timeout bootstraps: README "Reward and state").
+  reaches the goal (the paper's form pays +5 d_o every step, and a timeout bootstraps: docs/reward-and-state.md).
 """
 
 from __future__ import annotations

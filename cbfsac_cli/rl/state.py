@@ -10,7 +10,8 @@ s = [theta, v, a, omega, d_o, gamma_d, rho, alpha, h]
     gamma_d  heading to the closest obstacle, atan2(dd_o/dy, dd_o/dx) [rad]
     rho      progress t*/T_r along the current trajectory [-], in [0, 1]
     alpha    current class-K gain of the ZCBF [controller's unit]
-    h        ZCBF value, eq:h_func_def [m]
+    h        ZCBF value h(x) of the shipped barrier [m] (zcbf.form: the stopping form on the capsule footprint
+             by default; eq:h_func_def with `--set zcbf.form=paper`: docs/barrier-forms.md)
 
 Replay rows keep the RAW physical values (the store's REAL columns are named as STATE_FIELDS); the agent
 normalises inside, so a checkpoint carries its own normalisation and old rows stay valid if it changes.

@@ -51,7 +51,8 @@ class PDSetup:
 
 
 class PDController:
-    """PD tracking (paper VI-B) filtered by the ZCBF-QP (eq:cbf_qp) when alpha is given."""
+    """PD tracking (paper VI-B) filtered by a ZCBF-QP when alpha is given: the one-step (discrete) row
+    h(x_k+1) >= (1 - alpha dt) h(x_k) by default, eq:cbf_qp's continuous row with pd.barrier_form = continuous."""
 
     name = ControllerName.pd.value
 

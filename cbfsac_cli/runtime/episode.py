@@ -174,7 +174,7 @@ class EpisodeLoop:
         self.dt = 1.0 / ep.control_hz
         self.trace, self.transitions = Trace(), Transitions()
         self.steps: list[ControlStep] = []
-        self.rewards: list[float] = []  # every row's, for its discounted return (README "Reward and state")
+        self.rewards: list[float] = []  # every row's, for its discounted return (docs/reward-and-state.md)
         self.reward_sums: dict[str, float] = {}
         self.sim = runner.simulator(spec.world, self.geometry, ep)
         self.last: StepResult | None = None

@@ -205,7 +205,7 @@ class JackalSim:
         c = self._client
         p.resetSimulation(physicsClientId=c)
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
-        # Cone friction off and many solver iterations: turning independent of the world heading (DESIGN.md).
+        # Cone friction off and many solver iterations: turning independent of the world heading (bench/model_gap.py).
         # numSubSteps stays 0: sub-stepping multiplies the motor torque limit.
         p.setPhysicsEngineParameter(fixedTimeStep=1.0 / self.params.physics_hz, numSubSteps=0,
                                     numSolverIterations=self.params.solver_iterations,

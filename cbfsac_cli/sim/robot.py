@@ -5,7 +5,7 @@ profile (assets/*.urdf.template), so a second platform is a profile, not a file.
 configs/robots/spot.toml sets it: the Jackal's body with Spot's lower speed / turn-rate limits (the sim clips
 u to the profile's bounds and ramps omega at its rate), which keeps BARN passable for both.
 
-Drive (DESIGN.md, measured for this robot): u = [a, omega] (eq:unicycle_dynamics) becomes
+Drive (measured for this robot, bench/model_gap.py): u = [a, omega] (eq:unicycle_dynamics) becomes
 v_cmd = v + a dt each control cycle (v the measured forward speed), and (v_cmd, omega) are ramped per physics
 step (a_max, omega_accel_max) and mapped to wheel speeds with the effective track
 (track x effective_track_factor); the wheels are velocity motors with a torque limit. The base is never moved
@@ -27,7 +27,7 @@ from cbfsac_cli.sim._pybullet import p
 
 #: Each wheel's share of the total mass [-] (a Jackal wheel is ~0.5 kg of 17 kg).
 WHEEL_MASS_FRACTION: float = 0.03
-#: Friction that makes skid-steer turning heading-independent (DESIGN.md, measured): plane mu set explicitly
+#: Friction that makes skid-steer turning heading-independent (measured, bench/model_gap.py): plane mu set explicitly
 #: (createMultiBody's default is 0.5 and the two multiply), wheel mu 0.8, sideways grip cut to 30 %.
 PLANE_LATERAL_FRICTION: float = 1.0
 WHEEL_LATERAL_FRICTION: float = 0.8

@@ -1,6 +1,6 @@
 """The static world in PyBullet: ground plane and ONE static triangle mesh holding every cylinder and wall.
 
-Why a mesh: one body instead of one per obstacle (DESIGN.md measured 150 separate bodies at ~10x the step
+Why a mesh: one body instead of one per obstacle (150 separate bodies measured at ~10x the step
 and ray-cast cost), and not a compound of primitives: in PyBullet 3.2.7 rayTest / rayTestBatch miss
 children of a compound (createCollisionShapeArray) or multi-link body once it holds a few tens of shapes
 (20 cylinders: 24 of 30 beams hit; 100: 20 of 82), so contacts and rays could not be trusted to agree.

@@ -1,6 +1,6 @@
 """Engines from a URL at run time, and the transaction scopes every store function uses.
 
-SQLite gets the settings measured to matter (see DESIGN.md): WAL so readers never block the writer,
+SQLite gets the settings measured to matter (bench/store.py): WAL so readers never block the writer,
 synchronous=NORMAL (durable at checkpoints, no fsync per commit), a 30 s busy timeout so concurrent
 collectors queue instead of failing, and foreign keys on. Write transactions on SQLite start with
 BEGIN IMMEDIATE: the write lock is taken up front, so a read-then-write transaction cannot fail halfway

@@ -73,6 +73,7 @@ def test_sweep_runs_give_the_figure_csv_and_section(tmp_path: Path) -> None:
     out = tmp_path / "out"
     result = build_report(engine, None, out, "all", trace_sample=5)
     assert result.figures["alpha_sweep"].read_bytes()[:8] == PNG_MAGIC
+    assert result.figures["frontier"].read_bytes()[:8] == PNG_MAGIC  # time to goal against failures, BARN vs alpha
     csv = pd.read_csv(result.csvs["alpha_sweep"])
     assert list(csv["alpha"]) == ALPHAS and list(csv["episodes"]) == [4, 4, 4]
     assert list(csv["success_rate"]) == [0.25, 0.75, 0.25]
@@ -86,6 +87,7 @@ def test_sweep_runs_give_the_figure_csv_and_section(tmp_path: Path) -> None:
     assert table.loc["MPC schedule", "episodes"] == 4
     md = result.markdown.read_text(encoding="utf-8")
     assert "## Alpha sweep: collisions versus deadlock" in md and "figures/alpha_sweep.png" in md
+    assert "figures/frontier.png" in md and "95 % intervals over worlds" in md
     assert "MPC schedule (success 0.50), MPC SAC (success 0.75)" in md
     assert "| MPC | SAC (adaptive) | 4 |" in md and "| MPC | 0.1 | 4 | 1 |" not in md
     assert "alpha sweep figure missing" not in " ".join(result.notes)
@@ -123,3 +125,15 @@ def test_table_one_sets_each_row_against_its_controllers_best_constant(tmp_path:
     assert "-0.062 [" in md and "vs const row" in md and "the best constant" in md
     cli = CliRunner().invoke(app, ["--db", str(engine.url), "report", "--out", str(tmp_path / "cli")])
     assert cli.exit_code == 0 and "Against the best constant alpha" in cli.output
+
+
+def test_a_report_into_the_same_folder_leaves_none_of_the_last_ones_files(tmp_path: Path) -> None:
+    engine = _store(tmp_path, sweep=True)
+    out = tmp_path / "out"
+    build_report(engine, None, out, "all", trace_sample=5)
+    (out / "figures" / "left_over.png").write_bytes(PNG_MAGIC)
+    (out / "mine.txt").write_text("not the report's")
+    result = build_report(engine, None, out, "md", trace_sample=5)
+    assert not (out / "report.html").exists() and not (out / "figures" / "left_over.png").exists()
+    assert result.markdown is not None and result.markdown.exists() and (out / "mine.txt").exists()
+    assert {p.name for p in (out / "figures").glob("*.png")} == {p.name for p in result.figures.values()}

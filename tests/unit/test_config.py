@@ -20,7 +20,7 @@ def test_defaults_hold_the_papers_values() -> None:
     assert cfg.robot.omega_max == 1.8
     assert (cfg.sensor.fov_deg, cfg.sensor.beams, cfg.sensor.range_min, cfg.sensor.range_max) == (270, 720, 0.1, 30)
     assert cfg.rates.control_hz == 10.0
-    # The stopping form's bounds are re-derived from the sweeps (README "Barrier forms"), not the paper's values
+    # The stopping form's bounds are re-derived from the sweeps (docs/barrier-forms.md), not the paper's values
     # for its own h; what the paper fixes is their meaning and alpha(0) = alpha_max.
     assert cfg.zcbf.form == "stopping" and cfg.zcbf.a_brake < cfg.robot.a_max
     assert cfg.zcbf.mpc.alpha_max * cfg.mpc.dt <= 1.0 and cfg.mpc.barrier_form == "discrete"

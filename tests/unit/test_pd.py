@@ -45,7 +45,7 @@ def _track(traj: Trajectory, x0: np.ndarray, duration: float, lag: bool) -> list
         ref = reference_point(traj, t)
         errors.append(tracking_errors(x, ref))
         u = pd_control(x, ref, PD_GAINS, JACKAL_BOUNDS)
-        if lag:  # one control period of delay, omega slewed at 6 rad/s^2 (DESIGN.md drive ramps)
+        if lag:  # one control period of delay, omega slewed at 6 rad/s^2 (the simulated drive's ramps, sim/robot.py)
             u, pending = pending, u
             u = np.array([u[0], applied[1] + np.clip(u[1] - applied[1], -6.0 * DT, 6.0 * DT)])
         applied = u

@@ -12,7 +12,7 @@ TORCH_INDEX ?=
 PIP_INSTALL := $(PIP) install --disable-pip-version-check -c constraints.txt$(if $(TORCH_INDEX), --extra-index-url $(TORCH_INDEX))
 DEMO_DIR ?= demo-out
 
-.PHONY: install demo test lint bench bench-pendulum clean
+.PHONY: install demo test lint bench bench-pendulum results clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,12 @@ bench: install
 
 bench-pendulum: install
 	$(BIN)/python bench/pendulum.py
+
+# Re-make docs/results.md's headline (Table I and the two sweeps on each family's test worlds) into a fresh store:
+# hours on 2 cores (scripts/headline_results.py says how many); RESULTS_DB names the store.
+RESULTS_DB ?= sqlite:///results.db
+results: install
+	$(BIN)/python scripts/headline_results.py --db $(RESULTS_DB)
 
 clean:
 	rm -rf $(VENV) $(DEMO_DIR) build *.egg-info

@@ -123,7 +123,8 @@ def build_report(engine: Engine, run_ids: Sequence[int] | None = None, out: Path
         csv_frames = dict(zip(CSV_NAMES, (table1, worlds, diffs, walls, solve, sweep), strict=True))
         csvs = dict(zip(csv_frames, render.write_csvs(csv_frames, out), strict=True))
         doc = document(runs, everything, table1, worlds, diffs, walls, solve, figs, notes,
-                       sweep_section(sweep, references, run_alphas, figs, missing_sweeps), no_diff)
+                       sweep_section(sweep, references, run_alphas, figs, missing_sweeps), no_diff,
+                       store=engine.url.render_as_string(hide_password=True))
         html_path = md_path = None
         if fmt in ("html", "all"):
             html_path = out / "report.html"

@@ -56,12 +56,15 @@ def _episode_row(frame: pd.DataFrame, episode_id: int) -> pd.Series:
 
 def diff_figure(diffs: pd.DataFrame, common: pd.DataFrame, figs: FigureSet, notes: list[str]) -> str | None:
     """Fig. 4(e) when SAC and const rows share worlds and differ somewhere; otherwise the sentence saying why
-    there is none (also added to `notes`)."""
+    there is none (added to `notes` when a row is missing; the page prints it once, in the figure's section
+    when it is not a note)."""
     if common.empty:
         why = "Fig. 4(e) needs a SAC row and a const-alpha row of the same controller on the same worlds"
-    elif diffs.empty:
-        why = (f"Fig. 4(e): SAC and const alpha have the same success rate on all {common_worlds_text(common)} "
-               "both rows visited, so there is nothing to draw")
+        notes.append(why)
+        return why
+    if diffs.empty:
+        return (f"SAC and constant alpha succeed equally often in every one of the {common_worlds_text(common)} "
+                "both rows visited: there is no difference to draw")
     else:
         path = figures.success_diff_png(diffs, figs.directory / "success_diff.png")
         pairs = "controller-world pairs" if several_per_world(common) else "worlds"
@@ -69,8 +72,6 @@ def diff_figure(diffs: pd.DataFrame, common: pd.DataFrame, figs: FigureSet, note
                    "constant alpha.")
         figs.add("diff", "success_diff", path, "Fig. 4(e): success rate, SAC minus constant alpha", caption)
         return None
-    notes.append(why)
-    return why
 
 
 def _alpha_h_figure(row: pd.Series, trace: dict[str, np.ndarray], runs: Sequence[RunInfo], figs: FigureSet) -> None:
@@ -154,7 +155,9 @@ def sweep_figure(sweep: pd.DataFrame, references: pd.DataFrame, figs: FigureSet)
     if sweep.empty:
         return
     path = figures.alpha_sweep_png(sweep, references, figs.directory / "alpha_sweep.png")
-    shown = references[references["controller"].isin(set(sweep["controller"]))]
+    # The rows the figure draws: of a (controller, robot) the sweep has (not MPC SAC (spot) beside a Jackal sweep).
+    swept = set(sweep[["controller", "robot"]].itertuples(index=False, name=None))
+    shown = references[[key in swept for key in references[["controller", "robot"]].itertuples(index=False, name=None)]]
     marks = ", ".join(f"{label} (success {rate:.2f})" for label, rate in zip(shown["label"], shown["success_rate"],
                                                                             strict=True))
     caption = ("Constant-alpha ZCBF on the same worlds and seeds at each alpha; error bars: 95% Wilson intervals. "

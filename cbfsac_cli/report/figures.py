@@ -200,7 +200,7 @@ def _alpha_colourbar(fig: Figure, ax: Axes, lines: LineCollection, constant: flo
 def timings_png(solve_ms: Mapping[str, np.ndarray], wall_s: Mapping[str, np.ndarray], out: Path) -> Path:
     """Box plots: per-cycle solve time [ms] of each row's optimiser, log scale, and wall time per episode [s],
     one box per key (the keys are the tick labels)."""
-    fig = _figure(10.0, 3.8)
+    fig = _figure(11.0, 4.6)
     ax_s, ax_w = fig.subplots(1, 2)
     _boxes(ax_s, solve_ms, log=True)
     ax_s.set_ylabel("solve time per control cycle [ms]")
@@ -220,7 +220,8 @@ def _boxes(ax: Axes, data: Mapping[str, np.ndarray], log: bool) -> None:
         ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes)
         return
     ax.boxplot(list(kept.values()), showfliers=True, flierprops={"markersize": 2})
-    ax.set_xticks(range(1, len(kept) + 1), list(kept), rotation=30, ha="right", fontsize=7)
+    # Steep labels anchored at their tick: at 30 degrees nine row labels overlapped their neighbours.
+    ax.set_xticks(range(1, len(kept) + 1), list(kept), rotation=60, ha="right", rotation_mode="anchor", fontsize=7)
     if log:
         ax.set_yscale("log")
         # Plain numbers (0.6, 2, 10) rather than 6x10^-1; minor ticks are labelled only within a decade, where
@@ -266,7 +267,8 @@ def alpha_sweep_png(sweep: pd.DataFrame, references: pd.DataFrame, out: Path) ->
             for ref in refs.itertuples(index=False):
                 ref_colour, style = _REFERENCE_STYLES.get(ref.cbf_mode, ("0.4", ":"))
                 value = getattr(ref, f"{outcome}_rate")
-                ax.axhline(value, color=ref_colour, ls=style, lw=1.2, label=f"{ref.label}: {value:.2f}")
+                # above the data (zorder) and inside the frame (the y limits leave room at 0 and 1)
+                ax.axhline(value, color=ref_colour, ls=style, lw=1.6, zorder=3, label=f"{ref.label}: {value:.2f}")
                 ax.axhspan(getattr(ref, f"{ci}_low"), getattr(ref, f"{ci}_high"), color=ref_colour, alpha=0.08,
                            lw=0)
             ax.set_xscale("log")
@@ -275,7 +277,7 @@ def alpha_sweep_png(sweep: pd.DataFrame, references: pd.DataFrame, out: Path) ->
             ax.xaxis.set_minor_formatter(NullFormatter())
             if alpha.size == 1:
                 ax.set_xlim(alpha[0] / 2.0, alpha[0] * 2.0)
-            ax.set_ylim(-0.03, 1.03)
+            ax.set_ylim(-0.06, 1.06)
             ax.grid(alpha=0.3)
             ax.set_title(f"{name}: {title}", fontsize=9)
             ax.set_ylabel(title, fontsize=8)
@@ -325,7 +327,7 @@ def frontier_png(sweep: pd.DataFrame, references: pd.DataFrame, out: Path) -> Pa
             left.errorbar([x], [y], xerr=rx, yerr=ry, color=colour, marker="*", ms=11, capsize=3, ls="none",
                           label=ref["label"])
             (b,), _ = _bars(one, "mean_barn_score")
-            right.axhline(b, color=colour, ls=style, lw=1.2, label=f"{ref['label']}: {b:.3f}")
+            right.axhline(b, color=colour, ls=style, lw=1.6, zorder=3, label=f"{ref['label']}: {b:.3f}")
             right.axhspan(ref["mean_barn_score_world_low"], ref["mean_barn_score_world_high"], color=colour,
                           alpha=0.08, lw=0)
         left.set_xlabel("failure rate (collisions + timeouts)", fontsize=8)

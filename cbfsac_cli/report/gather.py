@@ -159,3 +159,41 @@ def sweep_alphas(runs: Sequence[RunInfo]) -> dict[int, float]:
         if math.isfinite(value) and value > 0:
             found[run.id] = value
     return found
+
+
+def config_differences(config: dict[str, object], limit: int = 12) -> list[str]:
+    """"key=value" for each leaf of a run's resolved config that differs from configs/default.toml (at most
+    `limit`, then "... and N more"); keys default.toml lacks count as differences."""
+    out: list[str] = []
+
+    def walk(node: object, prefix: str) -> None:
+        if isinstance(node, dict):
+            for key, value in node.items():
+                walk(value, f"{prefix}.{key}" if prefix else str(key))
+            return
+        try:
+            same = default_value(prefix) == node
+        except (KeyError, TypeError):
+            same = False
+        if not same:
+            out.append(f"{prefix}={json.dumps(node)}")
+
+    walk(config if isinstance(config, dict) else {}, "")
+    return out if len(out) <= limit else [*out[:limit], f"... and {len(out) - limit} more"]
+
+
+def source_commit() -> str | None:
+    """The short git commit of the code making the report, None outside a git checkout (an installed wheel)."""
+    import subprocess
+    from pathlib import Path
+
+    try:
+        done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parent,
+                              capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=Path(__file__).resolve().parent, capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if done.returncode != 0:
+        return None
+    return done.stdout.strip() + (" (with uncommitted changes)" if dirty.stdout.strip() else "")

@@ -12,6 +12,7 @@ import pandas as pd
 from cbfsac_cli import __version__
 from cbfsac_cli.report import render, tables
 from cbfsac_cli.report.figure_set import FigureSet
+from cbfsac_cli.report.gather import config_differences, source_commit
 from cbfsac_cli.report.notes import BARN_SCORE_NOTE, FEW_EPISODES, FEW_MARK, few_note, how_many_few
 from cbfsac_cli.report.render import Document, Section, TableBlock
 from cbfsac_cli.store import RunInfo
@@ -140,6 +141,34 @@ def _sweep_display(sweep: pd.DataFrame, references: pd.DataFrame) -> pd.DataFram
     return pd.DataFrame(rows)
 
 
+def provenance(store: str, runs: Sequence[RunInfo], frame: pd.DataFrame) -> list[str]:
+    """Where the report came from: the store, the code, each run's config (as it differs from the defaults)
+    and the SAC policy versions its rows evaluated."""
+    commit = source_commit()
+    code = f"cbfsac {__version__}" + (f", commit {commit}" if commit else " (not a git checkout)")
+    by_version: dict[str, list[int]] = {}
+    by_config: dict[str, list[int]] = {}
+    for run in runs:
+        by_version.setdefault(run.version, []).append(run.id)
+        changed = config_differences(run.config)
+        by_config.setdefault("configs/default.toml" if not changed else "default.toml with " + ", ".join(changed),
+                             []).append(run.id)
+
+    def ids(runs_of: list[int]) -> str:
+        return ("run " if len(runs_of) == 1 else "runs ") + ", ".join(map(str, runs_of))
+
+    lines = [f"Store: {store}. Made by {code}; the runs were recorded by "
+             + "; ".join(f"cbfsac {v} ({ids(r)})" for v, r in by_version.items()) + "."]
+    lines.append("Configs: " + "; ".join(f"{ids(r)}: {c}" for c, r in by_config.items()) + ".")
+    sac = frame[frame["cbf_mode"] == "sac"]
+    if not sac.empty:
+        versions = sac.groupby("label")["policy_version"].apply(lambda v: sorted({int(x) for x in v.dropna()}))
+        lines.append("SAC policy versions: " + "; ".join(f"{label}: v{', v'.join(map(str, vs))}" if vs else
+                                                         f"{label}: none recorded" for label, vs in versions.items())
+                     + ".")
+    return lines
+
+
 def _runs_paragraph(runs: Sequence[RunInfo], frame: pd.DataFrame) -> str:
     """Which eval runs the report used, with their commands and episode counts."""
     counts = frame.groupby("run_id").size()
@@ -170,11 +199,12 @@ def sweep_section(sweep: pd.DataFrame, references: pd.DataFrame, run_alphas: dic
 
 def document(runs: Sequence[RunInfo], frame: pd.DataFrame, table1: pd.DataFrame, worlds: pd.DataFrame,
              diffs: pd.DataFrame, walls: pd.DataFrame, solve: pd.DataFrame, figs: FigureSet,
-             notes: list[str], sweep: Section, no_diff: str | None = None) -> Document:
-    """The report's sections, in the paper's order. `no_diff`: why Fig. 4(e) is not drawn (None: it is)."""
+             notes: list[str], sweep: Section, no_diff: str | None = None, store: str = "") -> Document:
+    """The report's sections, in the paper's order. `no_diff`: why Fig. 4(e) is not drawn (None: it is);
+    `store`: the store's URL as it may be shown (no password)."""
     now = datetime.now(UTC)
     intro = [f"Generated {now:%Y-%m-%d %H:%M} UTC by cbfsac {__version__} from {len(frame)} episodes.",
-             _runs_paragraph(runs, frame)]
+             *provenance(store, runs, frame), _runs_paragraph(runs, frame)]
     pooled = table1[table1["runs"].str.contains(",")]
     if not pooled.empty:
         rows = zip(pooled["label"], pooled["runs"], strict=True)
@@ -199,7 +229,8 @@ def document(runs: Sequence[RunInfo], frame: pd.DataFrame, table1: pd.DataFrame,
     sections.append(sweep)
     # An empty table would show headers and no rows: say why there is none instead.
     diff_blocks = [] if diffs.empty else [TableBlock("Success difference per world", _diff_display(diffs))]
-    sections.append(Section("Fig. 4(e): where SAC and constant alpha differ", [f"{no_diff}."] if no_diff else [],
+    said = [] if no_diff is None or no_diff in notes else [f"{no_diff}."]  # a note is printed once, above
+    sections.append(Section("Fig. 4(e): where SAC and constant alpha differ", said,
                             [*figs.blocks.get("diff", []), *diff_blocks]))
     sections.append(Section("Fig. 3(e)/4(f): one episode", [], figs.blocks.get("episode", [])))
     sections.append(Section("Computation time", [], [*figs.blocks.get("timing", []),

@@ -34,19 +34,20 @@ def _paper_row(controller: ControllerName, cbf_mode: CbfMode, success: float | N
 
 
 _MPC, _PD, _DWA = ControllerName.mpc, ControllerName.pd, ControllerName.dwa
-#: Table I rows in the paper's order: (controller, cbf_mode, robot) -> (label, paper success rate or None). The
-#: schedule rows (`cbfsac eval --cbf schedule`, the hand schedule) are ours beside the paper's.
+#: Table I rows in the order `cbfsac eval --matrix` runs and prints them (runtime.evaluate.table_one_rows):
+#: (controller, cbf_mode, robot) -> (label, paper success rate or None). The schedule rows (`cbfsac eval --cbf
+#: schedule`, the hand schedule) are ours beside the paper's.
 TABLE_ONE_ROWS: dict[tuple[str, str, str], tuple[str, float | None]] = dict([
-    _paper_row(_DWA, CbfMode.none, 0.59),
     _paper_row(_MPC, CbfMode.none, 0.71),
     _paper_row(_MPC, CbfMode.const, 0.78),
     _paper_row(_MPC, CbfMode.schedule, None),
     _paper_row(_MPC, CbfMode.sac, 0.98),
+    _paper_row(_MPC, CbfMode.sac, None, robot="spot"),
     _paper_row(_PD, CbfMode.none, 0.65),
     _paper_row(_PD, CbfMode.const, 0.68),
     _paper_row(_PD, CbfMode.schedule, None),
     _paper_row(_PD, CbfMode.sac, 0.72),
-    _paper_row(_MPC, CbfMode.sac, None, robot="spot"),
+    _paper_row(_DWA, CbfMode.none, 0.59),
 ])
 
 #: Columns that identify a Table I row.
@@ -65,7 +66,7 @@ def normalise(episodes: pd.DataFrame) -> pd.DataFrame:
 
 
 def _order(keys: list[tuple[str, str, str]]) -> list[tuple[str, str, str]]:
-    """The paper's row order first, then any other rows alphabetically."""
+    """Table I's row order (eval --matrix's) first, then any other rows alphabetically."""
     canonical = list(TABLE_ONE_ROWS)
     known = [key for key in canonical if key in keys]
     return known + sorted(key for key in keys if key not in TABLE_ONE_ROWS)
@@ -110,7 +111,7 @@ TABLE_ONE_COLUMNS: list[str] = [
 
 
 def table_one(episodes: pd.DataFrame) -> pd.DataFrame:
-    """Table I: one row per (controller, cbf_mode, robot) present, in the paper's order, with the paper's
+    """Table I: one row per (controller, cbf_mode, robot) present, in eval --matrix's order, with the paper's
     success rate beside it. Every episode of a row counts, whichever run recorded it (`runs` lists them)."""
     frame = normalise(episodes)
     groups = {key: group for key, group in frame.groupby(ROW_KEY)}

@@ -89,7 +89,7 @@ def test_table_one_numbers_come_from_the_episodes(store: tuple[Engine, dict[str,
     result = build_report(engine, None, tmp_path / "out", "all", trace_sample=20)
     assert result.run_ids == [runs["first"], runs["second"]]
     table = result.table1.set_index("label")
-    assert list(table.index) == ["DWA", "MPC const alpha", "MPC SAC", "PD const alpha"]
+    assert list(table.index) == ["MPC const alpha", "MPC SAC", "PD const alpha", "DWA"]
     sac = table.loc["MPC SAC"]
     # worlds 0 (S), 1 (S, S 0.5), 2 (C, S): 4 of 5, pooled over both runs
     assert (sac["episodes"], sac["worlds"], sac["successes"], sac["success_rate"]) == (5, 3, 4, 0.8)
@@ -259,3 +259,16 @@ def test_cli_prints_table_one_and_errors_without_eval_runs(store: tuple[Engine, 
     failed = CliRunner().invoke(_cli(str(empty.url)), ["report", "--out", str(out)])
     assert isinstance(failed.exception, UsageError) and failed.exception.exit_code == 2
     assert "no eval runs" in str(failed.exception)
+
+
+def test_the_page_says_where_it_came_from(store: tuple[Engine, dict[str, int]], tmp_path: Path) -> None:
+    engine, runs = store
+    start = start_run(engine, "eval", "cbfsac --set zcbf.mpc.alpha_const=2 eval --controller mpc",
+                      {"robot": {"r_v": 0.333}, "zcbf": {"mpc": {"alpha_const": 2.0}}}, "0.1.0")
+    add(engine, start, "mpc", "const", 9, "success", trace=False)
+    md = build_report(engine, None, tmp_path / "out", "md", trace_sample=5).markdown.read_text(encoding="utf-8")
+    assert f"Store: {engine.url.render_as_string(hide_password=True)}." in md
+    assert "Made by cbfsac " in md and "the runs were recorded by cbfsac 0.1.0" in md
+    assert f"run {start}: default.toml with zcbf.mpc.alpha_const=2.0" in md  # what differs from the defaults
+    assert "configs/default.toml" in md  # the fixture's runs: r_v as default.toml has it
+    assert "SAC policy versions: MPC SAC: none recorded" in md

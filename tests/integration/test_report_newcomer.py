@@ -235,8 +235,9 @@ def test_fig_4e_without_differences_is_a_sentence_with_the_true_world_count(tmp_
     result = build_report(engine, None, tmp_path / "out", "html", trace_sample=4)
     section = _section(result.html.read_text(encoding="utf-8"), "Fig. 4(e): where SAC and constant alpha differ")
     assert "<table" not in section  # no headers without rows
-    assert "same success rate on all 3 worlds (6 controller-world pairs)" in section
-    assert not any("6 common worlds" in note for note in result.notes)
+    assert "succeed equally often in every one of the 3 worlds (6 controller-world pairs) both rows" in section
+    assert section.count("succeed equally often") == 1  # printed once, not again as a note
+    assert not any("equally often" in note or "6 common worlds" in note for note in result.notes)
 
 
 def test_tables_have_human_headers_with_units_and_scroll_inside_the_page(tmp_path: Path) -> None:

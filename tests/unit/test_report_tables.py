@@ -73,7 +73,7 @@ def test_table_one_counts_rates_and_barn_mean_per_world_first() -> None:
         ("mpc", "sac", 0, "success", 0.25, 1, "spot"),
     ])
     table = tables.table_one(frame).set_index("label")
-    assert list(table.index) == ["DWA", "MPC SAC", "MPC SAC (spot)"]  # the paper's order
+    assert list(table.index) == ["MPC SAC", "MPC SAC (spot)", "DWA"]  # the order eval --matrix runs and prints
     sac = table.loc["MPC SAC"]
     assert (sac["episodes"], sac["worlds"], sac["successes"]) == (4, 2, 1)
     assert sac["success_rate"] == 0.25

@@ -15,8 +15,8 @@ braking form, the paper's eq:h_func_def), alpha constant over the horizon (updat
 s_k > 0 is reported as a violation:
   * barrier_form "discrete" (default): the discrete-time ZCBF h(x_{k+1}) >= (1 - alpha dt) h(x_k) on the
     predicted states. With the stopping (or braking) barrier, braking keeps h from falling, so the rows stay
-    satisfiable and a smaller alpha only removes inputs: the closed loop gets safer as alpha falls (README
-    "Barrier forms").
+    satisfiable and a smaller alpha only removes inputs: the closed loop gets safer as alpha falls
+    (docs/barrier-forms.md).
   * barrier_form "continuous": the paper's OCP row L_f h(x_k) + L_g h(x_k) u_k + alpha h(x_k) >= 0 (point forms
     only: the stopping form reads the field along a path, which these rows' Hessian terms cannot).
 Nonlinear dynamics and the ESDF barrier are handled by sequential linearisation (SQP): the first QP is linearised

@@ -51,7 +51,7 @@ def test_filter_keeps_h_nonnegative_where_unfiltered_pd_collides(worker: Episode
     bare = worker.run(Job(world=wall_world(), controller="pd", cbf="none", trial=0, seed=1))
     assert bare.meta["outcome"] == "collision"
     # alpha at its lower bound: with |a| <= 3 m/s^2 and d1 = 0.3 the set where the ZCBF-QP is feasible is only
-    # invariant head-on from 1.5 m/s for alpha + 3 d1 below ~2.4 (alpha 4 cannot brake in time: see README).
+    # invariant head-on from 1.5 m/s for alpha + 3 d1 below ~2.4 (alpha 4 cannot brake in time: docs/barrier-forms.md).
     safe = worker.run(Job(world=wall_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.5))
     assert safe.meta["outcome"] == "timeout"  # it stops in front of the wall and waits
     # Up to discretisation: the sensed d_o is quantised to the 0.05 m map cell, so h may end one cell below 0.

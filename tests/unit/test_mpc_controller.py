@@ -51,7 +51,7 @@ def test_mpc_first_input_meets_the_one_step_condition_on_the_model(seed: int, he
 
 
 def test_mpc_uncertified_keeps_the_plans_first_input_and_the_slack_as_its_verdict() -> None:
-    """mpc.certify_first_input = false is the plain SQP (measured in the README's sweep): no certificate."""
+    """mpc.certify_first_input = false is the plain SQP (measured in docs/results.md's sweep): no certificate."""
     def mpc(*overrides: str) -> MPCController:
         return MPCController(params.mpc_setup(load_config(overrides=list(overrides))))
 

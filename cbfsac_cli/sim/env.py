@@ -344,8 +344,8 @@ class JackalSim:
     def _near_movers(self) -> list[int]:
         """The movers that may come within _mover_reach of the robot during the cycle starting now (their reach
         plus their own travel in a cycle), placed every physics step; the others cannot touch the chassis this
-        cycle, so their bodies wait off the arena (moving four bodies every step was half of realism's cost,
-        docs/results.md) and only their positions at the cycle's end are computed, for the LiDAR and the
+        cycle, so their bodies wait off the arena (moving four bodies every step was ~0.2 ms of realism's 0.85 ms
+        a cycle, docs/results.md) and only their positions at the cycle's end are computed, for the LiDAR and the
         clearance. All of them with the GUI open."""
         x, y = self._cycle_xy
         travel = 1.0 / self.params.control_hz

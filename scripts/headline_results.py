@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from cbfsac_cli.report import tables  # noqa: E402
+from cbfsac_cli.report.gather import sweep_alphas  # noqa: E402
 from cbfsac_cli.store import episodes_frame, list_runs, make_engine  # noqa: E402
 from cbfsac_cli.store.schema import open_store  # noqa: E402
 
@@ -59,7 +60,7 @@ def run(db: str, args: list[str], resume: bool) -> float:
 def headline(db: str, families: list[str]) -> tuple[str, dict[str, object]]:
     """The markdown of the headline tables from the store, and their figures for the JSON line."""
     engine = make_engine(db)
-    sweep_runs = {r.id for r in list_runs(engine, kind="eval") if "sweep" in (r.notes or "")}
+    sweep_runs = set(sweep_alphas(list_runs(engine, kind="eval")))
     frame = tables.normalise(episodes_frame(engine))
     lines, figures = [], {}
     for family in families:

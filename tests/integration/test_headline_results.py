@@ -33,6 +33,14 @@ def test_tables_only_writes_each_familys_table_between_the_markers(tmp_path: Pat
                 "world_set": world_set, "world_id": world, "controller": "mpc", "cbf_mode": "const", "robot": "jackal",
                 "outcome": "success" if world else "collision", "seed": world, "trial": 0, "sim_time": 10.0,
                 "barn_score": 0.4 if world else 0.0, "wall_time": 1.0, "steps": 10})
+    # A sweep run's episodes stay out of Table I (they are the sweep's).
+    swept = start_run(engine, "eval", "cbfsac sweep", {}, "0.1.0",
+                      notes=json.dumps({"sweep": {"controller": "mpc", "alphas": [3.0], "alpha": 3.0}}))
+    for world in range(4):
+        record_episode(engine, swept, {
+            "world_set": "own", "world_id": world, "controller": "mpc", "cbf_mode": "const", "robot": "jackal",
+            "outcome": "collision", "seed": world, "trial": 0, "sim_time": 3.0, "barn_score": 0.0, "wall_time": 1.0,
+            "steps": 3})
     out = tmp_path / "results.md"
     out.write_text("# Results\n\nkept above\n\n<!-- headline:start -->\nold\n<!-- headline:end -->\n\nkept below\n")
     monkeypatch.setattr(sys, "argv", ["headline_results.py", "--db", url, "--tables-only", "--out", str(out)])

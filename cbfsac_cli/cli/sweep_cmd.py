@@ -232,7 +232,7 @@ def _number(value: object) -> float | None:
 
 def print_summary(console: Console, controller: str, summary: list[dict[str, object]], as_json: bool) -> None:
     """One rich table (a row per alpha) or one JSON object."""
-    from cbfsac_cli.report.intervals import FIGURES
+    from cbfsac_cli.report.intervals import FIGURES, json_interval
     from cbfsac_cli.report.render import interval_text, with_interval
 
     if as_json:
@@ -240,7 +240,7 @@ def print_summary(console: Console, controller: str, summary: list[dict[str, obj
                 "mean_barn_score", "infeasible_per_episode", "ci_low", "ci_high", "mean_sim_time_success")
         payload = {"controller": controller, "runs": [
             {k: _number(r[k]) for k in keys}
-            | {f"{name}_world": _pair(r[f"{name}_world_low"], r[f"{name}_world_high"]) for name in FIGURES}
+            | {f"{name}_world": json_interval(r[f"{name}_world_low"], r[f"{name}_world_high"]) for name in FIGURES}
             for r in summary]}
         typer.echo(json.dumps(payload))
         return
@@ -263,12 +263,6 @@ def print_summary(console: Console, controller: str, summary: list[dict[str, obj
                       cell(r, "timeout_rate"), cell(r, "mean_barn_score", 3), cell(r, "mean_sim_time_success", 1),
                       _fmt(r["infeasible_per_episode"], 1), str(r["eval_run_id"]))
     console.print(table)
-
-
-def _pair(low: object, high: object) -> list[float] | None:
-    """An interval as a JSON [low, high], None where a bound is NaN."""
-    a, b = _number(low), _number(high)
-    return None if a is None or b is None else [a, b]
 
 
 def _fmt(value: object, digits: int = 2) -> str:

@@ -152,9 +152,10 @@ def against_best_constant(table1: pd.DataFrame, rows: pd.DataFrame, sweep: pd.Da
             episodes = rows[(rows["controller"] == controller) & (rows["robot"] == robot)
                             & (rows["cbf_mode"] == row["cbf_mode"])]
             out.at[index, "best_const"] = name
-            if pairs(best, episodes).empty:
+            try:
+                result = compare(best, episodes, seed=seed)
+            except UsageError:  # no common (world, trial, seed): nothing to set beside the best constant
                 continue
-            result = compare(best, episodes, seed=seed)
             out.loc[index, BEST_CONST_COLUMNS[1:]] = [result.pairs, result.barn_score.difference,
                                                       *result.barn_score.interval, result.success.difference,
                                                       *result.success.interval]

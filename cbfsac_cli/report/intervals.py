@@ -158,6 +158,12 @@ def interval_columns(episodes: pd.DataFrame, seed: int = SEED) -> dict[str, floa
             for side, value in (("low", low), ("high", high))}
 
 
+def json_interval(low: object, high: object) -> list[float] | None:
+    """An interval as JSON's [low, high], None where a bound is missing or NaN (an undefined interval)."""
+    bounds = [None if v is None else float(v) for v in (low, high)]  # type: ignore[arg-type]
+    return None if any(v is None or math.isnan(v) for v in bounds) else bounds  # type: ignore[return-value]
+
+
 #: The flat columns interval_columns gives, in order.
 INTERVAL_COLUMNS: list[str] = [f"{name}_world_{side}" for name in FIGURES for side in ("low", "high")]
 

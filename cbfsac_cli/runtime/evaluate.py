@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 
@@ -175,9 +174,4 @@ def summarise(frame: pd.DataFrame) -> dict[str, object]:
         "mean_barn_score_4ot": float(per_world_4ot.mean()),  # the 2022-2023 clip at 4 OT: at most 0.25
         "mean_sim_time_success": float(success["sim_time"].mean()) if len(success) else None,
         "mean_wall_time": float(frame["wall_time"].mean()),
-    } | {f"{name}_world": _bounds(bounds[name]) for name in intervals.FIGURES}
-
-
-def _bounds(interval: tuple[float, float]) -> list[float] | None:
-    """An interval as a JSON-ready [low, high], None where it is undefined (NaN)."""
-    return None if any(math.isnan(v) for v in interval) else [interval[0], interval[1]]
+    } | {f"{name}_world": intervals.json_interval(*bounds[name]) for name in intervals.FIGURES}

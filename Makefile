@@ -12,7 +12,7 @@ TORCH_INDEX ?=
 PIP_INSTALL := $(PIP) install --disable-pip-version-check -c constraints.txt$(if $(TORCH_INDEX), --extra-index-url $(TORCH_INDEX))
 DEMO_DIR ?= demo-out
 
-.PHONY: install demo test lint bench bench-pendulum results clean
+.PHONY: install demo test test-fast lint bench bench-pendulum results clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,10 @@ demo: install
 
 test: install
 	$(BIN)/pytest -q
+
+# The unit and CLI tests alone (no episodes of the integration and end-to-end suites): a minute or so.
+test-fast: install
+	$(BIN)/pytest -q tests/unit tests/cli
 
 lint: install
 	$(BIN)/ruff check cbfsac_cli tests bench scripts migrations

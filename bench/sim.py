@@ -4,8 +4,9 @@
 
 Runs on the same world and commands: `ideal` (the true pose, no latency, the nominal robot, no movers) and
 `realism` (the shipped realism profile: the pose estimate, robot.latency_s, the model spread, and the dynamic
-family's movers.dynamic_count movers), alternated for --rounds rounds (a slow spell of a shared core then
-falls on both); each figure is the median over the rounds, and the JSON holds both and their ratio.
+family's movers.dynamic_count movers), two simulators taking turns of BLOCK cycles (a slow spell of a shared
+core then falls on both), for --rounds rounds; each figure is the median over the rounds, and the JSON holds both and
+their ratio.
 
 One "cycle" = the physics steps of one 0.1 s control cycle + contact checks + a 720-beam scan + true
 clearance (JackalSim.step), then the occupancy update and the incremental ESDF (what the runtime does each
@@ -50,6 +51,9 @@ LIDAR = LidarParams(fov_deg=270.0, beams=720, range_min=0.1, range_max=30.0, noi
 SIM = SimParams(control_hz=10.0, physics_hz=100.0, solver_iterations=40, timeout_s=100.0, success_radius=1.0)
 MAP = MapParams(resolution=0.05, margin=1.0, esdf_max_distance=2.0)
 GRIDS = Path("/work/shared/barn/grid_files")
+#: Cycles a simulator runs before the other takes its turn: long enough that each keeps its caches warm (turns of
+#: one cycle made both ~15 % slower), short enough (~0.1 s) that a slow spell of a shared core falls on both.
+BLOCK = 25
 
 
 def load_world(index: int) -> tuple[WorldGeometry, str]:
@@ -75,7 +79,7 @@ def _ms(samples: list[float]) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=150)
-    parser.add_argument("--rounds", type=int, default=3, help="ideal / realism alternations (medians over them)")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds of --cycles cycles each (medians over them)")
     parser.add_argument("--world", type=int, default=1)
     parser.add_argument("--noise", type=float, default=None,
                         help="LiDAR range noise [m] (default: sensor.noise_std of the shipped config)")
@@ -87,14 +91,20 @@ def main() -> None:
     warm_up()
     rounds: dict[str, list[dict[str, float]]] = {"ideal": [], "realism": []}
     for _ in range(args.rounds):
-        rounds["ideal"].append(measure(world, noise, args.cycles, IDEAL, None))
-        rounds["realism"].append(measure(world, noise, args.cycles, params.realism(cfg), movers))
-    runs = {kind: {key: statistics.median(r[key] for r in results) for key in results[0]}
-            for kind, results in rounds.items()}
+        runs = {"ideal": Cycles(world, noise, IDEAL, None),
+                "realism": Cycles(world, noise, params.realism(cfg), movers)}
+        for start in range(0, args.cycles, BLOCK):  # in turns of BLOCK cycles, each first in turn
+            for kind in (("ideal", "realism") if start // BLOCK % 2 else ("realism", "ideal")):
+                for k in range(start, min(start + BLOCK, args.cycles)):
+                    runs[kind].cycle(k)
+        for kind, run in runs.items():
+            rounds[kind].append(run.figures())
+    medians = {kind: {key: statistics.median(r[key] for r in results) for key in results[0]}
+               for kind, results in rounds.items()}
     figures: dict[str, object] = {"world": name, "lidar_noise_m": noise, "cycles": args.cycles,
                                   "rounds": args.rounds, "physics_hz": SIM.physics_hz, "movers": movers.count}
-    for key in runs["ideal"]:
-        ideal, real = runs["ideal"][key], runs["realism"][key]
+    for key in medians["ideal"]:
+        ideal, real = medians["ideal"][key], medians["realism"][key]
         print(f"{key:>24}: ideal {ideal:>9}  realism {real:>9}  ratio {real / ideal if ideal else math.nan:.3f}")
         figures[key] = {"ideal": ideal, "realism": real, "ratio": round(real / ideal, 3) if ideal else None}
     print(json.dumps(figures))
@@ -111,64 +121,72 @@ def warm_up() -> None:
     esdf_from_occupied(occupied, np.zeros(2), MAP.resolution, MAP.esdf_max_distance)
 
 
-def measure(world: WorldGeometry, noise: float, cycles: int, realism: Realism,
-            movers: object) -> dict[str, float]:
-    """The timings of `cycles` cycles under `realism` with `movers` (MoverParams or None)."""
-    sim = JackalSim(world, JACKAL, dataclasses.replace(LIDAR, noise_std=noise), SIM, realism)
-    noise_rng = np.random.default_rng(0)  # for the separately timed scans
-    obs = sim.reset(0, movers, "bench")
-    grid = OccupancyGrid(world.bounds, MAP.resolution, MAP.margin)
-    esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, MAP.esdf_max_distance)
-    rebuilds = 0
-    t_step, t_scan, t_map, t_esdf, t_cycle = [], [], [], [], []
-    resets = 0
-    for k in range(cycles):
-        # Weave forward at ~0.8 m/s through the open 2 m before the obstacle field; restart before it.
-        u = np.array([0.8 - obs.state.v if k % 25 else 0.0, 0.5 * math.sin(0.3 * k)])
+class Cycles:
+    """One simulator under `realism` with `movers` (MoverParams or None), timed a cycle at a time (`cycle`), so
+    that two of them can take turns; `figures` gives the timings so far."""
+
+    def __init__(self, world: WorldGeometry, noise: float, realism: Realism, movers: object) -> None:
+        self.world, self.movers = world, movers
+        self.sim = JackalSim(world, JACKAL, dataclasses.replace(LIDAR, noise_std=noise), SIM, realism)
+        self._noise_rng = np.random.default_rng(0)  # for the separately timed scans
+        self.resets = self.rebuilds = 0
+        self.times: dict[str, list[float]] = {"step": [], "scan": [], "map": [], "esdf": [], "cycle": []}
+        self.obs = self.sim.reset(0, self.movers, "bench")
+        self.grid, self.esdf = self._new_map()
+
+    def _new_map(self) -> tuple[OccupancyGrid, IncrementalEsdf]:
+        grid = OccupancyGrid(self.world.bounds, MAP.resolution, MAP.margin)
+        return grid, IncrementalEsdf(grid.shape, grid.origin, grid.resolution, MAP.esdf_max_distance)
+
+    def _restart(self) -> None:  # not timed
+        self.rebuilds += self.esdf.rebuilds
+        self.obs = self.sim.reset(0, self.movers, "bench")
+        self.grid, self.esdf = self._new_map()
+        self.resets += 1
+
+    def cycle(self, k: int) -> None:
+        """Cycle k: weave forward at ~0.8 m/s through the open 2 m before the obstacle field; restart before it."""
+        u = np.array([0.8 - self.obs.state.v if k % 25 else 0.0, 0.5 * math.sin(0.3 * k)])
         t0 = time.perf_counter()
-        res = obs = sim.step(u)
+        res = self.obs = self.sim.step(u)
         t1 = time.perf_counter()
-        grid.update(res.scan.origin, res.scan.world_angles, res.scan.ranges, res.scan.range_max)
+        self.grid.update(res.scan.origin, res.scan.world_angles, res.scan.ranges, res.scan.range_max)
         t2 = time.perf_counter()
-        esdf.update(grid.occupied).sample(res.state.x, res.state.y)
+        self.esdf.update(self.grid.occupied).sample(res.state.x, res.state.y)
         t3 = time.perf_counter()
-        t_step.append(t1 - t0)
-        t_map.append(t2 - t1)
-        t_esdf.append(t3 - t2)
-        t_cycle.append(t3 - t0)
-        ts = time.perf_counter()
-        sim.lidar.scan(res.state.pose, noise_rng)
-        t_scan.append(time.perf_counter() - ts)
-        if res.status.value != "running" or res.state.y > world.start[1] + 1.8:
-            obs = sim.reset(0, movers, "bench")  # not timed
-            grid = OccupancyGrid(world.bounds, MAP.resolution, MAP.margin)
-            rebuilds += esdf.rebuilds
-            esdf = IncrementalEsdf(grid.shape, grid.origin, grid.resolution, MAP.esdf_max_distance)
-            resets += 1
-    sim.step(np.array([0.8, 0.3]))
+        self.sim.lidar.scan(res.state.pose, self._noise_rng)
+        t4 = time.perf_counter()
+        for key, dt in zip(("step", "map", "esdf", "cycle", "scan"), (t1 - t0, t2 - t1, t3 - t2, t3 - t0, t4 - t3),
+                           strict=True):
+            self.times[key].append(dt)
+        if res.status.value != "running" or res.state.y > self.world.start[1] + 1.8:
+            self._restart()
 
-    # Bare physics steps/s: stepSimulation alone, the robot rolling in the open (same client, same world).
-    client = sim._client  # bench only: reaching into the sim to time the raw step
-    n_raw = 2400
-    t0 = time.perf_counter()
-    for _ in range(n_raw):
-        p.stepSimulation(physicsClientId=client)
-    steps_per_s = n_raw / (time.perf_counter() - t0)
-    sim.close()
-
-    return {
-        "resets": resets,
-        "physics_steps_per_s": round(steps_per_s),
-        "ms_per_sim_step_cycle": round(_ms(t_step), 3),
-        "ms_per_scan": round(_ms(t_scan), 3),
-        "ms_per_map_update": round(_ms(t_map), 3),
-        "ms_per_esdf": round(_ms(t_esdf), 3),
-        "ms_per_esdf_mean": round(1e3 * statistics.fmean(t_esdf), 3),
-        "esdf_full_rebuilds": rebuilds + esdf.rebuilds,
-        "ms_per_map_and_esdf": round(_ms(t_map) + _ms(t_esdf), 3),
-        "ms_per_full_cycle": round(_ms(t_cycle), 3),
-        "real_time_factor": round(0.1 / statistics.median(t_cycle), 1),
-    }
+    def figures(self) -> dict[str, float]:
+        """The timings so far, then bare physics steps/s (stepSimulation alone, the robot rolling in the open);
+        closes the simulator."""
+        self.sim.step(np.array([0.8, 0.3]))
+        client = self.sim._client  # bench only: reaching into the sim to time the raw step
+        n_raw = 2400
+        t0 = time.perf_counter()
+        for _ in range(n_raw):
+            p.stepSimulation(physicsClientId=client)
+        steps_per_s = n_raw / (time.perf_counter() - t0)
+        self.sim.close()
+        t = self.times
+        return {
+            "resets": self.resets,
+            "physics_steps_per_s": round(steps_per_s),
+            "ms_per_sim_step_cycle": round(_ms(t["step"]), 3),
+            "ms_per_scan": round(_ms(t["scan"]), 3),
+            "ms_per_map_update": round(_ms(t["map"]), 3),
+            "ms_per_esdf": round(_ms(t["esdf"]), 3),
+            "ms_per_esdf_mean": round(1e3 * statistics.fmean(t["esdf"]), 3),
+            "esdf_full_rebuilds": self.rebuilds + self.esdf.rebuilds,
+            "ms_per_map_and_esdf": round(_ms(t["map"]) + _ms(t["esdf"]), 3),
+            "ms_per_full_cycle": round(_ms(t["cycle"]), 3),
+            "real_time_factor": round(0.1 / statistics.median(t["cycle"]), 1),
+        }
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ import typer
 from typer.core import TyperGroup
 
 from cbfsac_cli import __version__
-from cbfsac_cli.cli import compare_cmd, config_cmd, eval_cmd, learn, report, sweep_cmd
+from cbfsac_cli.cli import compare_cmd, config_cmd, db, eval_cmd, learn, report, sweep_cmd, worlds
 from cbfsac_cli.cli.state import AppState, carry_db, given_db
 from cbfsac_cli.errors import CbfsacError
 
@@ -107,20 +107,8 @@ app.command("sweep")(sweep_cmd.sweep_command)
 app.command("compare")(compare_cmd.compare_command)
 app.command("report")(report.report_command)
 app.add_typer(learn.policy_app, name="policy")
-
-
-def _register_optional_groups() -> None:
-    """Command groups whose modules exist (each lands with its issue)."""
-    from importlib import import_module
-
-    for name, module in (("db", "db"), ("worlds", "worlds")):
-        try:
-            mod = import_module(f"cbfsac_cli.cli.{module}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"cbfsac_cli.cli.{module}":
-                raise
-            continue
-        app.add_typer(mod.app, name=name)
+app.add_typer(db.app, name="db")
+app.add_typer(worlds.app, name="worlds")
 
 
 def _version(value: bool) -> None:
@@ -143,8 +131,6 @@ def main_options(
 ) -> None:
     ctx.obj = AppState(db_url=db, config_files=list(config), overrides=list(set_))
 
-
-_register_optional_groups()
 
 
 def _terminate(signum: int, frame: object) -> None:

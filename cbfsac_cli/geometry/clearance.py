@@ -17,13 +17,6 @@ from cbfsac_cli.geometry.raycast import box_frames
 from cbfsac_cli.geometry.world import WorldGeometry
 
 
-def _to_body(points: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
-    """World points (n, 2) [m] in the body frame of pose (x, y, theta) [m, m, rad]."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    rel = points - np.array([pose[0], pose[1]])
-    return np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=1)
-
-
 def rectangle_to_circles(pose: tuple[float, float, float], length: float, width: float, centres: np.ndarray,
                          radius: float) -> np.ndarray:
     """Signed distance from the rectangle (length x width, centred at pose) to each circle [m], (K,)."""

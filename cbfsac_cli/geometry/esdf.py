@@ -34,7 +34,13 @@ import math
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from cbfsac_cli.geometry.esdf_kernels import distance_to_occupied, sourced_from, stamp_discs, stamp_reach
+from cbfsac_cli.geometry.esdf_kernels import (
+    distance_at,
+    distance_to_occupied,
+    sourced_from,
+    stamp_discs,
+    stamp_reach,
+)
 from cbfsac_cli.geometry.field import FieldSample
 
 #: Offset from occupied cell centres to the modelled surface [cells] (see module doc).
@@ -246,7 +252,7 @@ class IncrementalEsdf:
         if targets.shape[0] == 0:
             return
         # Only occupied cells within the disc radius of a target can be its nearest unsaturated source, so the
-        # distance transform of the targets' box grown by that radius is exact for them; cheaper than a k-d tree
+        # distances within the targets' box grown by that radius are exact for them; cheaper than a k-d tree
         # over the box's sources once a mover has left (thousands of targets: bench/sim.py).
         ti, tj = np.divmod(targets, ny)
         r = self._radius
@@ -256,7 +262,6 @@ class IncrementalEsdf:
         fresh = np.full(targets.shape[0], self.max_distance)
         if box.any():
             offset = SURFACE_OFFSET_CELLS * self.resolution
-            band = (int(ti.min()) - i0, int(ti.max()) - i0 + 1)  # the targets' rows: all the transform must reach
-            centre = distance_to_occupied(box, band)[ti - i0 - band[0], tj - j0] * self.resolution
+            centre = distance_at(box, ti - i0, tj - j0) * self.resolution
             fresh = np.minimum(centre - offset, self.max_distance)
         self.values.reshape(-1)[targets] = fresh

@@ -5,8 +5,8 @@ distance_to_occupied(occupied) equals scipy.ndimage.distance_transform_edt(~occu
 the square root of the exact integer squared distance; tests/unit/test_esdf.py compares them on random grids)
 at a quarter of its time on the ESDF's boxes: scipy computes the whole feature transform (the nearest cell's
 indices) and the distances from it; this computes only the squared distances, by Felzenszwalb and
-Huttenlocher's lower envelope of parabolas (Theory of Computing 8, 2012), one pass per axis. It can also stop
-at a band of rows, which is all IncrementalEsdf._clear needs (bench/sim.py; docs/results.md).
+Huttenlocher's lower envelope of parabolas (Theory of Computing 8, 2012), one pass per axis. distance_at gives
+the same values at chosen cells only, which is all IncrementalEsdf._clear needs (bench/sim.py; docs/results.md).
 
 stamp_discs and sourced_from do per cell what IncrementalEsdf did with numpy window operations (~20 us a cell,
 a dozen cells a cycle), with the same comparisons, so the same values.
@@ -20,40 +20,64 @@ import numba
 import numpy as np
 
 
-def distance_to_occupied(occupied: np.ndarray, rows: tuple[int, int] | None = None) -> np.ndarray:
+def distance_to_occupied(occupied: np.ndarray) -> np.ndarray:
     """Distance [cells] from each cell centre of the boolean grid `occupied` (nx, ny) to the nearest True
-    cell's centre; with rows=(i0, i1), only for rows i0 <= i < i1 (an (i1 - i0, ny) array). The grid must
-    hold at least one True cell."""
+    cell's centre. The grid must hold at least one True cell."""
+    return _distance_grid(_checked(occupied))
+
+
+def distance_at(occupied: np.ndarray, cells_i: np.ndarray, cells_j: np.ndarray) -> np.ndarray:
+    """distance_to_occupied(occupied) at the cells (cells_i[k], cells_j[k]) only: (k,) [cells]. The column pass
+    runs over the whole grid, then each cell searches the columns outward from its own and stops once the
+    column offset alone is no nearer than the best found; IncrementalEsdf._clear needs a few hundred to a few
+    thousand cells of a box, where the row pass over the targets' rows cost twice as much (docs/performance.md)."""
+    occupied = _checked(occupied)
+    cells_i = np.ascontiguousarray(cells_i, dtype=np.int64)
+    cells_j = np.ascontiguousarray(cells_j, dtype=np.int64)
+    nx, ny = occupied.shape
+    if cells_i.shape != cells_j.shape or cells_i.ndim != 1:
+        raise ValueError("distance_at needs two 1-D index arrays of one length")
+    if cells_i.shape[0] and (cells_i.min() < 0 or cells_i.max() >= nx or cells_j.min() < 0 or cells_j.max() >= ny):
+        raise ValueError(f"cells outside the {nx} x {ny} grid")
+    return _distance_cells(occupied, cells_i, cells_j)
+
+
+def _checked(occupied: np.ndarray) -> np.ndarray:
     occupied = np.ascontiguousarray(occupied, dtype=np.bool_)
     if occupied.ndim != 2 or not occupied.any():
         raise ValueError("distance_to_occupied needs a 2-D grid with at least one occupied cell")
-    i0, i1 = (0, occupied.shape[0]) if rows is None else rows
-    if not 0 <= i0 <= i1 <= occupied.shape[0]:
-        raise ValueError(f"rows {rows} outside the grid's {occupied.shape[0]} rows")
-    return _distance_rows(occupied, i0, i1)
+    return occupied
 
 
 @numba.njit(cache=True, nogil=True)
-def _distance_rows(occupied: np.ndarray, i0: int, i1: int) -> np.ndarray:  # pragma: no cover - compiled
+def _column_squares(occupied: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """(nx, ny) int: squared distance to the nearest occupied cell of the same column, nx^2 + ny^2 + 1 (more
+    than any squared distance on the grid) where the column holds none."""
     nx, ny = occupied.shape
-    far = float(nx * nx + ny * ny + 1)  # more than any squared distance on the grid: "no cell in this column"
-    # Pass 1, down each column: squared distance to the nearest occupied cell of the same column.
-    column = np.empty((nx, ny))
+    far = nx * nx + ny * ny + 1
+    column = np.empty((nx, ny), np.int64)
     for j in range(ny):
         d = -1
         for i in range(nx):
             d = 0 if occupied[i, j] else (d + 1 if d >= 0 else -1)
-            column[i, j] = far if d < 0 else float(d * d)
+            column[i, j] = far if d < 0 else d * d
         d = -1
         for i in range(nx - 1, -1, -1):
             d = 0 if occupied[i, j] else (d + 1 if d >= 0 else -1)
             if d >= 0 and d * d < column[i, j]:
-                column[i, j] = float(d * d)
-    # Pass 2, along each row: the lower envelope of the parabolas (j - q)^2 + column[i, q].
-    out = np.empty((i1 - i0, ny))
+                column[i, j] = d * d
+    return column
+
+
+@numba.njit(cache=True, nogil=True)
+def _distance_grid(occupied: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    nx, ny = occupied.shape
+    column = _column_squares(occupied)
+    # Along each row: the lower envelope of the parabolas (j - q)^2 + column[i, q] (integers, exact in floats).
+    out = np.empty((nx, ny))
     vertex = np.empty(ny, np.int64)
     bound = np.empty(ny + 1)
-    for i in range(i0, i1):
+    for i in range(nx):
         f = column[i]
         k = 0
         vertex[0] = 0
@@ -75,7 +99,27 @@ def _distance_rows(occupied: np.ndarray, i0: int, i1: int) -> np.ndarray:  # pra
             while bound[k + 1] < q:
                 k += 1
             v = vertex[k]
-            out[i - i0, q] = np.sqrt((q - v) * (q - v) + f[v])
+            out[i, q] = np.sqrt(float((q - v) * (q - v) + f[v]))
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _distance_cells(occupied: np.ndarray, cells_i: np.ndarray,
+                    cells_j: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    ny = occupied.shape[1]
+    column = _column_squares(occupied)
+    out = np.empty(cells_i.shape[0])
+    for k in range(cells_i.shape[0]):
+        row, j = column[cells_i[k]], cells_j[k]
+        best = row[j]
+        s = 1
+        while s * s < best and (j - s >= 0 or j + s < ny):
+            if j - s >= 0 and s * s + row[j - s] < best:
+                best = s * s + row[j - s]
+            if j + s < ny and s * s + row[j + s] < best:
+                best = s * s + row[j + s]
+            s += 1
+        out[k] = np.sqrt(float(best))
     return out
 
 

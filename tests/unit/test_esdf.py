@@ -13,7 +13,7 @@ from hypothesis.extra.numpy import arrays
 from scipy.ndimage import distance_transform_edt
 
 from cbfsac_cli.geometry.esdf import SURFACE_OFFSET_CELLS, IncrementalEsdf, esdf_from_occupied
-from cbfsac_cli.geometry.esdf_kernels import distance_to_occupied
+from cbfsac_cli.geometry.esdf_kernels import distance_at, distance_to_occupied
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.raycast import beam_angles, cast_world
 
@@ -47,14 +47,23 @@ def test_the_compiled_transform_equals_scipys_bit_for_bit(seed: int, nx: int, ny
     occupied[rng.integers(nx), rng.integers(ny)] = True  # the transform needs one occupied cell
     ref = distance_transform_edt(~occupied)
     assert np.array_equal(distance_to_occupied(occupied), ref)
-    i0 = int(rng.integers(nx + 1))
-    i1 = int(rng.integers(i0, nx + 1))
-    assert np.array_equal(distance_to_occupied(occupied, (i0, i1)), ref[i0:i1])
+    cells = rng.integers(0, nx * ny, size=int(rng.integers(0, 40)))
+    ci, cj = np.divmod(cells, ny)
+    assert np.array_equal(distance_at(occupied, ci, cj), ref[ci, cj])
 
 
 def test_the_compiled_transform_refuses_a_grid_with_nothing_occupied() -> None:
     with pytest.raises(ValueError, match="at least one occupied cell"):
         distance_to_occupied(np.zeros((4, 5), dtype=bool))
+    with pytest.raises(ValueError, match="at least one occupied cell"):
+        distance_at(np.zeros((4, 5), dtype=bool), np.array([0]), np.array([0]))
+
+
+def test_distances_at_cells_outside_the_grid_are_refused() -> None:
+    occupied = np.zeros((4, 5), dtype=bool)
+    occupied[1, 1] = True
+    with pytest.raises(ValueError, match="outside the 4 x 5 grid"):
+        distance_at(occupied, np.array([4]), np.array([0]))
 
 
 def _random_field(seed: int):

@@ -42,8 +42,8 @@ from sqlalchemy import select
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.rl.sac import Batch
-from cbfsac_cli.runtime import learner
-from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup, episode_seed
+from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup, episode_seed
+from cbfsac_cli.runtime.learning import learner
 from cbfsac_cli.worldset import load_project_worlds, project_split
 
 
@@ -92,7 +92,7 @@ def protocol_run(protocol: str, controller: str, worlds: int, episodes: int, upd
     the store says of it: command and run wall [s], summed episode wall [s], updates run, the updates' rate [1/s]
     between the first and the last version published (async: the learner's own pace, its idle waits included),
     the final policy's n_updates."""
-    from cbfsac_cli.runtime.learner import load_agent
+    from cbfsac_cli.runtime.learning.learner import load_agent
     from cbfsac_cli.store import find_run, list_policies, make_engine
     from cbfsac_cli.store.models import Episode
 

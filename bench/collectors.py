@@ -1,6 +1,6 @@
 """Many collectors, one learner on one PostgreSQL store: transitions per second with 1, 2 and 4 collectors.
 
-For each count, on a new database of a throwaway PostgreSQL server (cbfsac_cli.local_services, 127.0.0.1):
+For each count, on a new database of a throwaway PostgreSQL server (devtools.local_services, 127.0.0.1):
 a `cbfsac train --watch` and that many `cbfsac collect --updates-per-episode 0 --policy latest` processes,
 each `--episodes` PD episodes on its own train worlds (default config, but small networks so the watcher's
 rounds stay short). Reported per count: transitions stored, the rate from the first to the last episode's
@@ -30,10 +30,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sqlalchemy import func, select  # noqa: E402
 
-from cbfsac_cli.local_services import postgres, postgres_unavailable  # noqa: E402
 from cbfsac_cli.store import make_engine, open_store  # noqa: E402
 from cbfsac_cli.store.models import Episode, Policy, Run, Transition  # noqa: E402
 from cbfsac_cli.worldset import project_split  # noqa: E402
+from devtools.local_services import postgres, postgres_unavailable  # noqa: E402
 
 SMALL = ["--set", "sac.batch_size=64", "--set", "sac.hidden=[64, 64]"]
 

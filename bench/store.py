@@ -3,8 +3,8 @@
 Fills a store with `--rows` transitions through `record_episode` (one transaction per episode of
 `--episode-len` tuples, the collector's pattern), then times `load_recent` of the newest N_d = `--capacity` (a
 training round's window) beside the SQLAlchemy Row-object form it replaced, and the learner's draws of
-`--batch` tuples from that window in memory (runtime.learner.train_round). SQLite: a temporary file (WAL,
-synchronous=NORMAL). PostgreSQL: a throwaway server on 127.0.0.1 (cbfsac_cli.local_services; its default
+`--batch` tuples from that window in memory (runtime.learning.learner.train_round). SQLite: a temporary file (WAL,
+synchronous=NORMAL). PostgreSQL: a throwaway server on 127.0.0.1 (devtools.local_services; its default
 durability, fsync and synchronous_commit on), inserts by binary COPY, skipped with the reason where no server
 binaries are installed. Prints a few lines, then exactly one JSON line (PostgreSQL's figures prefixed `postgresql_`).
 
@@ -26,11 +26,11 @@ import torch
 from sqlalchemy import Engine, select
 
 from cbfsac_cli.config import load_config
-from cbfsac_cli.local_services import postgres, postgres_unavailable
 from cbfsac_cli.rl.sac import Batch
-from cbfsac_cli.runtime.learner import window_batch
+from cbfsac_cli.runtime.learning.learner import window_batch
 from cbfsac_cli.store import open_store, record_episode, start_run
 from cbfsac_cli.store.replay import _E, _T, _WINDOW_COLUMNS, load_recent
+from devtools.local_services import postgres, postgres_unavailable
 
 
 def _episode(rng: np.random.Generator, length: int) -> dict[str, np.ndarray]:
@@ -67,7 +67,7 @@ def draw_times(
 ) -> np.ndarray:
     """(wall, process CPU) time of each of `repeats` mini-batch draws [ms], after one warm-up draw: `batch`
     distinct tuples of the newest `newest` of the MPC's, drawn the way train_round draws them (the window read
-    once and converted by runtime.learner.window_batch, then rows gathered from its tensors).
+    once and converted by runtime.learning.learner.window_batch, then rows gathered from its tensors).
 
     CPU time is reported too because the 2-core machines are shared: wall time includes waiting for a core.
     """

@@ -32,12 +32,12 @@ from cbfsac_cli import worldset  # noqa: E402
 from cbfsac_cli.config import load_config  # noqa: E402
 from cbfsac_cli.control.one_step import OneStepCertificate  # noqa: E402
 from cbfsac_cli.control.qp_filter import QPFilter, tightened_bounds  # noqa: E402
+from cbfsac_cli.control.trackers import wanted_constraint  # noqa: E402
 from cbfsac_cli.planning.progress import route_speed  # noqa: E402
 from cbfsac_cli.rl.reward import compute_reward, discounted_return  # noqa: E402
 from cbfsac_cli.runtime import params  # noqa: E402
-from cbfsac_cli.runtime.controllers import wanted_constraint  # noqa: E402
-from cbfsac_cli.runtime.episode import EpisodeLoop  # noqa: E402
-from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup, episode_seed  # noqa: E402
+from cbfsac_cli.runtime.episode.loop import EpisodeLoop  # noqa: E402
+from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup, episode_seed  # noqa: E402
 
 OUTCOMES = ("success", "timeout", "collision")
 #: Reward variants scored on the same recorded steps: (progress, d_o_cap [m], psi_input, collision reward).

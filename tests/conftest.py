@@ -16,10 +16,10 @@ settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 # ------------------------------------------------------------------ a throwaway PostgreSQL server, started here
 @pytest.fixture(scope="session")
-def postgres_cluster():  # noqa: ANN201 - a cbfsac_cli.local_services.PostgresCluster
+def postgres_cluster():  # noqa: ANN201 - a devtools.local_services.PostgresCluster
     """One PostgreSQL cluster on 127.0.0.1 (a free port) for the whole session, stopped and removed at its end;
     the tests skip, saying why, where the server binaries (pg_config --bindir) or the driver are missing."""
-    from cbfsac_cli.local_services import postgres_unavailable, start_postgres
+    from devtools.local_services import postgres_unavailable, start_postgres
 
     reason = postgres_unavailable()
     if reason is not None:
@@ -43,11 +43,11 @@ _DATABASES = itertools.count()
 
 # --------------------------------------------------------- a local Ray cluster: a head and one worker node
 @pytest.fixture(scope="session")
-def ray_cluster():  # noqa: ANN201 - a cbfsac_cli.local_services.RayCluster
+def ray_cluster():  # noqa: ANN201 - a devtools.local_services.RayCluster
     """A Ray head and one worker node on this machine (1 CPU each, their own auth token and temp dir) for the
     session; every process they started is ended by pid at its end."""
     pytest.importorskip("ray", reason="ray is not installed (pip install 'cbfsac[ray]')")
-    from cbfsac_cli.local_services import start_ray
+    from devtools.local_services import start_ray
 
     cluster = start_ray(worker_nodes=1, cpus_per_node=1)
     yield cluster

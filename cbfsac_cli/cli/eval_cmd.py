@@ -92,7 +92,7 @@ def eval_command(
         version, blob, _ = stored_policy.resolve(engine, policy, controller.value, option="--policy",
                                                  unrecorded_ok=True)
         blobs[version] = blob
-    from cbfsac_cli.runtime import evaluate
+    from cbfsac_cli.runtime.execution import evaluate
 
     row = evaluate.EvalRow(controller=controller.value, cbf=cbf.value, robot=robot, alpha=alpha,
                            policy_version=version)
@@ -101,10 +101,10 @@ def eval_command(
 
 def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, spec, resume: bool,  # noqa: ANN001
                as_json: bool, gui: bool) -> None:
-    """Table I (runtime.evaluate.table_one): all rows on the same worlds and seeds, one eval run, one progress
+    """Table I (runtime.execution.evaluate.table_one): all rows on the same worlds and seeds, one eval run, one progress
     display."""
-    from cbfsac_cli.runtime import evaluate
     from cbfsac_cli.runtime import worlds as world_runtime
+    from cbfsac_cli.runtime.execution import evaluate
     from cbfsac_cli.store import schema
 
     state: AppState = ctx.obj
@@ -121,8 +121,8 @@ def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, 
              resume: bool, as_json: bool, gui: bool, blobs: dict[int, bytes], config_json: str) -> None:
     """Plan, run (with progress, on the executor `spec` names) and summarise an eval over `rows` (one row, or
     the whole matrix)."""
-    from cbfsac_cli.runtime import evaluate
-    from cbfsac_cli.runtime.executor import open_executor
+    from cbfsac_cli.runtime.execution import evaluate
+    from cbfsac_cli.runtime.execution.executor import open_executor
     from cbfsac_cli.store import episodes as episode_store
 
     jobs = evaluate.plan_jobs(rows, world_list, trials, seed)
@@ -146,7 +146,7 @@ def run_rows(state: AppState, engine, rows, world_list, trials: int, seed: int, 
 def run_plan(engine, plan, executor, console: Console, labels, totals, before) -> None:  # noqa: ANN001
     """The plan's episodes under one progress display; Ctrl-C says how to finish the run."""
     from cbfsac_cli.cli.progress import EpisodeProgress
-    from cbfsac_cli.runtime import evaluate
+    from cbfsac_cli.runtime.execution import evaluate
 
     with EpisodeProgress(console, totals, before) as progress:
         try:
@@ -174,7 +174,7 @@ def _done_before(engine, run_id: int, labels) -> dict[str, tuple[int, int]]:  # 
 
 def report_summary(console: Console, frame, rows, run_id: int, as_json: bool) -> None:  # noqa: ANN001
     """Print the per-row summary (a rich table, or one JSON object)."""
-    from cbfsac_cli.runtime import evaluate
+    from cbfsac_cli.runtime.execution import evaluate
 
     per_row = []
     for r in rows:

@@ -34,7 +34,7 @@ def main() -> None:
     try:
         argv = sys.argv[1:]
         if POOL_COMMANDS.intersection(argv) and requested_workers(argv) > 1:
-            from cbfsac_cli.runtime.worker_start import prepare_workers
+            from cbfsac_cli.runtime.execution.worker_start import prepare_workers
 
             prepare_workers()
         from cbfsac_cli.cli.main import main as cli_main

@@ -11,7 +11,18 @@ import typer
 from typer.core import TyperGroup
 
 from cbfsac_cli import __version__
-from cbfsac_cli.cli import compare_cmd, config_cmd, db, eval_cmd, learn, report, sweep_cmd, worlds
+from cbfsac_cli.cli import (
+    collect_cmd,
+    compare_cmd,
+    config_cmd,
+    db,
+    eval_cmd,
+    policy_cmd,
+    report,
+    sweep_cmd,
+    train_cmd,
+    worlds,
+)
 from cbfsac_cli.cli.state import AppState, carry_db, given_db
 from cbfsac_cli.errors import CbfsacError
 
@@ -100,13 +111,13 @@ def _fail(ctx: typer.Context, exc: CbfsacError) -> NoReturn:
 app = typer.Typer(cls=_Group, help=HELP, no_args_is_help=True, rich_markup_mode=None, add_completion=False,
                   pretty_exceptions_enable=False)
 app.add_typer(config_cmd.app, name="config")
-app.command("collect")(learn.collect_command)
-app.command("train")(learn.train_command)
+app.command("collect")(collect_cmd.collect_command)
+app.command("train")(train_cmd.train_command)
 app.command("eval")(eval_cmd.eval_command)
 app.command("sweep")(sweep_cmd.sweep_command)
 app.command("compare")(compare_cmd.compare_command)
 app.command("report")(report.report_command)
-app.add_typer(learn.policy_app, name="policy")
+app.add_typer(policy_cmd.app, name="policy")
 app.add_typer(db.app, name="db")
 app.add_typer(worlds.app, name="worlds")
 

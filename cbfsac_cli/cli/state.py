@@ -15,11 +15,14 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from cbfsac_cli.errors import UsageError
+from cbfsac_cli.modes import ControllerName
+
 # Heavy modules (pydantic through the config, the store, the runtime) are imported where used: `--help` stays fast.
 if TYPE_CHECKING:
     from cbfsac_cli.config import Config
-    from cbfsac_cli.runtime.executor import ExecutorSpec
-    from cbfsac_cli.runtime.pool import WorkerSetup
+    from cbfsac_cli.runtime.execution.executor import ExecutorSpec
+    from cbfsac_cli.runtime.execution.pool import WorkerSetup
 
 
 @dataclass
@@ -48,7 +51,7 @@ class AppState:
     def worker_setup(self, robots: Iterable[str], policies: Mapping[int, bytes] | None = None,
                      gui: bool = False) -> WorkerSetup:
         """What a run's workers get: each robot's config resolved now, once (workers never read config files)."""
-        from cbfsac_cli.runtime.pool import WorkerSetup
+        from cbfsac_cli.runtime.execution.pool import WorkerSetup
 
         return WorkerSetup(configs={r: self.with_robot(r) for r in sorted(set(robots))},
                            policies=dict(policies or {}), gui=gui)
@@ -69,7 +72,7 @@ def check_workers(workers: int, gui: bool = False) -> None:
         if problem is not None:
             raise UsageError(f"--gui: {problem}")
     if workers > 1:
-        from cbfsac_cli.runtime.worker_start import prepare_workers
+        from cbfsac_cli.runtime.execution.worker_start import prepare_workers
 
         prepare_workers()
 
@@ -110,7 +113,7 @@ def executor_spec(executor: ExecutorName, workers: int | None, ray_address: str 
                        err=True)
             workers = cpus
         check_workers(workers or 1, gui)  # first: the fork server's imports overlap everything after
-    from cbfsac_cli.runtime.executor import ExecutorSpec
+    from cbfsac_cli.runtime.execution.executor import ExecutorSpec
 
     if executor is ExecutorName.local:
         return ExecutorSpec("local", workers, None)
@@ -118,7 +121,7 @@ def executor_spec(executor: ExecutorName, workers: int | None, ray_address: str 
         raise UsageError("--gui opens a window in this process: use --executor local --workers 1")
     address = ray_address or os.environ.get("RAY_ADDRESS") or None
     if address is not None:
-        from cbfsac_cli.runtime.ray_executor import check_address_form
+        from cbfsac_cli.runtime.execution.ray_executor import check_address_form
 
         check_address_form(address)
     return ExecutorSpec("ray", workers, address)
@@ -155,3 +158,20 @@ def carry_db(text: str, db_url: str | None) -> str:
     from cbfsac_cli.store.engine import display_url
 
     return _SUGGESTED.sub(lambda _: f"cbfsac --db {shlex.quote(display_url(db_url))} ", text)
+
+
+def zcbf_controller(controller: ControllerName) -> str:
+    """The name of a controller that a ZCBF filters (collect and train learn its alpha); the DWA is refused."""
+    if controller is ControllerName.dwa:
+        raise UsageError("--controller dwa has no ZCBF, so no alpha to learn: use mpc or pd")
+    return controller.value
+
+
+def policy_option(policy: str) -> str:
+    """--policy of collect and train: latest, random or a version number (as text)."""
+    if policy in ("latest", "random"):
+        return policy
+    try:
+        return str(int(policy))
+    except ValueError:
+        raise UsageError(f"--policy must be latest, random or a version number, not {policy!r}") from None

@@ -178,7 +178,7 @@ def run_sweep(state: AppState, engine, controller: str, alphas: list[float], wor
               seed: int, spec, resume: bool, as_json: bool, config_json: str) -> None:  # noqa: ANN001
     """Run every alpha's eval run in turn under one progress display (a bar per alpha), on one executor (the
     one `spec` names, kept for the whole sweep), then summarise."""
-    from cbfsac_cli.runtime.executor import open_executor
+    from cbfsac_cli.runtime.execution.executor import open_executor
 
     with open_executor(spec, state.worker_setup([ROBOT]), engine, state.db_url) as executor:
         _run_alphas(engine, controller, alphas, world_list, trials, seed, executor, resume, as_json, config_json)
@@ -188,7 +188,7 @@ def _run_alphas(engine, controller: str, alphas: list[float], world_list, trials
                 seed: int, executor, resume: bool, as_json: bool, config_json: str) -> None:  # noqa: ANN001
     from cbfsac_cli.cli.progress import EpisodeProgress
     from cbfsac_cli.report import tables
-    from cbfsac_cli.runtime import evaluate
+    from cbfsac_cli.runtime.execution import evaluate
     from cbfsac_cli.store import episodes as episode_store
 
     console = Console(stderr=as_json)

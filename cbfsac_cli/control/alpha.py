@@ -1,5 +1,5 @@
 """The hand schedule of the ZCBF's class-K gain alpha (`--cbf schedule`): alpha a fixed function of what the
-robot senses. The runtime's alpha sources (runtime.alpha_sources) hold it beside no ZCBF, the constant and SAC.
+robot senses. The runtime's alpha sources (runtime.episode.alpha_sources) hold it beside no ZCBF, the constant and SAC.
 
 Pure: standard library only.
 """

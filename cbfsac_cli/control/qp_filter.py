@@ -17,7 +17,7 @@ Clarabel and cvxpy paths solve that QP, the closed form computes the solution di
 Every h is treated alike: below h = 0 the caller passes the extended class-K function's slope as alpha
 (control.barrier.Barrier.rate) and the half-plane keeps its meaning for the stopping and braking forms. Where it
 would not (the paper's form, whose derivatives flip sign with d_o - r_v, negative only with the centre inside
-r_v), the controller applies the barrier's recovery input before the filter is asked (runtime.controllers).
+r_v), the controller applies the barrier's recovery input before the filter is asked (control.trackers).
 
 Interface as safe-control-gym's filters: `certify(u_Lambda, lf, lg, h, alpha, bounds) -> (u, FilterInfo)`.
 Pure: numpy, scipy.sparse, clarabel, cvxpy; never raises on an infeasible instance.

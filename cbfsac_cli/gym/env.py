@@ -1,4 +1,4 @@
-"""`AlphaAdaptationEnv`: one step is one control cycle of the episode loop (runtime.episode), the action the
+"""`AlphaAdaptationEnv`: one step is one control cycle of the episode loop (runtime.episode.loop), the action the
 rate alpha_dot of the ZCBF's class-K gain (eq:alpha_update), so any Gymnasium agent can stand in for the SAC.
 
 The environment drives the same stages as `cbfsac eval` and `cbfsac collect` (perceive -> plan -> decide alpha ->
@@ -8,6 +8,7 @@ source differs: the action given to `step`, integrated and clipped to the contro
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -18,13 +19,13 @@ from gymnasium import spaces
 
 from cbfsac_cli import worldset
 from cbfsac_cli.config import Config, load_config
+from cbfsac_cli.control.interface import ControlStep
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.modes import STATE_DIM, TERMINAL_OUTCOMES, CbfMode, ControllerName, Outcome
 from cbfsac_cli.rl.state import StateNormaliser
 from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.alpha_sources import IntegratedAlpha
-from cbfsac_cli.runtime.cycle import ControlStep
-from cbfsac_cli.runtime.episode import EpisodeLoop, EpisodeResult, EpisodeRunner, EpisodeSpec, Observation
+from cbfsac_cli.runtime.episode.alpha_sources import IntegratedAlpha
+from cbfsac_cli.runtime.episode.loop import EpisodeLoop, EpisodeResult, EpisodeRunner, EpisodeSpec, Observation
 
 
 class AlphaAdaptationEnv(gymnasium.Env):
@@ -63,7 +64,7 @@ class AlphaAdaptationEnv(gymnasium.Env):
         self._normaliser = StateNormaliser(self.normalisation, STATE_DIM)  # built once: it is torch buffers
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(STATE_DIM,), dtype=np.float32)
-        self.runner = EpisodeRunner(self.cfg)
+        self.runner = EpisodeRunner(functools.partial(params.episode_params, self.cfg))
         self.episode_result: EpisodeResult | None = None
         self._loop: EpisodeLoop | None = None
         self._now: Observation | None = None

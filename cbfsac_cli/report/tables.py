@@ -34,7 +34,7 @@ def _paper_row(controller: ControllerName, cbf_mode: CbfMode, success: float | N
 
 
 _MPC, _PD, _DWA = ControllerName.mpc, ControllerName.pd, ControllerName.dwa
-#: Table I rows in the order `cbfsac eval --matrix` runs and prints them (runtime.evaluate.table_one_rows):
+#: Table I rows in the order `cbfsac eval --matrix` runs and prints them (runtime.execution.evaluate.table_one_rows):
 #: (controller, cbf_mode, robot) -> (label, paper success rate or None). The schedule rows (`cbfsac eval --cbf
 #: schedule`, the hand schedule) are ours beside the paper's.
 TABLE_ONE_ROWS: dict[tuple[str, str, str], tuple[str, float | None]] = dict([

@@ -13,25 +13,11 @@ import numpy as np
 from cbfsac_cli.config import Config
 from cbfsac_cli.control.alpha import ContactTimeSchedule
 from cbfsac_cli.control.barrier import Barrier, capsule_half_length, make_barrier
-from cbfsac_cli.control.dwa import DWAParams
-from cbfsac_cli.control.move_base import MoveBaseParams
+from cbfsac_cli.control.interface import Controller
 from cbfsac_cli.control.mpc import MPCParams
 from cbfsac_cli.control.pd import PDGains
 from cbfsac_cli.control.qp_filter import FilterParams
-from cbfsac_cli.control.unicycle import InputBounds
-from cbfsac_cli.control.unstick import UnstickParams
-from cbfsac_cli.errors import ConfigError
-from cbfsac_cli.geometry.movers import MoverParams
-from cbfsac_cli.geometry.occupancy import MapParams
-from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, CbfMode, ControllerName
-from cbfsac_cli.planning.costmap import CostmapParams, padded_footprint
-from cbfsac_cli.planning.planner import PlannerParams
-from cbfsac_cli.rl.alpha_update import AlphaBounds
-from cbfsac_cli.rl.reward import RewardWeights
-from cbfsac_cli.rl.sac import SACAgent, SACParams
-from cbfsac_cli.rl.state import StateNormalisation
-from cbfsac_cli.runtime.alpha_sources import AlphaSchedule, ConstantAlpha, NoZcbf, SacAlpha, ScheduledAlpha
-from cbfsac_cli.runtime.controllers import (
+from cbfsac_cli.control.trackers import (
     MPCController,
     MPCSetup,
     PDController,
@@ -39,8 +25,23 @@ from cbfsac_cli.runtime.controllers import (
     Unstuck,
     UnstuckSetup,
 )
-from cbfsac_cli.runtime.cycle import Controller, EpisodeParams
-from cbfsac_cli.runtime.dwa_adapter import DWAController, DWASetup
+from cbfsac_cli.control.unicycle import InputBounds
+from cbfsac_cli.control.unstick import UnstickParams
+from cbfsac_cli.dwa.controller import DWAController, DWASetup
+from cbfsac_cli.dwa.costmap import CostmapParams, padded_footprint
+from cbfsac_cli.dwa.local_planner import DWAParams
+from cbfsac_cli.dwa.move_base import MoveBaseParams
+from cbfsac_cli.errors import ConfigError
+from cbfsac_cli.geometry.movers import MoverParams
+from cbfsac_cli.geometry.occupancy import MapParams
+from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, CbfMode, ControllerName
+from cbfsac_cli.planning.planner import PlannerParams
+from cbfsac_cli.rl.alpha_update import AlphaBounds
+from cbfsac_cli.rl.reward import RewardWeights
+from cbfsac_cli.rl.sac import SACAgent, SACParams
+from cbfsac_cli.rl.state import StateNormalisation
+from cbfsac_cli.runtime.episode.alpha_sources import AlphaSchedule, ConstantAlpha, NoZcbf, SacAlpha, ScheduledAlpha
+from cbfsac_cli.runtime.episode.cycle import EpisodeParams
 from cbfsac_cli.sim.env import ModelSpread, Realism, SimParams, worst_braking
 from cbfsac_cli.sim.lidar import LidarParams
 from cbfsac_cli.sim.odometry import OdometryNoise
@@ -124,7 +125,7 @@ def input_bounds(cfg: Config) -> InputBounds:
 
 def planner_params(cfg: Config, controller: str = ControllerName.mpc) -> PlannerParams:
     """The planner of the profile in force (planner.profile), capped by the robot's limits. The DWA baseline plans
-    its own path (control.move_base); beside it the loop's planner runs in the cautious profile whatever
+    its own path (dwa.move_base); beside it the loop's planner runs in the cautious profile whatever
     planner.profile says, for the logged progress rho only."""
     p = cfg.planner.cautious if controller == ControllerName.dwa else cfg.planner.active
     return PlannerParams(
@@ -353,7 +354,7 @@ def alpha_source(cfg: Config, controller: str, cbf: str, alpha: float | None = N
 
 
 def episode_params(cfg: Config, controller: str) -> EpisodeParams:
-    """What an episode of `controller` needs from the config (runtime.episode)."""
+    """What an episode of `controller` needs from the config (runtime.episode.loop)."""
     return EpisodeParams(
         controller=controller, map=map_params(cfg), barrier=barrier(cfg), alpha_bounds=alpha_bounds(cfg, controller),
         reward=reward_weights(cfg), progress=cfg.reward.progress, psi_input=cfg.reward.psi_input,

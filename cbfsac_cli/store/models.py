@@ -89,7 +89,7 @@ class Episode(Base):
     __tablename__ = "episodes"
     __table_args__ = (
         Index("ix_episodes_run_id", "run_id"),
-        # an episode's identity inside its run (runtime.pool.Job.key): two writers cannot store one job twice
+        # an episode's identity inside its run (runtime.execution.pool.Job.key): two writers cannot store one job twice
         UniqueConstraint("run_id", "world_set", "world_id", "controller", "cbf_mode", "robot", "trial",
                          name="uq_episodes_identity"),
     )

@@ -1,7 +1,7 @@
 """Bounded growth: drop old policy weights and old transitions (`cbfsac db prune`).
 
 A trained version's full checkpoint is ~3 MB (networks, targets, optimiser state; issue 12 measured 99 % of a store
-after 20 episodes); superseded ones keep only their actor (runtime.learner.save_agent), still 0.28 MB each.
+after 20 episodes); superseded ones keep only their actor (runtime.learning.learner.save_agent), still 0.28 MB each.
 Pruning keeps every version's metadata row (lineage, metrics, what an episode acted with) and drops the weights
 of all but the newest versions per controller; a pruned version then cannot be loaded, and says so. Old
 transitions go by age (the replay window samples the newest anyway).

@@ -2,7 +2,7 @@
 
 Capacity N_d is enforced by what is read, not by deleting: `load_recent(..., newest=N_d)` reads the newest N_d
 tuples (of one controller's episodes) in one indexed query, and the learner draws its mini-batches uniformly from
-that window in memory (runtime.learner.train_round). `evict_older_than_newest` deletes the tuples whose ids lie
+that window in memory (runtime.learning.learner.train_round). `evict_older_than_newest` deletes the tuples whose ids lie
 below the newest N_d ids, to bound disk use. Ids come from an autoincrement key (AUTOINCREMENT never reuses an
 id on SQLite, nor a sequence on PostgreSQL), so id order is insertion order.
 """

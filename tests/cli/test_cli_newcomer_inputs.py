@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from cbfsac_cli.cli.main import app
 from cbfsac_cli.cli.state import ExecutorName, executor_spec
 from cbfsac_cli.config import load_config
-from cbfsac_cli.runtime import learner
+from cbfsac_cli.runtime.learning import learner
 from cbfsac_cli.store import open_store, save_policy
 
 runner = CliRunner()

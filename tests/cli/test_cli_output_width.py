@@ -14,7 +14,7 @@ from cbfsac_cli.cli.config_cmd import Annotation, parse_annotations, parse_comme
 from cbfsac_cli.cli.eval_cmd import report_summary
 from cbfsac_cli.cli.main import app
 from cbfsac_cli.cli.sweep_cmd import print_summary
-from cbfsac_cli.runtime.evaluate import EvalRow
+from cbfsac_cli.runtime.execution.evaluate import EvalRow
 
 WIDTH = 80
 

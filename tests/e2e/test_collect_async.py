@@ -34,7 +34,7 @@ def _versions(url: str) -> tuple[list[int | None], list[tuple[int, int | None, d
 
 
 def _n_updates(url: str, version: int | str = "latest") -> int:
-    from cbfsac_cli.runtime import learner
+    from cbfsac_cli.runtime.learning import learner
 
     return learner.load_agent(make_engine(url), version)[1].n_updates
 
@@ -182,8 +182,8 @@ def test_a_policy_acts_with_the_alpha_dot_range_it_recorded(tmp_path: Path) -> N
     """Acting scales the unit action with the policy's own rates; today's config only for random actions."""
     from cbfsac_cli import worldset
     from cbfsac_cli.config import load_config
-    from cbfsac_cli.runtime import learner
-    from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup
+    from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup
+    from cbfsac_cli.runtime.learning import learner
 
     trained_with = load_config(overrides=["sac.hidden=[32, 32]"])
     agent = learner.new_agent(trained_with, "pd", seed=0)

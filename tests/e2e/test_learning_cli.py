@@ -145,9 +145,9 @@ def test_a_collector_on_latest_follows_the_versions_a_learner_publishes(tmp_path
     collector beside a watcher that published v1-v3 acted with no policy before)."""
     from cbfsac_cli import worldset
     from cbfsac_cli.config import load_config
-    from cbfsac_cli.runtime import learner
-    from cbfsac_cli.runtime.collect import CollectPlan, collect
-    from cbfsac_cli.runtime.pool import WorkerSetup
+    from cbfsac_cli.runtime.execution.pool import WorkerSetup
+    from cbfsac_cli.runtime.learning import learner
+    from cbfsac_cli.runtime.learning.collect import CollectPlan, collect
     from cbfsac_cli.store import runs, schema
 
     cfg = load_config(overrides=["episode.timeout_s=3.0", "sac.hidden=[32, 32]"])
@@ -205,7 +205,7 @@ def test_a_superseded_version_keeps_only_what_acting_needs(tmp_path: Path) -> No
 
     from cbfsac_cli.config import load_config
     from cbfsac_cli.errors import UsageError
-    from cbfsac_cli.runtime import learner
+    from cbfsac_cli.runtime.learning import learner
     from cbfsac_cli.store import load_policy, schema
 
     cfg = load_config()

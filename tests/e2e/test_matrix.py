@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from cbfsac_cli.cli.main import app
 from cbfsac_cli.config import load_config
-from cbfsac_cli.runtime import learner
+from cbfsac_cli.runtime.learning import learner
 from cbfsac_cli.store import episodes_frame, make_engine, upgrade
 
 runner = CliRunner()

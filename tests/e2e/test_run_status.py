@@ -47,7 +47,7 @@ def test_sigterm_marks_the_run_interrupted_and_keeps_its_episodes(tmp_path: Path
 
 
 def test_a_failing_collect_is_failed_with_its_reason(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from cbfsac_cli.runtime import collect
+    from cbfsac_cli.runtime.learning import collect
 
     def broken(*args: object, **kwargs: object) -> None:
         raise RuntimeError("the simulator went away\nsecond line never stored")

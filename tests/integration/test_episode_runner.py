@@ -13,7 +13,7 @@ from cbfsac_cli.config import load_config
 from cbfsac_cli.control.one_step import TOLERANCE
 from cbfsac_cli.geometry.generator import configuration_space
 from cbfsac_cli.geometry.world import World
-from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup
+from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup
 
 
 def _world(grid: np.ndarray, world_id: int) -> World:

@@ -141,7 +141,7 @@ def test_0003_keeps_a_filled_store_and_trains_its_old_rows_with_the_rates_they_w
 
     from cbfsac_cli.config import load_config
     from cbfsac_cli.rl.state import STATE_FIELDS
-    from cbfsac_cli.runtime import learner
+    from cbfsac_cli.runtime.learning import learner
     from cbfsac_cli.store import record_episode, start_run
     from cbfsac_cli.store.models import Transition
     from cbfsac_cli.store.replay import load_recent

@@ -10,7 +10,8 @@ import pytest
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.runtime import learner, policy, train
+from cbfsac_cli.runtime import policy
+from cbfsac_cli.runtime.learning import learner, train
 from cbfsac_cli.store import open_store, save_policy
 
 

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PARENT = textwrap.dedent("""
     from cbfsac_cli import worldset
     from cbfsac_cli.config import load_config
-    from cbfsac_cli.runtime.pool import Job, WorkerSetup, run_jobs
+    from cbfsac_cli.runtime.execution.pool import Job, WorkerSetup, run_jobs
 
     worlds = worldset.load_project_worlds()[:6]
     jobs = [Job(world=w, controller="mpc", cbf="none", trial=0, seed=w.world_id) for w in worlds]
@@ -103,7 +103,7 @@ def test_kill_9_of_the_parent_ends_its_pool_workers() -> None:
 
 def _jobs(n: int) -> list:
     from cbfsac_cli import worldset
-    from cbfsac_cli.runtime.pool import Job
+    from cbfsac_cli.runtime.execution.pool import Job
 
     return [Job(world=w, controller="mpc", cbf="none", trial=0, seed=w.world_id)
             for w in worldset.load_project_worlds()[:n]]
@@ -111,7 +111,7 @@ def _jobs(n: int) -> list:
 
 def test_workers_use_the_config_resolved_at_the_start_not_the_file_now(tmp_path: Path) -> None:
     from cbfsac_cli.config import load_config
-    from cbfsac_cli.runtime.pool import WorkerSetup, run_jobs
+    from cbfsac_cli.runtime.execution.pool import WorkerSetup, run_jobs
 
     overlay = tmp_path / "overlay.toml"
     overlay.write_text("[episode]\ntimeout_s = 30.0\n")
@@ -123,7 +123,7 @@ def test_workers_use_the_config_resolved_at_the_start_not_the_file_now(tmp_path:
 
 def test_ordered_runs_yield_in_job_order_with_two_workers() -> None:
     from cbfsac_cli.config import load_config
-    from cbfsac_cli.runtime.pool import WorkerPool, WorkerSetup
+    from cbfsac_cli.runtime.execution.pool import WorkerPool, WorkerSetup
 
     jobs = _jobs(5)
     with WorkerPool(WorkerSetup.of(load_config(overrides=["episode.timeout_s=3.0"])), 2) as pool:
@@ -136,7 +136,7 @@ def test_jobs_are_read_as_workers_free_up_not_all_at_once() -> None:
     """A collector following `latest` makes each job when its episode can start (the version it acts with is
     read then): the pool must not drain the job generator ahead of its workers."""
     from cbfsac_cli.config import load_config
-    from cbfsac_cli.runtime.pool import WorkerPool, WorkerSetup
+    from cbfsac_cli.runtime.execution.pool import WorkerPool, WorkerSetup
 
     jobs, pulled = _jobs(6), []
 

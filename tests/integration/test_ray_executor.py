@@ -19,9 +19,9 @@ from sqlalchemy import func, select
 from typer.testing import CliRunner
 
 from cbfsac_cli.cli.main import app
-from cbfsac_cli.local_services import free_port
 from cbfsac_cli.store import episodes_frame, load_trace, make_engine
 from cbfsac_cli.store.models import Episode, Run, Transition
+from devtools.local_services import free_port
 
 pytest.importorskip("ray", reason="ray is not installed (pip install 'cbfsac[ray]')")
 pytestmark = pytest.mark.timeout(600)

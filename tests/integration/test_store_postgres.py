@@ -14,11 +14,11 @@ from sqlalchemy import select, text
 from typer.testing import CliRunner, Result
 
 from cbfsac_cli.cli.main import app
-from cbfsac_cli.local_services import free_port
 from cbfsac_cli.store import open_store, record_episode, start_run, write_scope
 from cbfsac_cli.store.models import Transition
 from cbfsac_cli.store.replay import load_recent, max_transition_id, transitions_since
 from cbfsac_cli.store.schema import downgrade
+from devtools.local_services import free_port
 
 runner = CliRunner()
 META = {"world_set": "own", "world_id": 1, "controller": "pd", "cbf_mode": "sac", "outcome": "success"}

@@ -1,4 +1,5 @@
-"""runtime.evaluate.table_one: the rows of `cbfsac eval --matrix` (the paper's Table I), defined beside eval."""
+"""runtime.execution.evaluate.table_one: the rows of `cbfsac eval --matrix` (the paper's Table I), defined
+beside eval."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ from pathlib import Path
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.runtime import evaluate, learner
+from cbfsac_cli.runtime.execution import evaluate
+from cbfsac_cli.runtime.learning import learner
 from cbfsac_cli.store import open_store, save_policy
 
 JACKAL_ROWS = ["MPC no ZCBF", "MPC const alpha", "MPC schedule"]

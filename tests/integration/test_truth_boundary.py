@@ -11,10 +11,10 @@ import pytest
 from test_episode_runner import empty_world
 
 from cbfsac_cli.config import load_config
+from cbfsac_cli.control import trackers as controllers
 from cbfsac_cli.control.latency import CommandsInFlight
-from cbfsac_cli.runtime import controllers
-from cbfsac_cli.runtime.episode import EpisodeLoop
-from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup
+from cbfsac_cli.runtime.episode.loop import EpisodeLoop
+from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup
 from cbfsac_cli.sim.env import Sensed
 
 

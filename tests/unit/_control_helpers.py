@@ -9,11 +9,11 @@ import math
 
 import numpy as np
 
-from cbfsac_cli.control.dwa import DWAParams
 from cbfsac_cli.control.pd import PDGains
 from cbfsac_cli.control.unicycle import InputBounds
+from cbfsac_cli.dwa.costmap import padded_footprint
+from cbfsac_cli.dwa.local_planner import DWAParams
 from cbfsac_cli.geometry.field import FieldSample
-from cbfsac_cli.planning.costmap import padded_footprint
 from cbfsac_cli.planning.planner import GridView, PlannerParams
 
 # The Jackal's limits as the project uses them (configs/default.toml holds the real values).

@@ -9,7 +9,7 @@ from test_report_tables import episodes
 
 from cbfsac_cli.geometry import barn
 from cbfsac_cli.report import tables
-from cbfsac_cli.runtime.evaluate import summarise
+from cbfsac_cli.runtime.execution.evaluate import summarise
 
 
 @pytest.mark.parametrize("t", [5.0, 10.0, 20.0, 39.9, 40.0, 55.0, 80.0, 95.0])

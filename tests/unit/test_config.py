@@ -10,7 +10,7 @@ from cbfsac_cli.config import load_config, parse_set
 from cbfsac_cli.errors import ConfigError
 from cbfsac_cli.rl.alpha_update import initial_alpha
 from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.alpha_sources import IntegratedAlpha
+from cbfsac_cli.runtime.episode.alpha_sources import IntegratedAlpha
 
 
 def test_defaults_hold_the_papers_values() -> None:

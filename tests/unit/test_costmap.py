@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cbfsac_cli.planning import costmap as cm
+from cbfsac_cli.control.interface import ScanPoints
+from cbfsac_cli.dwa import costmap as cm
 
 RES = 0.05
 FOOTPRINT = cm.padded_footprint(0.42, 0.33, 0.1)
@@ -136,11 +137,11 @@ def test_a_scan_marks_its_near_returns_frees_what_its_beams_cross_and_keeps_the_
     layer.lethal[95, 50] = True  # beyond raytrace_range of the sensor: no beam frees it
     layer.lethal[60, 80] = True  # off every beam
     sensor = np.array([1.0, 2.525])
-    scan = cm.ScanPoints(origin=sensor, points=np.array([[2.0, 2.525], [1.0, 4.9]]))  # 1 m ahead; 2.375 m left
+    scan = ScanPoints(origin=sensor, points=np.array([[2.0, 2.525], [1.0, 4.9]]))  # 1 m ahead; 2.375 m left
     lethal = layer.update(scan, np.array([0.9, 2.525, 0.0]), FOOTPRINT)
     assert lethal[40, 50] and lethal[20, 98]  # both returns are within obstacle_range 2.5 m
     assert not lethal[30, 50] and lethal[95, 50] and lethal[60, 80]
-    far = cm.ScanPoints(origin=sensor, points=np.array([[3.8, 2.525]]))  # 2.8 m: freed up to its end, not marked
+    far = ScanPoints(origin=sensor, points=np.array([[3.8, 2.525]]))  # 2.8 m: freed up to its end, not marked
     lethal = layer.update(far, np.array([0.9, 2.525, 0.0]), FOOTPRINT)
     assert not lethal[40, 50] and not lethal[75, 50] and lethal[95, 50]
 
@@ -148,7 +149,7 @@ def test_a_scan_marks_its_near_returns_frees_what_its_beams_cross_and_keeps_the_
 def test_the_layer_frees_the_cells_under_the_footprint_and_a_clearing_forgets_outside_the_square() -> None:
     layer = _layer()
     layer.lethal[20, 50] = layer.lethal[80, 50] = True  # under the robot at (1, 2.5); 3 m ahead of it
-    empty = cm.ScanPoints(origin=np.array([1.12, 2.5]), points=np.zeros((0, 2)))
+    empty = ScanPoints(origin=np.array([1.12, 2.5]), points=np.zeros((0, 2)))
     lethal = layer.update(empty, np.array([1.0, 2.5, 0.0]), FOOTPRINT)
     assert not lethal[20, 50] and lethal[80, 50]
     layer.clear_outside(np.array([1.0, 2.5]), 3.0)

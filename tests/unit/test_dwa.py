@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from _control_helpers import DWA_PARAMS
 
-from cbfsac_cli.control import dwa
-from cbfsac_cli.control.dwa import LocalMap, TrajectoryPlanner
-from cbfsac_cli.planning import costmap as cm
+from cbfsac_cli.dwa import costmap as cm
+from cbfsac_cli.dwa import local_planner as dwa
+from cbfsac_cli.dwa.local_planner import LocalMap, TrajectoryPlanner
 
 P = DWA_PARAMS
 RES = 0.05

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control.alpha import ContactTimeSchedule
 from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.alpha_sources import ScheduledAlpha
-from cbfsac_cli.runtime.cycle import PolicyState
+from cbfsac_cli.runtime.episode.alpha_sources import ScheduledAlpha
+from cbfsac_cli.runtime.episode.cycle import PolicyState
 
 
 def _state(v: float, d_o: float, h: float) -> PolicyState:
@@ -21,7 +21,7 @@ def _state(v: float, d_o: float, h: float) -> PolicyState:
 
 
 def _alpha(schedule: ContactTimeSchedule, s: PolicyState) -> float:
-    """alpha as the episode loop gets it from the schedule (runtime.alpha_sources.ScheduledAlpha)."""
+    """alpha as the episode loop gets it from the schedule (runtime.episode.alpha_sources.ScheduledAlpha)."""
     decision = ScheduledAlpha(schedule).decide(s, 0.1)
     assert decision.alpha == decision.alpha_unclipped
     return float(decision.alpha)

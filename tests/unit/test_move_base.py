@@ -11,8 +11,9 @@ from dataclasses import replace
 import numpy as np
 from _control_helpers import DWA_PARAMS
 
-from cbfsac_cli.control.move_base import MoveBase, MoveBaseParams
-from cbfsac_cli.planning import costmap as cm
+from cbfsac_cli.control.interface import ScanPoints, SensedMap
+from cbfsac_cli.dwa import costmap as cm
+from cbfsac_cli.dwa.move_base import MoveBase, MoveBaseParams
 
 RES = 0.05
 #: Jackal chassis [m] (the padded footprint is 0.62 x 0.53 m).
@@ -26,17 +27,17 @@ PARAMS = MoveBaseParams(
 )
 
 
-def grid(shape: tuple[int, int], boxes: list[tuple[float, float, float, float]]) -> cm.SensedMap:
+def grid(shape: tuple[int, int], boxes: list[tuple[float, float, float, float]]) -> SensedMap:
     """A sensed map from (0, 0) whose occupied cells have their centres in the boxes (x0, y0, x1, y1) [m]."""
     x = (np.arange(shape[0]) + 0.5) * RES
     y = (np.arange(shape[1]) + 0.5) * RES
     occupied = np.zeros(shape, dtype=bool)
     for x0, y0, x1, y1 in boxes:
         occupied |= ((x > x0 - 1e-6) & (x < x1 + 1e-6))[:, None] & ((y > y0 - 1e-6) & (y < y1 + 1e-6))[None, :]
-    return cm.SensedMap(occupied=occupied, closed=np.zeros(shape, dtype=bool), origin=np.zeros(2), resolution=RES)
+    return SensedMap(occupied=occupied, closed=np.zeros(shape, dtype=bool), origin=np.zeros(2), resolution=RES)
 
 
-def touches(pose: np.ndarray, sensed: cm.SensedMap) -> bool:
+def touches(pose: np.ndarray, sensed: SensedMap) -> bool:
     """Whether the chassis rectangle at pose covers any part of an occupied cell (points 1 cm apart)."""
     u, w = np.meshgrid(np.linspace(-CHASSIS[0] / 2, CHASSIS[0] / 2, 52), np.linspace(-CHASSIS[1] / 2, CHASSIS[1] / 2,
                                                                                     44), indexing="ij")
@@ -47,7 +48,7 @@ def touches(pose: np.ndarray, sensed: cm.SensedMap) -> bool:
     return bool(sensed.occupied[ij[inside, 0], ij[inside, 1]].any())
 
 
-def drive(mb: MoveBase, sensed: cm.SensedMap, pose: np.ndarray, goal: np.ndarray, seconds: float,
+def drive(mb: MoveBase, sensed: SensedMap, pose: np.ndarray, goal: np.ndarray, seconds: float,
           dt: float = 0.1) -> tuple[list[np.ndarray], list[str]]:
     """Closed loop: commands held for dt on the unicycle, speed ramped at 3 m/s^2 (the Jackal's), until within
     0.3 m of the goal. Returns the poses and the command kinds."""
@@ -112,7 +113,7 @@ def test_goes_round_a_wall_without_touching_it() -> None:
     assert not any(touches(p, world) for p in poses)
 
 
-def gap_wall(gap: float) -> cm.SensedMap:
+def gap_wall(gap: float) -> SensedMap:
     """A 0.3 m thick wall across the map at y = 3 m with an opening `gap` [m] wide between occupied cell centres
     around x = 2.5 m: open space before it, as before most BARN fields."""
     half = 0.5 * gap
@@ -178,7 +179,7 @@ def test_moving_oscillation_distance_resets_a_ladder_the_watchdog_started() -> N
 def test_with_the_obstacle_layer_the_costmaps_come_from_the_scans_and_a_clearing_empties_them() -> None:
     wall = grid((100, 160), [(0.0, 5.0, 5.0, 5.05)])  # in the sensed map, not in any scan
     pose = np.array([2.5, 3.0, math.pi / 2])
-    scan = cm.ScanPoints(origin=np.array([2.5, 3.12]), points=np.array([[2.5, 4.0], [2.5, 7.9]]))
+    scan = ScanPoints(origin=np.array([2.5, 3.12]), points=np.array([[2.5, 4.0], [2.5, 7.9]]))
     sensed = replace(wall, scan=scan)
     mb = MoveBase(replace(PARAMS, obstacle_layer=True), DWA_PARAMS)
     cost = mb._costmap(sensed, pose)
@@ -210,7 +211,7 @@ def test_finds_the_gap_in_a_wall_of_cylinders_on_the_obstacle_layer_its_lidar_bu
         ranges = cast_circles(sensor, angles, centres, 0.075, 30.0)
         hit = ranges < 30.0
         points = sensor + ranges[hit, None] * np.column_stack([np.cos(angles[hit]), np.sin(angles[hit])])
-        cmd = mb.step(pose, np.array([v, w]), replace(empty, scan=cm.ScanPoints(sensor, points)), goal, k * dt)
+        cmd = mb.step(pose, np.array([v, w]), replace(empty, scan=ScanPoints(sensor, points)), goal, k * dt)
         v, w = v + float(np.clip(cmd.vx - v, -3.0 * dt, 3.0 * dt)), cmd.vtheta
         for _ in range(5):
             pose = pose + dt / 5 * np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), w])

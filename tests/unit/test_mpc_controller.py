@@ -9,11 +9,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbfsac_cli.config import load_config
+from cbfsac_cli.control.interface import Perception
 from cbfsac_cli.control.one_step import TOLERANCE
+from cbfsac_cli.control.trackers import MPCController
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.controllers import MPCController
-from cbfsac_cli.runtime.cycle import Perception
 from cbfsac_cli.runtime.params import barrier
 
 DT = 0.1  # control period [s]

@@ -13,12 +13,12 @@ from hypothesis import strategies as st
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
+from cbfsac_cli.control.interface import Perception
 from cbfsac_cli.control.one_step import TOLERANCE
 from cbfsac_cli.control.pd import ReferencePoint, pd_control, reference_point, tracking_errors
+from cbfsac_cli.control.trackers import PDController
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.controllers import PDController
-from cbfsac_cli.runtime.cycle import Perception
 from cbfsac_cli.runtime.params import barrier
 
 DT = 0.1  # control period [s]

@@ -1,4 +1,4 @@
-"""The deadlock manoeuvre (control.unstick) and its wrapper around the trackers (runtime.controllers.Unstuck)."""
+"""The deadlock manoeuvre (control.unstick) and its wrapper around the trackers (control.trackers.Unstuck)."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ from hypothesis import strategies as st
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
+from cbfsac_cli.control.interface import Perception
+from cbfsac_cli.control.trackers import Unstuck
 from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, creep, retrace, rollout, route_target
 from cbfsac_cli.planning.trajectory import Trajectory
-from cbfsac_cli.runtime.controllers import Unstuck
-from cbfsac_cli.runtime.cycle import Perception
 from cbfsac_cli.runtime.params import barrier, make_controller
 
 DT = 0.1

@@ -14,7 +14,7 @@ import numpy as np
 from cbfsac_cli.control.alpha import ContactTimeSchedule
 from cbfsac_cli.rl.alpha_update import AlphaBounds, alpha_dot_from_action, initial_alpha, step_alpha
 from cbfsac_cli.rl.sac import SACAgent
-from cbfsac_cli.runtime.cycle import PolicyState
+from cbfsac_cli.runtime.episode.cycle import PolicyState
 
 
 @dataclass(frozen=True)

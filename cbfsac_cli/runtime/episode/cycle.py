@@ -1,19 +1,15 @@
-"""The types one control cycle passes between its stages (runtime.episode): what the robot perceives, the paper's
-state s_t built from it, the controller's answer, and the interface every controller (PD, MPC, DWA) offers.
-
-The MPC and PD adapters live in runtime.controllers, the DWA's in runtime.dwa_adapter; both import from here.
-"""
+"""The episode loop's own types (runtime.episode.loop): the paper's state s_t, built from a control.interface
+Perception, and the parameters one episode is run with (EpisodeParams, resolved from the config by
+runtime.params)."""
 
 from __future__ import annotations
 
 from dataclasses import astuple, dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cbfsac_cli.geometry.field import DistanceField
-from cbfsac_cli.planning.costmap import SensedMap
-from cbfsac_cli.planning.trajectory import Trajectory
+from cbfsac_cli.control.interface import Perception
 from cbfsac_cli.rl.state import build_state
 
 if TYPE_CHECKING:  # the parameter types only: importing the simulator's modules loads PyBullet
@@ -26,45 +22,6 @@ if TYPE_CHECKING:  # the parameter types only: importing the simulator's modules
     from cbfsac_cli.sim.env import Realism, SimParams
     from cbfsac_cli.sim.lidar import LidarParams
     from cbfsac_cli.sim.robot import RobotProfile
-
-
-@dataclass(frozen=True)
-class Perception:
-    """What the loop knows this cycle. x: [x, y, theta, v] measured; field: ESDF of the sensed map;
-    d_o, grad (2,), h: ZCBF inputs at x; lf, lg (2,): Lie derivatives of h; traj: the planner's r(t; t0);
-    t: simulated time [s]; goal: (2,) [m]; sensed: the sensed occupancy the DWA's costmaps are built from."""
-
-    x: np.ndarray
-    field: DistanceField
-    d_o: float
-    grad: np.ndarray
-    h: float
-    lf: float
-    lg: np.ndarray
-    traj: Trajectory
-    t: float
-    goal: np.ndarray
-    sensed: SensedMap | None = None
-
-
-@dataclass(frozen=True)
-class ControlStep:
-    """u: input to apply [a, omega]; intervened: the ZCBF changed u_Lambda; infeasible: the barrier could not
-    be met (fallback or slack used); fallback: the solver fell back; solve_ms: controller/filter time [ms];
-    cbf_constraint: L_f h + L_g h u + alpha h at the applied u [m/s] (the one-step certificate of the PD and the
-    MPC: (h(x_k+1) - target) / dt on the prediction model; an uncertified MPC: minus the first stage's slack);
-    cbf_constraint_wanted: the same condition at u_Lambda, the input the controller wanted before the barrier
-    [m/s] (reward.psi_input = "wanted"; nan where no barrier acts); v_floor: the least speed this step may reach
-    [m/s] where it is below robot.v_min (a deadlock manoeuvre backing up), else None."""
-
-    u: np.ndarray
-    intervened: bool = False
-    infeasible: bool = False
-    fallback: bool = False
-    solve_ms: float = float("nan")
-    cbf_constraint: float = float("nan")
-    cbf_constraint_wanted: float = float("nan")
-    v_floor: float | None = None
 
 
 @dataclass(frozen=True)
@@ -93,16 +50,6 @@ class PolicyState:
 
     def as_array(self) -> np.ndarray:
         return np.array(astuple(self), dtype=np.float64)
-
-
-class Controller(Protocol):
-    name: str
-
-    def reset(self) -> None: ...
-
-    def nominal(self, p: Perception) -> np.ndarray: ...
-
-    def act(self, p: Perception, u_nominal: np.ndarray, alpha: float | None) -> ControlStep: ...
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,8 @@ from cbfsac_cli.geometry.world import World
 from cbfsac_cli.modes import ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome, row_label
 from cbfsac_cli.report import intervals
 from cbfsac_cli.runtime import policy
-from cbfsac_cli.runtime.executor import EpisodeExecutor
-from cbfsac_cli.runtime.pool import Job, episode_seed
+from cbfsac_cli.runtime.execution.executor import EpisodeExecutor
+from cbfsac_cli.runtime.execution.pool import Job, episode_seed
 from cbfsac_cli.store import episodes as episode_store
 from cbfsac_cli.store import runs
 

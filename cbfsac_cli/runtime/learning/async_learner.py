@@ -63,7 +63,7 @@ def learn(engine: Engine, job: LearnerJob, finished: Callable[[], int], over: Ca
     must not wait for it); {"kind": "short", "window", "owed"} when collection ended so (those updates
     cannot run)."""
     from cbfsac_cli.rl.sac import SACAgent
-    from cbfsac_cli.runtime import learner
+    from cbfsac_cli.runtime.learning import learner
     from cbfsac_cli.store.replay import count_transitions
 
     agent = SACAgent.from_bytes(job.agent_blob)
@@ -107,11 +107,11 @@ def _main(job: LearnerJob, finished: Any, over: Any, stop: Any, messages: Any, p
     learner publishes before it exits); the learner ends with the command in any case (die_with_parent)."""
     for number in (signal.SIGINT, signal.SIGTERM):
         signal.signal(number, signal.SIG_IGN)
-    from cbfsac_cli.runtime.pool import die_with_parent
+    from cbfsac_cli.runtime.execution.pool import die_with_parent
 
     die_with_parent(parent_pid)
     try:
-        from cbfsac_cli.runtime.learner import limit_threads
+        from cbfsac_cli.runtime.learning.learner import limit_threads
         from cbfsac_cli.store import schema
 
         limit_threads(job.threads)
@@ -132,7 +132,7 @@ class LearnerProcess:
     def __init__(self, job: LearnerJob, on_message: Callable[[dict[str, Any]], None] | None = None) -> None:
         import os
 
-        from cbfsac_cli.runtime.worker_start import prepare_workers, worker_context
+        from cbfsac_cli.runtime.execution.worker_start import prepare_workers, worker_context
 
         prepare_workers()  # the fork server (a no-op when started): the learner forks ready, torch imported
         ctx = worker_context()

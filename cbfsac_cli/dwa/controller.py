@@ -1,5 +1,5 @@
 """The DWA baseline as a Controller for the episode loop: move_base + navfn + base_local_planner's DWA on the
-sensed map (control.move_base), the row of Table I with no ZCBF. It plans its own global path; the loop's
+sensed map (dwa.move_base), the row of Table I with no ZCBF. It plans its own global path; the loop's
 receding-horizon reference is not used."""
 
 from __future__ import annotations
@@ -9,10 +9,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbfsac_cli.control.dwa import DWAParams
-from cbfsac_cli.control.move_base import MoveBase, MoveBaseParams
+from cbfsac_cli.control.interface import ControlStep, Perception
+from cbfsac_cli.dwa.local_planner import DWAParams
+from cbfsac_cli.dwa.move_base import MoveBase, MoveBaseParams
 from cbfsac_cli.modes import ControllerName
-from cbfsac_cli.runtime.cycle import ControlStep, Perception
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,14 @@
 """`cbfsac collect`: SAC episodes into the replay buffer, with the paper's training loop, asynchronous or synchronous.
 
-Asynchronous protocol (plan.protocol "async", updates_per_episode K > 0): a learner process (runtime.async_learner)
-runs beside the collectors and owes K SAC updates per recorded episode, publishing a version per round of at most
-K; each episode acts with the newest version published when it starts, and starts only once the learner owes
-for at most plan.max_lag recorded episodes (1: episode e+1 runs while the learner pays for episode e, so the
-two overlap and the policy keeps the paper's ratio as it collects; the learner is never waited for while the
-store holds less than a batch); when collection ends the learner pays what is still owed, so the final
-version has had exactly episodes x K updates. Which version each episode acted with is recorded
-(episodes.policy_version); which tuples each update drew, and so the weights, depend on timing.
+Asynchronous protocol (plan.protocol "async", updates_per_episode K > 0): a learner process
+(runtime.learning.async_learner) runs beside the collectors and owes K SAC updates per recorded episode,
+publishing a version per round of at most K; each episode acts with the newest version published when it
+starts, and starts only once the learner owes for at most plan.max_lag recorded episodes (1: episode e+1 runs
+while the learner pays for episode e, so the two overlap and the policy keeps the paper's ratio as it collects;
+the learner is never waited for while the store holds less than a batch); when collection ends the learner
+pays what is still owed, so the final version has had exactly episodes x K updates. Which version each
+episode acted with is recorded (episodes.policy_version); which tuples each update drew, and so the weights, depend
+on timing.
 
 Synchronous protocol ("sync", paper V-C as written): after each terminal state, K SAC updates on mini-batches
 from the newest N_d tuples, then a new policy version. With several workers the episodes of one wave run in
@@ -29,10 +30,10 @@ from cbfsac_cli.config import Config
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.modes import CbfMode
 from cbfsac_cli.rl.sac import SACAgent
-from cbfsac_cli.runtime import learner
-from cbfsac_cli.runtime.executor import EpisodeExecutor, LocalExecutor
+from cbfsac_cli.runtime.execution.executor import EpisodeExecutor, LocalExecutor
+from cbfsac_cli.runtime.execution.pool import Job, WorkerSetup, episode_seed
+from cbfsac_cli.runtime.learning import learner
 from cbfsac_cli.runtime.policy import LATEST, has_policy, load_agent
-from cbfsac_cli.runtime.pool import Job, WorkerSetup, episode_seed
 from cbfsac_cli.store import policies
 from cbfsac_cli.store.replay import count_transitions
 
@@ -191,11 +192,11 @@ def collect_async(engine: Engine, cfg: Config, setup: WorkerSetup, plan: Collect
                   on_policy: Callable[[int], None] | None = None,
                   executor: EpisodeExecutor | None = None) -> CollectState:
     """The asynchronous protocol: episodes here (or on the executor's workers), the K updates per recorded
-    episode in a learner process (runtime.async_learner), versions picked up as each episode starts. Returns
+    episode in a learner process (runtime.learning.async_learner), versions picked up as each episode starts. Returns
     once the learner has paid every update owed. on_learner(message): each report of the learner (on another
     thread). on_policy(version): the episodes switched to a newer version. Ctrl-C (KeyboardInterrupt) or any
     failure: the learner publishes the updates since its last version and exits before this re-raises."""
-    from cbfsac_cli.runtime.async_learner import LearnerJob, LearnerProcess
+    from cbfsac_cli.runtime.learning.async_learner import LearnerJob, LearnerProcess
 
     state = _start(engine, cfg, plan, run_id)
     assert state.agent is not None

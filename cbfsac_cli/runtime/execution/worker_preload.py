@@ -1,4 +1,4 @@
-"""What the workers' fork server imports once (runtime.worker_start.PRELOAD), with Ctrl-C held off meanwhile.
+"""What the workers' fork server imports once (runtime.execution.worker_start.PRELOAD), with Ctrl-C held off meanwhile.
 
 The server shares the terminal's process group, so a Ctrl-C while it imports torch reached it too and printed
 its own KeyboardInterrupt traceback beside the command's. The command reports the interrupt; the server, left
@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import signal
 
-from cbfsac_cli.runtime.worker_start import sigint_ignored
+from cbfsac_cli.runtime.execution.worker_start import sigint_ignored
 
 with sigint_ignored():
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held by worker_start while this server started
     import torch  # noqa: F401 - imported for the workers
 
-    import cbfsac_cli.runtime.pool  # noqa: F401
+    import cbfsac_cli.runtime.execution.pool  # noqa: F401

@@ -1,4 +1,4 @@
-"""Episodes on a Ray cluster (`--executor ray`): the sibling of the local worker pool behind runtime.executor.
+"""Episodes on a Ray cluster (`--executor ray`): the sibling of the local worker pool behind runtime.execution.executor.
 
 Each episode is a Ray task of one CPU. The worker process that runs it keeps what the pool's workers keep
 between episodes (an EpisodeWorker: configs, runners with their PyBullet clients, SAC agents) and, when the
@@ -30,9 +30,9 @@ from sqlalchemy.engine import Engine
 
 from cbfsac_cli import __version__
 from cbfsac_cli.errors import CbfsacError, ClusterError, UsageError
-from cbfsac_cli.runtime.episode import EpisodeResult
-from cbfsac_cli.runtime.pool import EpisodeWorker, Job, WorkerSetup, stream_results
-from cbfsac_cli.runtime.recording import record
+from cbfsac_cli.runtime.episode.loop import EpisodeResult
+from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup, stream_results
+from cbfsac_cli.runtime.execution.recording import record
 from cbfsac_cli.store.engine import make_engine, parse_url, user_errors
 
 #: [s] How long the cluster's address may take to accept a TCP connection before it is called unreachable.

@@ -16,7 +16,8 @@ from sqlalchemy.engine import Engine
 
 from cbfsac_cli.config import Config
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.runtime import learner, params
+from cbfsac_cli.runtime import params
+from cbfsac_cli.runtime.learning import learner
 from cbfsac_cli.runtime.policy import load_agent
 from cbfsac_cli.store.replay import count_transitions, max_transition_id, transitions_since
 

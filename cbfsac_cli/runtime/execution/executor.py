@@ -1,5 +1,5 @@
 """Where a command's episodes run, behind one small interface: local worker processes (the default) or a Ray
-cluster (`--executor ray`, runtime.ray_executor, imported only then: `cbfsac --help` never loads Ray).
+cluster (`--executor ray`, runtime.execution.ray_executor, imported only then: `cbfsac --help` never loads Ray).
 
 An executor runs Jobs and streams (job, result) back as they finish (or in job order), and with `record_into`
 (a run id) it also records each episode in the store, in one transaction, as it finishes: the local executor in
@@ -15,15 +15,15 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-from cbfsac_cli.runtime.recording import record
+from cbfsac_cli.runtime.execution.recording import record
 
 # Light to import (the CLI builds an ExecutorSpec before the workers' fork server starts): the episode machinery
 # and the store are imported where used.
 if TYPE_CHECKING:
     from sqlalchemy.engine import Engine
 
-    from cbfsac_cli.runtime.episode import EpisodeResult
-    from cbfsac_cli.runtime.pool import Job, WorkerSetup
+    from cbfsac_cli.runtime.episode.loop import EpisodeResult
+    from cbfsac_cli.runtime.execution.pool import Job, WorkerSetup
 
 #: The values of --executor.
 EXECUTORS: tuple[str, ...] = ("local", "ray")
@@ -60,10 +60,10 @@ class EpisodeExecutor(Protocol):
 
 
 class LocalExecutor:
-    """Worker processes of this machine (runtime.pool): the store is written here, by this process."""
+    """Worker processes of this machine (runtime.execution.pool): the store is written here, by this process."""
 
     def __init__(self, setup: WorkerSetup, workers: int | None, engine: Engine) -> None:
-        from cbfsac_cli.runtime.pool import WorkerPool
+        from cbfsac_cli.runtime.execution.pool import WorkerPool
 
         self._pool = WorkerPool(setup, workers or 1)
         self.workers = self._pool.workers
@@ -89,7 +89,7 @@ class LocalExecutor:
 def open_executor(spec: ExecutorSpec, setup: WorkerSetup, engine: Engine, store_url: str) -> EpisodeExecutor:
     """The executor `spec` names, ready to run; Ray's failures to connect are one-line ClusterErrors."""
     if spec.kind == "ray":
-        from cbfsac_cli.runtime.ray_executor import RayExecutor
+        from cbfsac_cli.runtime.execution.ray_executor import RayExecutor
 
         return RayExecutor(setup, spec.workers, spec.ray_address, engine, store_url)
     return LocalExecutor(setup, spec.workers, engine)

@@ -26,34 +26,14 @@ import numpy as np
 from scipy import ndimage
 from skimage.graph import MCP, MCP_Geometric
 
+from cbfsac_cli.control.interface import ScanPoints
+
 LETHAL = 254
 INSCRIBED = 253
 FREE = 0
 #: navfn's cost of a free cell and its weight of the costmap cost (navfn.h COST_NEUTRAL, COST_FACTOR).
 COST_NEUTRAL = 50.0
 COST_FACTOR = 0.8
-
-
-@dataclass(frozen=True)
-class ScanPoints:
-    """One LiDAR scan as costmap_2d's obstacle layer receives it (laser_geometry's cloud): the sensor's position
-    origin (2,) [m] and the end points (n, 2) [m] of the beams that returned (no-return beams are dropped)."""
-
-    origin: np.ndarray
-    points: np.ndarray
-
-
-@dataclass(frozen=True)
-class SensedMap:
-    """What the costmaps are built from: occupied (nx, ny) sensed obstacles, closed (nx, ny) cells beyond the
-    arena (a static layer: never cleared), origin (2,) of cell (0, 0) [m], resolution [m]; scan: this cycle's
-    scan, for an obstacle layer of the costmaps' own (None: not given)."""
-
-    occupied: np.ndarray
-    closed: np.ndarray
-    origin: np.ndarray
-    resolution: float
-    scan: ScanPoints | None = None
 
 
 @dataclass(frozen=True)

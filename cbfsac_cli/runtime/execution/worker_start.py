@@ -15,8 +15,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from multiprocessing.context import BaseContext
 
-#: What the fork server imports once for every worker (torch and runtime.pool, Ctrl-C held off meanwhile).
-PRELOAD = ["cbfsac_cli.runtime.worker_preload"]
+#: What the fork server imports once for every worker (torch and runtime.execution.pool, Ctrl-C held off meanwhile).
+PRELOAD = ["cbfsac_cli.runtime.execution.worker_preload"]
 
 
 def worker_context() -> BaseContext:

@@ -21,25 +21,24 @@ from __future__ import annotations
 import math
 import time
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from cbfsac_cli.config import Config
+from cbfsac_cli.control.interface import Controller, ControlStep, Perception, ScanPoints, SensedMap
 from cbfsac_cli.control.latency import CommandsInFlight, drive_command
 from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.esdf import IncrementalEsdf
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.world import World, WorldGeometry
 from cbfsac_cli.modes import ControllerName
-from cbfsac_cli.planning.costmap import ScanPoints, SensedMap
 from cbfsac_cli.planning.planner import GridView, Planner
 from cbfsac_cli.planning.progress import progress, route_speed
 from cbfsac_cli.rl.reward import compute_reward, discounted_return
-from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.alpha_sources import AlphaDecision, AlphaSchedule
-from cbfsac_cli.runtime.cycle import Controller, ControlStep, EpisodeParams, Perception, PolicyState
-from cbfsac_cli.runtime.episode_records import Odometry, Trace, Transitions, episode_row
+from cbfsac_cli.runtime.episode.alpha_sources import AlphaDecision, AlphaSchedule
+from cbfsac_cli.runtime.episode.cycle import EpisodeParams, PolicyState
+from cbfsac_cli.runtime.episode.records import Odometry, Trace, Transitions, episode_row
 from cbfsac_cli.sim.env import JackalSim, RobotState, Sensed, Status, StepResult
 
 
@@ -89,7 +88,7 @@ class CycleResult:
 
 
 class EpisodeRunner:
-    """Holds the per-process pieces (config, simulator factory) and runs episodes one after another.
+    """Holds the per-process pieces (the episode parameters, the simulator) and runs episodes one after another.
 
     The simulator of the last world is kept (headless only) and reused when the next episode is on the same
     world: building one costs ~70-110 ms (PyBullet client, ground, obstacle mesh), a tenth of a short episode;
@@ -97,8 +96,9 @@ class EpisodeRunner:
     (tests/integration/test_sim_episode.py). `close()` releases it.
     """
 
-    def __init__(self, cfg: Config, gui: bool = False) -> None:
-        self.cfg = cfg
+    def __init__(self, episode_params: Callable[[str], EpisodeParams], gui: bool = False) -> None:
+        """episode_params: a controller's name -> its EpisodeParams (runtime.params.episode_params on a config)."""
+        self._resolve = episode_params
         self.gui = gui
         self._sim: tuple[tuple[object, ...], JackalSim] | None = None
         self._params: dict[str, EpisodeParams] = {}
@@ -106,7 +106,7 @@ class EpisodeRunner:
     def params(self, controller: str) -> EpisodeParams:
         """The episode parameters of `controller` (resolved once per runner)."""
         if controller not in self._params:
-            self._params[controller] = params.episode_params(self.cfg, controller)
+            self._params[controller] = self._resolve(controller)
         return self._params[controller]
 
     def close(self) -> None:

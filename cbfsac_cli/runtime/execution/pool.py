@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 import signal
 import sys
@@ -24,9 +25,9 @@ from cbfsac_cli.config import Config
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.modes import CbfMode
 from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.alpha_sources import AlphaSchedule
-from cbfsac_cli.runtime.episode import EpisodeResult, EpisodeRunner, EpisodeSpec
-from cbfsac_cli.runtime.worker_start import prepare_workers, sigint_ignored, worker_context
+from cbfsac_cli.runtime.episode.alpha_sources import AlphaSchedule
+from cbfsac_cli.runtime.episode.loop import EpisodeResult, EpisodeRunner, EpisodeSpec
+from cbfsac_cli.runtime.execution.worker_start import prepare_workers, sigint_ignored, worker_context
 
 
 @dataclass(frozen=True)
@@ -113,7 +114,7 @@ class EpisodeWorker:
     def run(self, job: Job) -> EpisodeResult:
         cfg = self.config(job.robot)
         if job.robot not in self._runners:
-            self._runners[job.robot] = EpisodeRunner(cfg, gui=self.setup.gui)
+            self._runners[job.robot] = EpisodeRunner(functools.partial(params.episode_params, cfg), gui=self.setup.gui)
         runner = self._runners[job.robot]
         spec = EpisodeSpec(world=job.world, controller=job.controller, cbf=job.cbf, seed=job.seed, trial=job.trial,
                            alpha=job.alpha, policy_version=job.policy_version)
@@ -178,8 +179,8 @@ def _run_in_worker(job: Job) -> EpisodeResult:
 class WorkerPool:
     """Worker processes kept for a whole command (a pool per wave cost more than it saved: 8 collect episodes
     took 23.3 s with two workers, 7.8 s with one), each with its own PyBullet client, forked from the fork server
-    (runtime.worker_start). workers == 1 runs in this process (and allows --gui). Use as a context manager; `run`
-    may be called many times."""
+    (runtime.execution.worker_start). workers == 1 runs in this process (and allows --gui). Use as a context
+    manager; `run` may be called many times."""
 
     def __init__(self, setup: WorkerSetup, workers: int) -> None:
         self.setup, self.workers = setup, max(1, int(workers))

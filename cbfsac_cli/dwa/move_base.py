@@ -3,10 +3,10 @@ ladder: the BARN organisers' navigation stack (docs/dwa.md).
 
 Per control cycle (MoveBase::executeCycle):
   costmaps   with obstacle_layer (BARN's), the costmaps' own obstacle layer fed by this cycle's scan
-             (planning.costmap.ObstacleLayer: marks within obstacle_range, frees within raytrace_range; a
+             (dwa.costmap.ObstacleLayer: marks within obstacle_range, frees within raytrace_range; a
              clearing recovery empties it outside its square); otherwise the sensed occupancy less the obstacles
              a clearing recovery forgot (they return once within obstacle_range, where the sensor marks them
-             again); inflated (planning.costmap);
+             again); inflated (dwa.costmap);
   PLANNING   navfn from the robot to the goal, at planner_frequency while CONTROLLING and every cycle while
              PLANNING; no plan for planner_patience -> CLEARING;
   CONTROLLING  the plan pruned to 1 m before the robot and cut where it leaves the local costmap's reach, its
@@ -21,7 +21,7 @@ oscillation_distance from where the watch last started, the watch restarts there
 started is reset); CONTROLLING more than oscillation_timeout into one watch goes to CLEARING even while the
 local planner returns legal commands (its command still goes out that cycle). Each recovery restarts the watch.
 
-Pure: numpy and planning.costmap (scipy, skimage).
+Pure: numpy and dwa.costmap (scipy, skimage).
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cbfsac_cli.control.dwa import LETHAL, Choice, DWAParams, LocalMap, TrajectoryPlanner, outline_cost
+from cbfsac_cli.control.interface import SensedMap
 from cbfsac_cli.control.unicycle import wrap_angle
-from cbfsac_cli.planning import costmap as cm
-from cbfsac_cli.planning.costmap import SensedMap
+from cbfsac_cli.dwa import costmap as cm
+from cbfsac_cli.dwa.local_planner import LETHAL, Choice, DWAParams, LocalMap, TrajectoryPlanner, outline_cost
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class MoveBaseParams:
     before the first this close are dropped [m]; rotate_granularity: heading step of RotateRecovery's check
     [rad]; rotate_tolerance: its yaw tolerance [rad]; costmap: the costmaps' settings; oscillation_timeout [s],
     oscillation_distance [m]: the watchdog (module doc); obstacle_layer: build the costmaps from the scans
-    (planning.costmap.ObstacleLayer) rather than the sensed map; raytrace_range: how far its beams free cells [m]."""
+    (dwa.costmap.ObstacleLayer) rather than the sensed map; raytrace_range: how far its beams free cells [m]."""
 
     planner_frequency: float
     controller_patience: float

@@ -16,6 +16,7 @@ import numpy as np
 
 from cbfsac_cli.control import pd as pd_mod
 from cbfsac_cli.control.barrier import Barrier
+from cbfsac_cli.control.interface import Controller, ControlStep, Perception
 from cbfsac_cli.control.mpc import MPCParams, TrackingMPC
 from cbfsac_cli.control.mpc_reference import sample_reference
 from cbfsac_cli.control.one_step import OneStepCertificate
@@ -23,7 +24,6 @@ from cbfsac_cli.control.qp_filter import FilterParams, QPFilter, tightened_bound
 from cbfsac_cli.control.unicycle import InputBounds, clip_input
 from cbfsac_cli.control.unstick import H_TOLERANCE, Manoeuvre, UnstickParams, choose, creep, route_target
 from cbfsac_cli.modes import ControllerName
-from cbfsac_cli.runtime.cycle import Controller, ControlStep, Perception
 
 #: [m/s]: a recovery input whose ZCBF condition value is above minus this meets it (round-off of the Lie terms).
 _CONSTRAINT_TOL = 1e-9

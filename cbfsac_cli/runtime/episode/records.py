@@ -1,5 +1,5 @@
 """What an episode leaves behind: the per-cycle trace, the transition tuples zeta_k for the replay buffer, and the
-episodes-table row. Plain accumulators; the loop (runtime.episode) calls them once per cycle."""
+episodes-table row. Plain accumulators; the loop (runtime.episode.loop) calls them once per cycle."""
 
 from __future__ import annotations
 
@@ -8,13 +8,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cbfsac_cli.control.interface import ControlStep, Perception
 from cbfsac_cli.geometry import barn
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.modes import STATE_DIM, TERMINAL_OUTCOMES, TRACE_FIELDS, Outcome
 from cbfsac_cli.planning.planner import Planner
-from cbfsac_cli.runtime.alpha_sources import AlphaDecision
-from cbfsac_cli.runtime.cycle import ControlStep, Perception, PolicyState
+from cbfsac_cli.runtime.episode.alpha_sources import AlphaDecision
+from cbfsac_cli.runtime.episode.cycle import PolicyState
 from cbfsac_cli.sim.env import RobotState, StepResult
 
 

@@ -24,8 +24,8 @@ from cbfsac_cli.config_sections import (
     PD,
     SAC,
     ZCBF,
-    AlphaBounds,
     Config,
+    ControllerZcbf,
     Episode,
     Filter,
     MapCfg,
@@ -41,7 +41,7 @@ from cbfsac_cli.config_sections import (
 from cbfsac_cli.errors import ConfigError
 
 __all__ = [
-    "DWA", "MPC", "PD", "SAC", "ZCBF", "AlphaBounds", "Config", "Episode", "Filter", "MapCfg", "Planner",
+    "DWA", "MPC", "PD", "SAC", "ZCBF", "ControllerZcbf", "Config", "Episode", "Filter", "MapCfg", "Planner",
     "PlannerProfile", "Rates", "Reward", "Robot", "Sensor", "Train", "Unstick",
     "available_robots", "config_origins", "default_config_path", "default_value", "load_config", "parse_set",
     "robot_overlay_path",

@@ -156,7 +156,7 @@ class MapCfg(_Section):
     esdf_max_distance: Pos
 
 
-class AlphaBounds(_Section):
+class ControllerZcbf(_Section):
     """Class-K parameter alpha of one controller: bounds, baseline, rate bounds, alpha(0)."""
 
     alpha_min: Pos
@@ -171,7 +171,7 @@ class AlphaBounds(_Section):
     schedule_h_far: Pos = Field(description="m, h of alpha_far (schedule_on = h)")
 
     @model_validator(mode="after")
-    def _order(self) -> AlphaBounds:
+    def _order(self) -> ControllerZcbf:
         if not self.alpha_min < self.alpha_max:
             raise ValueError(f"alpha_min ({self.alpha_min}) must be below alpha_max ({self.alpha_max})")
         if not self.alpha_dot_min < 0 < self.alpha_dot_max:
@@ -202,8 +202,8 @@ class ZCBF(_Section):
     footprint: Literal["capsule", "circle"] = Field(
         description="shape h(x) keeps off the obstacles: capsule (stopping form) or the r_v circle")
     capsule_radius: Pos = Field(description="m, radius of the capsule footprint, from robot.width / 2 to robot.r_v")
-    mpc: AlphaBounds
-    pd: AlphaBounds
+    mpc: ControllerZcbf
+    pd: ControllerZcbf
 
 
 class MPC(_Section):
@@ -442,12 +442,7 @@ class Config(_Section):
         circumscribing r_v."""
         return (self.zcbf.capsule_radius if self.capsule else self.robot.r_v) + self.zcbf.sensing_margin
 
-    @property
-    def circle_radius(self) -> float:
-        """m, the circumscribing r_v plus the sensing margin: the disc that covers the chassis at any heading."""
-        return self.robot.r_v + self.zcbf.sensing_margin
-
-    def alpha_bounds(self, controller: Literal["mpc", "pd"]) -> AlphaBounds:
+    def zcbf_of(self, controller: Literal["mpc", "pd"]) -> ControllerZcbf:
         """The alpha settings (zcbf.<controller>) of a controller with a ZCBF; ValueError for any other."""
         if controller not in ZCBF_CONTROLLERS:
             raise ValueError(f"controller {controller!r} has no ZCBF (those with one: {', '.join(ZCBF_CONTROLLERS)})")

@@ -12,6 +12,7 @@ Prints a table, then ONE line of JSON with the least effective deceleration over
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import math
@@ -23,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.model_gap import EMPTY  # noqa: E402
 from bench.sim import JACKAL, LIDAR, SIM  # noqa: E402
 from cbfsac_cli.config import load_config  # noqa: E402
-from cbfsac_cli.sim.env import JackalSim, ModelSpread, Realism  # noqa: E402
+from cbfsac_cli.sim.env import IDEAL, JackalSim, ModelSpread  # noqa: E402
 
 SPEEDS = (1.0, 1.5, 2.0)  # m/s
 
@@ -54,7 +55,7 @@ def main() -> None:
     rows, least = [], math.inf
     for payload, friction, torque in itertools.product(s.payload_kg, s.friction, s.torque_scale):
         spread = ModelSpread((payload, payload), (friction, friction), (torque, torque))
-        sim = JackalSim(EMPTY, JACKAL, LIDAR, SIM, Realism(latency_s=latency, spread=spread))
+        sim = JackalSim(EMPTY, JACKAL, LIDAR, SIM, dataclasses.replace(IDEAL, latency_s=latency, spread=spread))
         for v0 in SPEEDS:
             d = stopping_distance(sim, v0, 0)
             a_eff = v0 ** 2 / (2.0 * max(d - v0 * latency, 1e-6))

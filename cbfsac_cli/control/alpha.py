@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 
-class ContactTimeSchedule:
+class HandSchedule:
     """The hand schedule (`--cbf schedule`): alpha from what the robot senses, q in [0, 1],
 
         alpha(q) = alpha_near (alpha_far / alpha_near) ^ q
@@ -26,8 +26,8 @@ class ContactTimeSchedule:
     #: [m/s]: speeds below this count as this, so a robot at rest has a finite, large tau.
     v_floor = 0.05
 
-    def __init__(self, alpha_near: float, alpha_far: float, time_far: float, r_v: float, on: str = "contact_time",
-                 h_far: float = 1.0) -> None:
+    def __init__(self, alpha_near: float, alpha_far: float, time_far: float, r_v: float, on: str,
+                 h_far: float) -> None:
         if not (alpha_near > 0.0 and alpha_far > 0.0 and time_far > 0.0 and h_far > 0.0):
             raise ValueError("schedule alphas, time_far and h_far must be positive")
         if on not in ("contact_time", "h"):

@@ -47,7 +47,7 @@ class PDSetup:
     filter: FilterParams
     barrier: Barrier
     dt: float
-    barrier_form: str = "discrete"
+    barrier_form: str
 
 
 class PDController:
@@ -182,7 +182,7 @@ TRAIL_KEPT = 4.0
 
 
 @dataclass(frozen=True)
-class UnstuckSetup:
+class UnstickSetup:
     """The deadlock manoeuvre's parameters, the barrier it keeps, the input bounds and the control period [s]."""
 
     unstick: UnstickParams
@@ -191,7 +191,7 @@ class UnstuckSetup:
     dt: float
 
 
-class Unstuck:
+class UnstickWrapper:
     """A tracker (MPC or PD) with the way out of a deadlock at rest on the ZCBF's boundary (control.unstick).
 
     Once the barrier has held the robot at rest for unstick.after_s while u_Lambda asks it to move (wedged), the
@@ -205,7 +205,7 @@ class Unstuck:
     records as wanted) and is reset when the manoeuvre ends. Only a manoeuvre's steps may reverse (ControlStep.v_floor).
     """
 
-    def __init__(self, inner: Controller, setup: UnstuckSetup) -> None:
+    def __init__(self, inner: Controller, setup: UnstickSetup) -> None:
         self.inner, self.name = inner, inner.name
         self.params, self.barrier, self.bounds, self.dt = setup.unstick, setup.barrier, setup.bounds, setup.dt
         self.manoeuvres = 0

@@ -50,15 +50,15 @@ class UnstickParams:
     toward the route after it [s]; lookahead: distance along the reference to the point the robot should face
     [m]; retrace_m: how far back along its own trail the robot may reverse in one manoeuvre [m] (0: never)."""
 
-    after_s: float = 2.0
-    rest_speed: float = 0.05
-    creep: bool = True
-    speed: float = 0.25
-    turn_rate: float = 1.0
-    duration_s: float = 1.0
-    turn_s: float = 2.0
-    lookahead: float = 1.0
-    retrace_m: float = 1.0
+    after_s: float
+    rest_speed: float
+    creep: bool
+    speed: float
+    turn_rate: float
+    duration_s: float
+    turn_s: float
+    lookahead: float
+    retrace_m: float
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,7 @@ def rollout(x: np.ndarray, v: float, omega: float, steps: int, dt: float) -> np.
     return np.stack([px, py, theta, np.full(steps, v)], axis=1)
 
 
-def retrace(x: np.ndarray, trail: np.ndarray, p: UnstickParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def retrace(x: np.ndarray, trail: np.ndarray, params: UnstickParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Backing along the robot's own trail (n, 2) [m], oldest first (where it drove forward), from its point
     nearest x, at p.speed for up to p.retrace_m, the rear steered by pure pursuit toward the trail
     RETRACE_LOOKAHEAD further back: (commands (k, 2) [v, omega], the states (k, 4) they reach (exact arcs)); it
@@ -123,20 +123,20 @@ def retrace(x: np.ndarray, trail: np.ndarray, p: UnstickParams, dt: float) -> tu
     trail = np.asarray(trail, dtype=float)
     path = np.vstack([np.asarray(x[:2], dtype=float)[None], trail[: _nearest(trail, x[:2]) + 1][::-1]])
     run = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
-    total = min(float(run[-1]), p.retrace_m)
-    steps = int(total / (p.speed * dt))
+    total = min(float(run[-1]), params.retrace_m)
+    steps = int(total / (params.speed * dt))
     if steps == 0:
         return np.zeros((0, 2)), np.zeros((0, 4))
-    state = np.array([x[0], x[1], x[2], -p.speed], dtype=float)
+    state = np.array([x[0], x[1], x[2], -params.speed], dtype=float)
     commands, states = np.zeros((steps, 2)), np.zeros((steps, 4))
     for k in range(steps):
-        aim = _along(path, run, min((k * p.speed * dt) + RETRACE_LOOKAHEAD, total))
+        aim = _along(path, run, min((k * params.speed * dt) + RETRACE_LOOKAHEAD, total))
         back = state[2] + math.pi  # the direction the robot moves in when reversing
         gap = float(wrap_angle(math.atan2(aim[1] - state[1], aim[0] - state[0]) - back))
         dist = max(float(np.hypot(*(aim - state[:2]))), 1e-6)
-        omega = max(-p.turn_rate, min(p.turn_rate, 2.0 * p.speed * math.sin(gap) / dist))
-        state = rollout(state, -p.speed, omega, 1, dt)[0]
-        commands[k], states[k] = (-p.speed, omega), state
+        omega = max(-params.turn_rate, min(params.turn_rate, 2.0 * params.speed * math.sin(gap) / dist))
+        state = rollout(state, -params.speed, omega, 1, dt)[0]
+        commands[k], states[k] = (-params.speed, omega), state
     return commands, states
 
 
@@ -157,29 +157,29 @@ def _admissible_steps(states: np.ndarray, h_of: HOfStates, floor: float) -> int:
     return states.shape[0] if ok.all() else int(np.argmin(ok))
 
 
-def _turn_toward(end: np.ndarray, target: np.ndarray, h_of: HOfStates, floor: float, p: UnstickParams,
+def _turn_toward(end: np.ndarray, target: np.ndarray, h_of: HOfStates, floor: float, params: UnstickParams,
                  dt: float) -> tuple[np.ndarray, float]:
     """The admissible part of a turn in place from `end` toward target: (commands (m, 2), error [rad] after it)."""
     gap = _heading_gap(end, target)
-    steps = min(int(math.ceil(abs(gap) / (p.turn_rate * dt))), int(round(p.turn_s / dt)))
+    steps = min(int(math.ceil(abs(gap) / (params.turn_rate * dt))), int(round(params.turn_s / dt)))
     if steps == 0:
         return np.zeros((0, 2)), abs(gap)
-    rate = math.copysign(min(p.turn_rate, abs(gap) / (steps * dt)), gap)
+    rate = math.copysign(min(params.turn_rate, abs(gap) / (steps * dt)), gap)
     states = rollout(np.array([end[0], end[1], end[2], 0.0]), 0.0, rate, steps, dt)
     n = _admissible_steps(states, h_of, floor)  # the turn stops before its first inadmissible step
     error = _bearing_error(states[n - 1], target) if n else abs(gap)
     return np.tile([0.0, rate], (n, 1)), error
 
 
-def candidates(p: UnstickParams) -> list[tuple[float, float]]:
+def candidates(params: UnstickParams) -> list[tuple[float, float]]:
     """The (v, omega) motions tried: back up straight, turn in place, creep forward straight or turning. Backing
     stays on the line the robot came in by: the LiDAR sees 270 degrees, so a turning reverse swings the rear into
     space it may never have sensed (traced: a rear corner reversing at 0.5 rad/s touched a wall the map lacked)."""
-    turns = (-p.turn_rate, -0.5 * p.turn_rate, 0.0, 0.5 * p.turn_rate, p.turn_rate)
-    return [(-p.speed, 0.0)] + [(0.0, w) for w in turns if w != 0.0] + [(p.speed, w) for w in turns]
+    turns = (-params.turn_rate, -0.5 * params.turn_rate, 0.0, 0.5 * params.turn_rate, params.turn_rate)
+    return [(-params.speed, 0.0)] + [(0.0, w) for w in turns if w != 0.0] + [(params.speed, w) for w in turns]
 
 
-def choose(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: UnstickParams,
+def choose(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, params: UnstickParams,
            dt: float, trail: np.ndarray | None = None) -> Manoeuvre | None:
     """The manoeuvre from x [x, y, theta, v] (at rest) that best faces `target` (2,) [m], h never below
     min(h_now, 0); None where none improves the alignment by MIN_GAIN. With the robot's trail (n, 2) [m] (where
@@ -187,29 +187,29 @@ def choose(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: 
     floor."""
     floor = min(float(h_now), 0.0)
     here = np.array([x[0], x[1], x[2], 0.0])
-    stay_turn, stay_error = _turn_toward(here, target, h_of, floor, p, dt)
+    stay_turn, stay_error = _turn_toward(here, target, h_of, floor, params, dt)
     best = Manoeuvre(stay_turn, stay_error)
-    steps = max(1, int(round(p.duration_s / dt)))
-    for v, w in candidates(p):
+    steps = max(1, int(round(params.duration_s / dt)))
+    for v, w in candidates(params):
         states = rollout(here, v, w, steps, dt)
         if (h_of(states) < floor - H_TOLERANCE).any():
             continue
-        turn, error = _turn_toward(states[-1], target, h_of, floor, p, dt)
+        turn, error = _turn_toward(states[-1], target, h_of, floor, params, dt)
         if error < best.error - 1e-6:
             best = Manoeuvre(np.vstack([np.tile([v, w], (steps, 1)), turn]), error)
-    if trail is not None and trail.shape[0] > 0 and p.retrace_m > 0.0:
-        back, states = retrace(here, trail, p, dt)
+    if trail is not None and trail.shape[0] > 0 and params.retrace_m > 0.0:
+        back, states = retrace(here, trail, params, dt)
         n = _admissible_steps(states, h_of, floor) if states.shape[0] else 0
-        if n * p.speed * dt >= MIN_ADVANCE:
-            turn, error = _turn_toward(states[n - 1], target, h_of, floor, p, dt)
+        if n * params.speed * dt >= MIN_ADVANCE:
+            turn, error = _turn_toward(states[n - 1], target, h_of, floor, params, dt)
             if error < best.error - 1e-6:
-                best = Manoeuvre(np.vstack([back[:n], turn]), error, retraced=n * p.speed * dt)
+                best = Manoeuvre(np.vstack([back[:n], turn]), error, retraced=n * params.speed * dt)
     if best.commands.shape[0] == 0 or best.error > _bearing_error(here, target) - MIN_GAIN:
         return None
     return best
 
 
-def creep(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: UnstickParams,
+def creep(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, params: UnstickParams,
           dt: float) -> Manoeuvre | None:
     """Out of a stall: forward at p.speed on an arc that turns toward `target` (2,) [m] over p.duration_s, up to
     the step before h would first fall below min(h_now, 0); None where that advances less than MIN_ADVANCE.
@@ -219,10 +219,10 @@ def creep(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, p: U
     creep lets h fall to the boundary (inside C, h >= 0 is what safety asks; the decay rate is caution)."""
     floor = min(float(h_now), 0.0)
     here = np.array([x[0], x[1], x[2], 0.0])
-    steps = max(1, int(round(p.duration_s / dt)))
-    omega = max(-p.turn_rate, min(p.turn_rate, _heading_gap(here, target) / (steps * dt)))
-    states = rollout(here, p.speed, omega, steps, dt)
+    steps = max(1, int(round(params.duration_s / dt)))
+    omega = max(-params.turn_rate, min(params.turn_rate, _heading_gap(here, target) / (steps * dt)))
+    states = rollout(here, params.speed, omega, steps, dt)
     n = _admissible_steps(states, h_of, floor)
-    if n * p.speed * dt < MIN_ADVANCE:
+    if n * params.speed * dt < MIN_ADVANCE:
         return None
-    return Manoeuvre(np.tile([p.speed, omega], (n, 1)), _bearing_error(states[n - 1], target))
+    return Manoeuvre(np.tile([params.speed, omega], (n, 1)), _bearing_error(states[n - 1], target))

@@ -131,15 +131,15 @@ def _ramp(v0: float, target: np.ndarray, step: np.ndarray) -> np.ndarray:
     return np.where(np.abs(gap) <= step, target, v0 + np.sign(gap) * step)
 
 
-def rollouts(pose: np.ndarray, vel: np.ndarray, vx: np.ndarray, vtheta: np.ndarray, p: DWAParams) -> Rollouts:
+def rollouts(pose: np.ndarray, vel: np.ndarray, vx: np.ndarray, vtheta: np.ndarray, params: DWAParams) -> Rollouts:
     """generateTrajectory's points for samples (vx, vtheta) (k,) from pose (3,) at velocity vel (2,)."""
     vx, vtheta = np.asarray(vx, dtype=float), np.asarray(vtheta, dtype=float)
-    steps = np.maximum(1, (np.maximum(np.abs(vx) * p.sim_time / p.sim_granularity,
-                                      np.abs(vtheta) / p.angular_sim_granularity) + 0.5).astype(int))
-    dt = p.sim_time / steps
+    steps = np.maximum(1, (np.maximum(np.abs(vx) * params.sim_time / params.sim_granularity,
+                                      np.abs(vtheta) / params.angular_sim_granularity) + 0.5).astype(int))
+    dt = params.sim_time / steps
     j = np.arange(1, int(steps.max()))[None, :]  # updates before point j
-    v_j = _ramp(float(vel[0]), vx[:, None], p.acc_lim_x * dt[:, None] * j)
-    w_j = _ramp(float(vel[1]), vtheta[:, None], p.acc_lim_theta * dt[:, None] * j)
+    v_j = _ramp(float(vel[0]), vx[:, None], params.acc_lim_x * dt[:, None] * j)
+    w_j = _ramp(float(vel[1]), vtheta[:, None], params.acc_lim_theta * dt[:, None] * j)
     zero = np.zeros((vx.size, 1))
     theta = pose[2] + np.concatenate([zero, np.cumsum(w_j * dt[:, None], axis=1)], axis=1)
     x = pose[0] + np.concatenate([zero, np.cumsum(v_j * np.cos(theta[:, :-1]) * dt[:, None], axis=1)], axis=1)
@@ -189,22 +189,22 @@ def outline_cost(poses: np.ndarray, local: LocalMap, footprint: np.ndarray) -> n
     return grid.ravel()[ix * ny + iy].max(axis=1)
 
 
-def scale_weights(p: DWAParams, resolution: float) -> tuple[float, float, float]:
+def scale_weights(params: DWAParams, resolution: float) -> tuple[float, float, float]:
     """(pdist, gdist, occdist) weights as the planner applies them: meter_scoring multiplies the two distance
     weights by the resolution (TrajectoryPlanner::reconfigure), and occdist_scale too only with scale_occdist
     (the pre-Melodic reconfigure)."""
-    k = resolution if p.meter_scoring else 1.0
-    return p.pdist_scale * k, p.gdist_scale * k, p.occdist_scale * (k if p.scale_occdist else 1.0)
+    k = resolution if params.meter_scoring else 1.0
+    return params.pdist_scale * k, params.gdist_scale * k, params.occdist_scale * (k if params.scale_occdist else 1.0)
 
 
-def score(r: Rollouts, local: LocalMap, p: DWAParams) -> np.ndarray:
+def score(r: Rollouts, local: LocalMap, params: DWAParams) -> np.ndarray:
     """Cost (k,) of each rollout, ILLEGAL or NO_PATH where it fails (module doc, step 3)."""
     k, m, _ = r.poses.shape
     valid = np.arange(m)[None, :] < r.count[:, None]
     centre_xy = r.poses[..., :2]
     centre = _lookup(_padded(local.cost, OFF_MAP, np.uint8), centre_xy, local)
     outline = np.zeros((k, m), dtype=np.uint8)
-    outline[valid] = outline_cost(r.poses[valid], local, p.footprint)
+    outline[valid] = outline_cost(r.poses[valid], local, params.footprint)
     path = _lookup(_padded(local.path_dist, np.inf, float), centre_xy, local)
     goal = _lookup(_padded(local.goal_dist, np.inf, float), centre_xy, local)
     hit = valid & ((centre == OFF_MAP) | (outline >= LETHAL))
@@ -214,40 +214,41 @@ def score(r: Rollouts, local: LocalMap, p: DWAParams) -> np.ndarray:
     last = r.count - 1
     rows = np.arange(k)
     occ = np.where(valid, np.maximum(outline, centre), 0).max(axis=1).astype(float)
-    pdist, gdist, occdist = scale_weights(p, local.resolution)
+    pdist, gdist, occdist = scale_weights(params, local.resolution)
     with np.errstate(invalid="ignore"):
         cost = pdist * path[rows, last] + gdist * goal[rows, last] + occdist * occ
     cost = np.where(first_lost < m, NO_PATH, cost)
     return np.where((first_hit < m) & (first_hit <= first_lost), ILLEGAL, cost)
 
 
-def velocity_window(vel: np.ndarray, goal_distance: float, p: DWAParams) -> tuple[float, float, float, float]:
+def velocity_window(vel: np.ndarray, goal_distance: float, params: DWAParams) -> tuple[float, float, float, float]:
     """(min_vx, max_vx, min_vtheta, max_vtheta) of the dynamic window (module doc, step 1)."""
     vx, vtheta = float(vel[0]), float(vel[1])
-    cap = min(p.max_vel_x, goal_distance / p.sim_time)
-    max_vx = max(min(cap, vx + p.acc_lim_x * p.sim_period), p.min_vel_x)
-    min_vx = max(p.min_vel_x, vx - p.acc_lim_x * p.sim_period)
-    max_w = min(p.max_vel_theta, vtheta + p.acc_lim_theta * p.sim_period)
-    min_w = max(p.min_vel_theta, vtheta - p.acc_lim_theta * p.sim_period)
+    cap = min(params.max_vel_x, goal_distance / params.sim_time)
+    max_vx = max(min(cap, vx + params.acc_lim_x * params.sim_period), params.min_vel_x)
+    min_vx = max(params.min_vel_x, vx - params.acc_lim_x * params.sim_period)
+    max_w = min(params.max_vel_theta, vtheta + params.acc_lim_theta * params.sim_period)
+    min_w = max(params.min_vel_theta, vtheta - params.acc_lim_theta * params.sim_period)
     return min_vx, max_vx, min_w, max_w
 
 
-def forward_samples(window: tuple[float, float, float, float], p: DWAParams) -> tuple[np.ndarray, np.ndarray]:
+def forward_samples(window: tuple[float, float, float, float], params: DWAParams) -> tuple[np.ndarray, np.ndarray]:
     """(vx, vtheta) samples in createTrajectories' order: per speed, straight first, then the turn rates."""
     min_vx, max_vx, min_w, max_w = window
-    dvx = (max_vx - min_vx) / max(p.vx_samples - 1, 1)
-    dw = (max_w - min_w) / max(p.vtheta_samples - 1, 1)
-    turns = np.concatenate([[0.0], min_w + dw * np.arange(p.vtheta_samples - 1)])
-    speeds = min_vx + dvx * np.arange(p.vx_samples)
+    dvx = (max_vx - min_vx) / max(params.vx_samples - 1, 1)
+    dw = (max_w - min_w) / max(params.vtheta_samples - 1, 1)
+    turns = np.concatenate([[0.0], min_w + dw * np.arange(params.vtheta_samples - 1)])
+    speeds = min_vx + dvx * np.arange(params.vx_samples)
     return np.repeat(speeds, turns.size), np.tile(turns, speeds.size)
 
 
-def rotation_samples(window: tuple[float, float, float, float], p: DWAParams) -> tuple[np.ndarray, np.ndarray]:
+def rotation_samples(window: tuple[float, float, float, float], params: DWAParams) -> tuple[np.ndarray, np.ndarray]:
     """(vtheta as sampled, vtheta held to at least min_in_place_vel_theta) of the rotations in place."""
     _, _, min_w, max_w = window
-    dw = (max_w - min_w) / max(p.vtheta_samples - 1, 1)
-    raw = min_w + dw * np.arange(p.vtheta_samples)
-    limited = np.where(raw > 0, np.maximum(raw, p.min_in_place_vel_theta), np.minimum(raw, -p.min_in_place_vel_theta))
+    dw = (max_w - min_w) / max(params.vtheta_samples - 1, 1)
+    raw = min_w + dw * np.arange(params.vtheta_samples)
+    least = params.min_in_place_vel_theta
+    limited = np.where(raw > 0, np.maximum(raw, least), np.minimum(raw, -least))
     return raw, limited
 
 
@@ -278,12 +279,12 @@ class TrajectoryPlanner:
     def find_best(self, pose: np.ndarray, vel: np.ndarray, local: LocalMap, goal_distance: float) -> Choice:
         """The command for this cycle from pose (3,), velocity vel (2,), the local maps and the distance to
         the local plan's end [m]."""
-        p, st = self.params, self.state
-        window = velocity_window(vel, goal_distance, p)
+        params, st = self.params, self.state
+        window = velocity_window(vel, goal_distance, params)
         best = Choice(0.0, 0.0, ILLEGAL, "forward")
         if not st.escaping:
-            vx, vtheta = forward_samples(window, p)
-            costs = score(rollouts(pose, vel, vx, vtheta, p), local, p)
+            vx, vtheta = forward_samples(window, params)
+            costs = score(rollouts(pose, vel, vx, vtheta, params), local, params)
             legal = costs >= 0.0
             if legal.any():
                 i = int(np.argmin(np.where(legal, costs, np.inf)))  # the first of equal costs, as the loop keeps
@@ -297,18 +298,18 @@ class TrajectoryPlanner:
     def _rotation(self, pose: np.ndarray, vel: np.ndarray, local: LocalMap, window: tuple[float, float, float, float],
                   best: Choice) -> Choice:
         """The rotation in place that replaces `best` (step 4), or `best`."""
-        p, st = self.params, self.state
-        raw, limited = rotation_samples(window, p)
-        r = rollouts(pose, vel, np.zeros_like(limited), limited, p)
-        costs = score(r, local, p)
-        dw = (window[3] - window[2]) / max(p.vtheta_samples - 1, 1)
+        params, st = self.params, self.state
+        raw, limited = rotation_samples(window, params)
+        r = rollouts(pose, vel, np.zeros_like(limited), limited, params)
+        costs = score(r, local, params)
+        dw = (window[3] - window[2]) / max(params.vtheta_samples - 1, 1)
         goal_pad = _padded(local.goal_dist, np.inf, float)
         heading_dist = math.inf
         for i in range(raw.size):
             if not (costs[i] >= 0.0 and (costs[i] <= best.cost or not best.valid) and abs(raw[i]) > dw):
                 continue
             end = r.poses[i, r.count[i] - 1]
-            ahead = end[:2] + p.heading_lookahead * np.array([math.cos(end[2]), math.sin(end[2])])
+            ahead = end[:2] + params.heading_lookahead * np.array([math.cos(end[2]), math.sin(end[2])])
             if not _on_map(ahead, local):
                 continue
             ahead_dist = float(_lookup(goal_pad, ahead, local))
@@ -331,22 +332,22 @@ class TrajectoryPlanner:
         self._reset_flags(pose)
 
     def _reset_flags(self, pose: np.ndarray) -> None:
-        p, st = self.params, self.state
-        if np.linalg.norm(pose[:2] - st.prev_xy) > p.oscillation_reset_dist:
+        params, st = self.params, self.state
+        if np.linalg.norm(pose[:2] - st.prev_xy) > params.oscillation_reset_dist:
             st.rotating_left = st.rotating_right = st.stuck_left = st.stuck_right = False
-        moved = np.linalg.norm(pose[:2] - st.escape_pose[:2]) > p.escape_reset_dist
-        turned = abs(float(wrap_angle(pose[2] - st.escape_pose[2]))) > p.escape_reset_theta
+        moved = np.linalg.norm(pose[:2] - st.escape_pose[:2]) > params.escape_reset_dist
+        turned = abs(float(wrap_angle(pose[2] - st.escape_pose[2]))) > params.escape_reset_theta
         if moved or turned:
             st.escaping = False
 
     def _escape(self, pose: np.ndarray, vel: np.ndarray, local: LocalMap) -> Choice:
         """No legal rollout: back up at escape_vel (taken even where its footprint hits something)."""
-        p, st = self.params, self.state
-        cost = float(score(rollouts(pose, vel, np.array([p.escape_vel]), np.zeros(1), p), local, p)[0])
+        params, st = self.params, self.state
+        cost = float(score(rollouts(pose, vel, np.array([params.escape_vel]), np.zeros(1), params), local, params)[0])
         if not st.escaping and cost > NO_PATH:  # only with a way to the goal
             st.escaping, st.escape_pose = True, np.asarray(pose, dtype=float).copy()
         self._reset_flags(pose)
-        return Choice(p.escape_vel, 0.0, 1.0 if cost == ILLEGAL else cost, "escape")
+        return Choice(params.escape_vel, 0.0, 1.0 if cost == ILLEGAL else cost, "escape")
 
 
 def _on_map(xy: np.ndarray, local: LocalMap) -> bool:

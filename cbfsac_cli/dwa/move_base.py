@@ -55,10 +55,10 @@ class MoveBaseParams:
     rotate_granularity: float
     rotate_tolerance: float
     costmap: cm.CostmapParams
-    oscillation_timeout: float = 0.0
-    oscillation_distance: float = 0.5
-    obstacle_layer: bool = False
-    raytrace_range: float = 3.0
+    oscillation_timeout: float
+    oscillation_distance: float
+    obstacle_layer: bool
+    raytrace_range: float
 
 
 @dataclass(frozen=True)

@@ -54,11 +54,11 @@ class MoverParams:
     goal_clearance: float  # m, no mover starts closer than this to the goal
     circle_radius_min: float  # m
     circle_radius_max: float  # m
-    x_margin: float = 0.35  # m, region inset from each x-side of geometry.bounds
-    region_start_margin: float = 1.0  # m, region begins this far past the start (along the route's y)
-    region_goal_margin: float = 0.5  # m, region ends this far short of the goal (along the route's y)
-    sweep_overhang: float = 0.5  # m, a sweep extends at least this far past the route on each side
-    waypoint_leg_min: float = 1.0  # m, shortest leg between consecutive waypoints
+    x_margin: float  # m, region inset from each x-side of geometry.bounds
+    region_start_margin: float  # m, region begins this far past the start (along the route's y)
+    region_goal_margin: float  # m, region ends this far short of the goal (along the route's y)
+    sweep_overhang: float  # m, a sweep extends at least this far past the route on each side
+    waypoint_leg_min: float  # m, shortest leg between consecutive waypoints
 
     def __post_init__(self) -> None:
         problems = _param_problems(self)
@@ -66,24 +66,26 @@ class MoverParams:
             raise ValueError("movers: " + "; ".join(problems))
 
 
-def _param_problems(p: MoverParams) -> list[str]:
-    """Human-readable reasons `p` is invalid (empty when valid)."""
+def _param_problems(params: MoverParams) -> list[str]:
+    """Human-readable reasons `params` are invalid (empty when valid)."""
     out: list[str] = []
-    if isinstance(p.count, bool) or not isinstance(p.count, int | np.integer) or p.count < 0:
-        out.append(f"count must be a whole number >= 0, got {p.count!r}")
-    if not (math.isfinite(p.speed_min) and math.isfinite(p.speed_max) and 0.0 <= p.speed_min <= p.speed_max):
-        out.append(f"speeds need 0 <= speed_min <= speed_max (m/s), got {p.speed_min!r} .. {p.speed_max!r}")
+    if isinstance(params.count, bool) or not isinstance(params.count, int | np.integer) or params.count < 0:
+        out.append(f"count must be a whole number >= 0, got {params.count!r}")
+    speeds = (params.speed_min, params.speed_max)
+    if not (math.isfinite(speeds[0]) and math.isfinite(speeds[1]) and 0.0 <= speeds[0] <= speeds[1]):
+        out.append(f"speeds need 0 <= speed_min <= speed_max (m/s), got {speeds[0]!r} .. {speeds[1]!r}")
     for name in ("radius", "circle_radius_min", "waypoint_leg_min", "sweep_overhang"):
-        if not getattr(p, name) > 0.0:
-            out.append(f"{name} must be > 0 m, got {getattr(p, name)!r}")
-    if not p.circle_radius_min <= p.circle_radius_max:
-        out.append(f"circle_radius_min {p.circle_radius_min!r} m exceeds circle_radius_max {p.circle_radius_max!r} m")
+        if not getattr(params, name) > 0.0:
+            out.append(f"{name} must be > 0 m, got {getattr(params, name)!r}")
+    if not params.circle_radius_min <= params.circle_radius_max:
+        out.append(f"circle_radius_min {params.circle_radius_min!r} m exceeds circle_radius_max "
+                   f"{params.circle_radius_max!r} m")
     for name in ("start_clearance", "goal_clearance", "x_margin", "region_start_margin", "region_goal_margin"):
-        if not getattr(p, name) >= 0.0:
-            out.append(f"{name} must be >= 0 m, got {getattr(p, name)!r}")
-    bad = [k for k in p.profiles if k not in PROFILES]
-    if not p.profiles or bad:
-        out.append(f"profiles must be a non-empty selection of {PROFILES}, got {tuple(p.profiles)!r}")
+        if not getattr(params, name) >= 0.0:
+            out.append(f"{name} must be >= 0 m, got {getattr(params, name)!r}")
+    bad = [k for k in params.profiles if k not in PROFILES]
+    if not params.profiles or bad:
+        out.append(f"profiles must be a non-empty selection of {PROFILES}, got {tuple(params.profiles)!r}")
     return out
 
 
@@ -172,8 +174,8 @@ class WaypointMover(Mover):
 
     def __post_init__(self) -> None:
         cum = [0.0]
-        for p, q in zip(self.waypoints[:-1], self.waypoints[1:], strict=True):
-            cum.append(cum[-1] + math.dist(p, q))
+        for params, q in zip(self.waypoints[:-1], self.waypoints[1:], strict=True):
+            cum.append(cum[-1] + math.dist(params, q))
         object.__setattr__(self, "_cum", tuple(cum))
 
     def _leg(self, t: float) -> tuple[int, float]:

@@ -78,9 +78,9 @@ class PlannerParams:
     a_lat_max: float
     omega_max: float
     collision_radius: float
-    stuck_time: float = 5.0
-    stuck_distance: float = 0.1
-    stuck_inflation: float = 0.0
+    stuck_time: float
+    stuck_distance: float
+    stuck_inflation: float
 
 
 @dataclass(frozen=True)
@@ -147,13 +147,13 @@ class Planner:
 
     def _just_stuck(self, xy: np.ndarray, t: float) -> bool:
         """Whether the robot has just been found stuck (once per episode: the planner then stays wide)."""
-        p = self.params
-        if self._wide or p.stuck_inflation <= p.inflation:
+        params = self.params
+        if self._wide or params.stuck_inflation <= params.inflation:
             return False
-        if self._anchor is None or np.linalg.norm(xy - self._anchor[1]) > p.stuck_distance:
+        if self._anchor is None or np.linalg.norm(xy - self._anchor[1]) > params.stuck_distance:
             self._anchor = (t, xy.copy())
             return False
-        if t - self._anchor[0] < p.stuck_time:
+        if t - self._anchor[0] < params.stuck_time:
             return False
         self._wide, self.recoveries = True, self.recoveries + 1
         return True
@@ -162,9 +162,9 @@ class Planner:
         """The coarse inflated search grid of `grid`; the last one again while the occupancy is unchanged (at rest,
         or new hits that fall in already occupied coarse cells), which gives the same grid as a rebuild.
         wide: search with stuck_inflation (default: since the robot got stuck)."""
-        p = self.params
+        params = self.params
         wide = self._wide if wide is None else wide
-        inflation = p.stuck_inflation if wide else p.inflation
+        inflation = params.stuck_inflation if wide else params.inflation
         occupied = np.asarray(grid.occupied, dtype=bool)
         origin = np.asarray(grid.origin, dtype=float)
         resolution = float(grid.resolution)
@@ -172,13 +172,13 @@ class Planner:
         cache = self._search_cache
         if cache is not None and cache[0] == key and np.array_equal(cache[1], occupied):
             return cache[3]
-        factor = max(1, int(round(p.search_resolution / resolution)))
+        factor = max(1, int(round(params.search_resolution / resolution)))
         coarse = coarsen(occupied, factor)
         if cache is not None and cache[0] == key and np.array_equal(cache[2], coarse):
             search = cache[3]
         else:
-            search = search_grid_from_coarse(coarse, origin, resolution * factor, inflation, p.proximity_cost,
-                                             p.proximity_band)
+            search = search_grid_from_coarse(coarse, origin, resolution * factor, inflation, params.proximity_cost,
+                                             params.proximity_band)
         self._search_cache = (key, occupied.copy(), coarse, search)
         return search
 
@@ -219,8 +219,8 @@ class Planner:
 
     def _reach(self) -> float:
         """Path length [m] a trajectory can use within T_r, plus a braking distance and 1 m of margin."""
-        p = self.params
-        return p.v_ref * p.horizon_s + p.v_ref**2 / (2.0 * p.a_ref) + 1.0
+        params = self.params
+        return params.v_ref * params.horizon_s + params.v_ref**2 / (2.0 * params.a_ref) + 1.0
 
     def _waypoints(self, xy: np.ndarray, search: SearchGrid, cells: np.ndarray, goal_free: bool) -> np.ndarray:
         """Robot position, the path's cell centres, then the goal itself.

@@ -44,7 +44,7 @@ class RewardWeights:
     mu_b: float
     mu_h: float
     collision_reward: float
-    d_o_cap: float = 0.0
+    d_o_cap: float
 
 
 def distance_term(d_o: float, weights: RewardWeights) -> float:

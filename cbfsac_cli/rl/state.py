@@ -86,7 +86,7 @@ class StateNormalisation:
     alpha_min: float
     alpha_max: float
     h_scale: float
-    relative_bearing: bool = False
+    relative_bearing: bool
 
     def __post_init__(self) -> None:
         positive = {"v_max": self.v_max, "a_max": self.a_max, "omega_max": self.omega_max,
@@ -103,6 +103,7 @@ class StateNormalisation:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> StateNormalisation:
         """From to_dict's output; a checkpoint written before relative_bearing existed reads the paper's form."""
+        data = {"relative_bearing": False, **data}
         return cls(**{k: bool(v) if k == "relative_bearing" else float(v) for k, v in data.items()})
 
     def rules(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from cbfsac_cli.config import Config
-from cbfsac_cli.control.alpha import ContactTimeSchedule
+from cbfsac_cli.control.alpha import HandSchedule
 from cbfsac_cli.control.barrier import Barrier, capsule_half_length, make_barrier
 from cbfsac_cli.control.interface import Controller
 from cbfsac_cli.control.mpc import MPCParams
@@ -22,8 +22,8 @@ from cbfsac_cli.control.trackers import (
     MPCSetup,
     PDController,
     PDSetup,
-    Unstuck,
-    UnstuckSetup,
+    UnstickSetup,
+    UnstickWrapper,
 )
 from cbfsac_cli.control.unicycle import InputBounds
 from cbfsac_cli.control.unstick import UnstickParams
@@ -40,7 +40,7 @@ from cbfsac_cli.rl.alpha_update import AlphaBounds
 from cbfsac_cli.rl.reward import RewardWeights
 from cbfsac_cli.rl.sac import SACAgent, SACParams
 from cbfsac_cli.rl.state import StateNormalisation
-from cbfsac_cli.runtime.episode.alpha_sources import AlphaSchedule, ConstantAlpha, NoZcbf, SacAlpha, ScheduledAlpha
+from cbfsac_cli.runtime.episode.alpha_sources import AlphaSource, ConstantAlpha, NoZcbf, SacAlpha, ScheduledAlpha
 from cbfsac_cli.runtime.episode.cycle import EpisodeParams
 from cbfsac_cli.sim.env import ModelSpread, Realism, SimParams, worst_braking
 from cbfsac_cli.sim.lidar import LidarParams
@@ -183,20 +183,20 @@ def _zcbf_section(controller: str) -> str:
 
 def alpha_bounds(cfg: Config, controller: str) -> AlphaBounds:
     """alpha's bounds and rates for `controller` (the DWA's are the PD's, see _zcbf_section)."""
-    b = cfg.alpha_bounds(_zcbf_section(controller))  # type: ignore[arg-type]
+    b = cfg.zcbf_of(_zcbf_section(controller))  # type: ignore[arg-type]
     return AlphaBounds(alpha_min=b.alpha_min, alpha_max=b.alpha_max, alpha_dot_min=b.alpha_dot_min,
                        alpha_dot_max=b.alpha_dot_max)
 
 
-def contact_time_schedule(cfg: Config, controller: str) -> ContactTimeSchedule:
+def hand_schedule(cfg: Config, controller: str) -> HandSchedule:
     """The hand schedule of `controller` (zcbf.<controller>.schedule_*)."""
-    b = cfg.alpha_bounds(controller)  # type: ignore[arg-type]
-    return ContactTimeSchedule(b.schedule_alpha_near, b.schedule_alpha_far, b.schedule_time_far, cfg.barrier_radius,
-                               b.schedule_on, b.schedule_h_far)
+    b = cfg.zcbf_of(controller)  # type: ignore[arg-type]
+    return HandSchedule(b.schedule_alpha_near, b.schedule_alpha_far, b.schedule_time_far, cfg.barrier_radius,
+                        b.schedule_on, b.schedule_h_far)
 
 
 def state_normalisation(cfg: Config, controller: str) -> StateNormalisation:
-    b = cfg.alpha_bounds(controller)  # type: ignore[arg-type]
+    b = cfg.zcbf_of(controller)  # type: ignore[arg-type]
     r = cfg.robot
     return StateNormalisation(v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, d_max=cfg.sac.norm_d_max,
                               alpha_min=b.alpha_min, alpha_max=b.alpha_max, h_scale=cfg.sac.norm_h_scale,
@@ -229,7 +229,7 @@ def training_defaults(cfg: Config) -> TrainingDefaults:
 
 def alpha_range(cfg: Config, controller: str) -> tuple[float, float]:
     """[alpha_min, alpha_max] of `controller`'s ZCBF (zcbf.<controller>)."""
-    b = cfg.alpha_bounds(controller)  # type: ignore[arg-type]
+    b = cfg.zcbf_of(controller)  # type: ignore[arg-type]
     return b.alpha_min, b.alpha_max
 
 
@@ -305,8 +305,8 @@ def mpc_setup(cfg: Config) -> MPCSetup:
                     filter=filter_params(cfg), control_dt=cfg.rates.control_dt)
 
 
-def unstuck_setup(cfg: Config, barrier_of_inner: Barrier) -> UnstuckSetup:
-    return UnstuckSetup(unstick=unstick_params(cfg), barrier=barrier_of_inner, bounds=input_bounds(cfg),
+def unstick_setup(cfg: Config, barrier_of_inner: Barrier) -> UnstickSetup:
+    return UnstickSetup(unstick=unstick_params(cfg), barrier=barrier_of_inner, bounds=input_bounds(cfg),
                         dt=cfg.rates.control_dt)
 
 
@@ -320,17 +320,17 @@ def make_controller(name: str, cfg: Config) -> Controller:
     """The controller `name` (mpc, pd, dwa); the MPC and PD with the deadlock manoeuvre where unstick.enabled."""
     if name == ControllerName.pd:
         pd = PDController(pd_setup(cfg))
-        return Unstuck(pd, unstuck_setup(cfg, pd.barrier)) if cfg.unstick.enabled else pd
+        return UnstickWrapper(pd, unstick_setup(cfg, pd.barrier)) if cfg.unstick.enabled else pd
     if name == ControllerName.mpc:
         mpc = MPCController(mpc_setup(cfg))
-        return Unstuck(mpc, unstuck_setup(cfg, mpc.params.barrier)) if cfg.unstick.enabled else mpc
+        return UnstickWrapper(mpc, unstick_setup(cfg, mpc.params.barrier)) if cfg.unstick.enabled else mpc
     if name == ControllerName.dwa:
         return DWAController(dwa_setup(cfg))
     raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
 
 
 def alpha_source(cfg: Config, controller: str, cbf: str, alpha: float | None = None, agent: SACAgent | None = None,
-                 explore: bool = False, rng: np.random.Generator | None = None) -> AlphaSchedule:
+                 explore: bool = False, rng: np.random.Generator | None = None) -> AlphaSource:
     """Where an episode's alpha comes from: no ZCBF (cbf none, or the DWA), the constant `alpha` (default
     zcbf.<controller>.alpha_const), the hand schedule, or SAC with `agent` (None with explore: random actions from
     `rng`). The SAC source scales the unit action with the rates the agent recorded (today's config for random
@@ -339,10 +339,10 @@ def alpha_source(cfg: Config, controller: str, cbf: str, alpha: float | None = N
     if cbf == CbfMode.none or controller == ControllerName.dwa:
         return NoZcbf()
     if cbf == CbfMode.const:
-        default = cfg.alpha_bounds(controller).alpha_const  # type: ignore[arg-type]
+        default = cfg.zcbf_of(controller).alpha_const  # type: ignore[arg-type]
         return ConstantAlpha(alpha if alpha is not None else default)
     if cbf == CbfMode.schedule:
-        return ScheduledAlpha(contact_time_schedule(cfg, controller))
+        return ScheduledAlpha(hand_schedule(cfg, controller))
     if cbf != CbfMode.sac:
         raise ValueError(f"unknown ZCBF mode {cbf!r} (known: {', '.join(CBF_MODES)})")
     bounds = alpha_bounds(cfg, controller)

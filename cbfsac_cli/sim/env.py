@@ -84,13 +84,13 @@ class Realism:
     wheels; odometry: the pose estimate's errors (None: the estimate is the truth); spread: the per-episode
     model spread (None: the nominal robot)."""
 
-    latency_s: float = 0.0
-    odometry: OdometryNoise | None = None
-    spread: ModelSpread | None = None
+    latency_s: float
+    odometry: OdometryNoise | None
+    spread: ModelSpread | None
 
 
-#: The truth, no delay, the nominal robot (the paper's table: configs/ideal.toml).
-IDEAL = Realism()
+#: The truth, no delay, the nominal robot (the paper's table: configs/ideal.toml); tests vary one part of it.
+IDEAL = Realism(latency_s=0.0, odometry=None, spread=None)
 
 
 def worst_braking(robot: RobotProfile, spread: ModelSpread | None, wheel_friction: float) -> float:

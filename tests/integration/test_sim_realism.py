@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import replace
 
@@ -11,7 +12,7 @@ from _sim_params import JACKAL, LIDAR, SIM, drive, open_world
 
 from cbfsac_cli.config import load_config
 from cbfsac_cli.geometry.movers import CircleMover, MoverField, MoverParams, SweepMover
-from cbfsac_cli.sim.env import IDEAL, JackalSim, ModelSpread, Realism, Status, worst_braking
+from cbfsac_cli.sim.env import IDEAL, JackalSim, ModelSpread, Status, worst_braking
 from cbfsac_cli.sim.odometry import OdometryNoise
 from cbfsac_cli.sim.robot import WHEEL_LATERAL_FRICTION
 
@@ -90,7 +91,7 @@ def test_parking_the_movers_out_of_reach_changes_nothing() -> None:
     # arena or follow their movers.
     runs = []
     for parking in (True, False):
-        with JackalSim(_world(), JACKAL, LIDAR, SIM, Realism(odometry=ODOMETRY)) as sim:
+        with JackalSim(_world(), JACKAL, LIDAR, SIM, dataclasses.replace(IDEAL, odometry=ODOMETRY)) as sim:
             sim._parking = parking  # the test reaches in: the GUI's setting
             out = []
             for seed in (1, 9, 11):
@@ -122,7 +123,7 @@ def test_ideal_reports_the_true_pose_and_realism_an_estimate_near_it() -> None:
         res = drive(ideal, (1.0, 0.3), 30)[-1]
     est = res.sensed.estimate
     assert (est.x, est.y, est.theta, est.v) == (res.state.x, res.state.y, res.state.theta, res.state.v)
-    with JackalSim(_world(), JACKAL, LIDAR, SIM, Realism(odometry=ODOMETRY)) as real:
+    with JackalSim(_world(), JACKAL, LIDAR, SIM, dataclasses.replace(IDEAL, odometry=ODOMETRY)) as real:
         real.reset(0)
         res = drive(real, (1.0, 0.3), 30)[-1]
     est = res.sensed.estimate
@@ -139,7 +140,7 @@ def test_heading_drift_at_rest_follows_the_configured_gyro_bias_and_noise() -> N
     noise = replace(ODOMETRY, gyro_bias=0.002, gyro_noise=0.02)
     errors = []
     t_end = 5.0
-    with JackalSim(_world(), JACKAL, LIDAR, SIM, Realism(odometry=noise)) as sim:
+    with JackalSim(_world(), JACKAL, LIDAR, SIM, dataclasses.replace(IDEAL, odometry=noise)) as sim:
         for seed in range(60):
             sim.reset(seed)
             res = drive(sim, (0.0, 0.0), int(t_end * SIM.control_hz))[-1]
@@ -154,7 +155,7 @@ def test_distance_error_follows_the_wheel_radius_error() -> None:
     """Driving straight, the estimated distance is off by the drawn radius scale (plus slip, small here)."""
     noise = replace(ODOMETRY, wheel_radius_error=0.05, gyro_bias=0.0, gyro_noise=0.0)
     ratios, scales = [], []
-    with JackalSim(_world(), JACKAL, LIDAR, SIM, Realism(odometry=noise)) as sim:
+    with JackalSim(_world(), JACKAL, LIDAR, SIM, dataclasses.replace(IDEAL, odometry=noise)) as sim:
         for seed in range(12):
             sim.reset(seed)
             res = drive(sim, (1.0, 0.0), 30)[-1]
@@ -168,7 +169,7 @@ def test_distance_error_follows_the_wheel_radius_error() -> None:
 # ------------------------------------------------------------------------------------------ the latency
 def test_a_command_acts_exactly_latency_later() -> None:
     def wheel_targets(latency: float) -> list[float]:
-        with JackalSim(_world(), JACKAL, LIDAR, SIM, Realism(latency_s=latency)) as sim:
+        with JackalSim(_world(), JACKAL, LIDAR, SIM, dataclasses.replace(IDEAL, latency_s=latency)) as sim:
             sim.reset(0)
             body = sim._body
             seen = []
@@ -188,7 +189,7 @@ def test_a_command_acts_exactly_latency_later() -> None:
 
 # ---------------------------------------------------------------------------------------- the spread
 def test_model_spread_draws_are_seeded_and_within_their_ranges() -> None:
-    with JackalSim(_world(), JACKAL, LIDAR, SIM, Realism(spread=SPREAD)) as sim:
+    with JackalSim(_world(), JACKAL, LIDAR, SIM, dataclasses.replace(IDEAL, spread=SPREAD)) as sim:
         draws = []
         for seed in (0, 0, 1, 2, 3, 4, 5):
             sim.reset(seed)
@@ -214,7 +215,7 @@ def test_the_barriers_braking_budget_holds_at_the_worst_robot_of_the_spread() ->
     assert worst_braking(JACKAL, SPREAD, WHEEL_LATERAL_FRICTION) >= a_brake
     for friction in (0.6, 1.0):
         worst = ModelSpread(payload_kg=(20.0, 20.0), friction=(friction, friction), torque_scale=(0.8, 0.8))
-        realism = Realism(latency_s=cfg.robot.latency_s, spread=worst)
+        realism = dataclasses.replace(IDEAL, latency_s=cfg.robot.latency_s, spread=worst)
         with JackalSim(_world(), JACKAL, LIDAR, replace(SIM, timeout_s=30.0), realism) as sim:
             for target in (1.0, 1.5, 2.0):
                 res = sim.reset(0)

@@ -109,6 +109,9 @@ def planner_params(**overrides: float) -> PlannerParams:
         a_lat_max=1.5,
         omega_max=1.8,
         collision_radius=0.25,
+        stuck_time=5.0,
+        stuck_distance=0.1,
+        stuck_inflation=0.0,  # the stuck search's inflation off: tests of it pass their own
     )
     values.update(overrides)
     return PlannerParams(**values)

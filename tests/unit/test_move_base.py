@@ -24,6 +24,7 @@ PARAMS = MoveBaseParams(
     conservative_reset_distance=3.0, prune_distance=1.0, rotate_granularity=0.017, rotate_tolerance=0.10,
     costmap=cm.CostmapParams(footprint=DWA_PARAMS.footprint, inflation_radius=0.30, cost_scaling_factor=10.0,
                              obstacle_range=2.5, local_size=10.0),
+    oscillation_timeout=0.0, oscillation_distance=0.5, obstacle_layer=False, raytrace_range=3.0,
 )
 
 

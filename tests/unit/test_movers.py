@@ -45,7 +45,8 @@ GEO = barn.world_geometry(corridor_grid())
 def params(**over: object) -> MoverParams:
     """Recommended defaults with overrides."""
     base = dict(count=8, radius=0.075, speed_min=0.25, speed_max=1.0, profiles=PROFILES, start_clearance=1.5,
-                goal_clearance=1.5, circle_radius_min=0.5, circle_radius_max=1.5)
+                goal_clearance=1.5, circle_radius_min=0.5, circle_radius_max=1.5, x_margin=0.35,
+                region_start_margin=1.0, region_goal_margin=0.5, sweep_overhang=0.5, waypoint_leg_min=1.0)
     return MoverParams(**{**base, **over})
 
 

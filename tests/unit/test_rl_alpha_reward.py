@@ -29,7 +29,7 @@ from cbfsac_cli.rl.reward import (
 
 MPC = AlphaBounds(alpha_min=0.025, alpha_max=0.5, alpha_dot_min=-0.3, alpha_dot_max=0.3)
 PD = AlphaBounds(alpha_min=1.5, alpha_max=8.0, alpha_dot_min=-4.0, alpha_dot_max=4.0)
-WEIGHTS = RewardWeights(mu_d=5.0, mu_rho=12.0, mu_r=0.1, mu_b=20.0, mu_h=10.0, collision_reward=-100.0)
+WEIGHTS = RewardWeights(mu_d=5.0, mu_rho=12.0, mu_r=0.1, mu_b=20.0, mu_h=10.0, collision_reward=-100.0, d_o_cap=0.0)
 DT = 0.1
 
 

@@ -40,7 +40,7 @@ from cbfsac_cli.rl.state import StateNormalisation
 PARAMS = SACParams(hidden_sizes=(64, 64), lr=3e-4, gamma=0.99, tau=0.005, target_entropy=-1.0,
                    initial_beta=1.0)
 NORM = StateNormalisation(v_max=2.0, a_max=3.0, omega_max=2.0, d_max=5.0, alpha_min=0.025, alpha_max=0.5,
-                          h_scale=1.0)
+                          h_scale=1.0, relative_bearing=False)
 BOUNDS = AlphaBounds(alpha_min=0.025, alpha_max=0.5, alpha_dot_min=-0.3, alpha_dot_max=0.3)
 
 

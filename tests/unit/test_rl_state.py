@@ -21,7 +21,7 @@ from cbfsac_cli.rl.state import (
 )
 
 NORM = StateNormalisation(v_max=2.0, a_max=3.0, omega_max=2.0, d_max=5.0, alpha_min=0.025, alpha_max=0.5,
-                          h_scale=1.0)
+                          h_scale=1.0, relative_bearing=False)
 
 
 def test_fields_follow_the_paper_order() -> None:
@@ -80,9 +80,9 @@ def test_normalisation_round_trips_as_dict_and_is_frozen() -> None:
 
 def test_normalisation_validates() -> None:
     with pytest.raises(ValueError, match="v_max"):
-        StateNormalisation(0.0, 3.0, 2.0, 5.0, 0.025, 0.5, 1.0)
+        StateNormalisation(0.0, 3.0, 2.0, 5.0, 0.025, 0.5, 1.0, False)
     with pytest.raises(ValueError, match="alpha_max"):
-        StateNormalisation(2.0, 3.0, 2.0, 5.0, 0.5, 0.5, 1.0)
+        StateNormalisation(2.0, 3.0, 2.0, 5.0, 0.5, 0.5, 1.0, False)
 
 
 @given(theta=st.floats(-math.pi, math.pi), gamma_d=st.floats(-math.pi, math.pi))

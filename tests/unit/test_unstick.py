@@ -1,4 +1,4 @@
-"""The deadlock manoeuvre (control.unstick) and its wrapper around the trackers (control.trackers.Unstuck)."""
+"""The deadlock manoeuvre (control.unstick) and its wrapper around the trackers (control.trackers.UnstickWrapper)."""
 
 from __future__ import annotations
 
@@ -12,13 +12,15 @@ from hypothesis import strategies as st
 from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
 from cbfsac_cli.control.interface import Perception
-from cbfsac_cli.control.trackers import Unstuck
+from cbfsac_cli.control.trackers import UnstickWrapper
 from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, creep, retrace, rollout, route_target
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime.params import barrier, make_controller
 
 DT = 0.1
-PARAMS = UnstickParams()
+#: The manoeuvres' settings these tests were written for (today configs/default.toml's [unstick] values).
+PARAMS = UnstickParams(after_s=2.0, rest_speed=0.05, creep=True, speed=0.25, turn_rate=1.0, duration_s=1.0,
+                       turn_s=2.0, lookahead=1.0, retrace_m=1.0)
 #: A wall above, y >= 2 (d_o = 2 - y).
 WALL = WallField(np.array([0.0, -1.0]), -2.0)
 
@@ -108,7 +110,7 @@ def _perception(x: np.ndarray) -> Perception:
 def test_the_wrapped_pd_manoeuvres_only_after_being_held_at_rest_for_after_s_and_only_then_reverses() -> None:
     cfg = load_config()
     controller = make_controller("pd", cfg)
-    assert isinstance(controller, Unstuck)
+    assert isinstance(controller, UnstickWrapper)
     p = _perception(_nosed_in(math.radians(60.0)))
     held = int(round(cfg.unstick.after_s / cfg.rates.control_dt))
     pushing = np.array([3.0, 1.8])  # the tracker asks to drive and turn into the wall
@@ -125,8 +127,8 @@ def test_the_wrapped_pd_manoeuvres_only_after_being_held_at_rest_for_after_s_and
 
 def test_disabled_in_config_the_trackers_are_bare() -> None:
     cfg = load_config(overrides=["unstick.enabled=false"])
-    assert not isinstance(make_controller("pd", cfg), Unstuck)
-    assert not isinstance(make_controller("mpc", cfg), Unstuck)
+    assert not isinstance(make_controller("pd", cfg), UnstickWrapper)
+    assert not isinstance(make_controller("mpc", cfg), UnstickWrapper)
 
 
 def _below_wall(heading: float, h_target: float) -> np.ndarray:

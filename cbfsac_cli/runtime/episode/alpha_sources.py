@@ -1,6 +1,6 @@
 """Where alpha(t) comes from each control cycle: no ZCBF, a constant, the hand schedule, or the SAC policy.
 
-The episode loop only sees `AlphaSchedule.reset()` and `decide(s_t, dt)`; a new source (a schedule, a hand rule,
+The episode loop only sees `AlphaSource.reset()` and `decide(s_t, dt)`; a new source (a schedule, a hand rule,
 another learner) is one more class with the same two methods. "No ZCBF" has one spelling: alpha None.
 """
 
@@ -11,7 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
-from cbfsac_cli.control.alpha import ContactTimeSchedule
+from cbfsac_cli.control.alpha import HandSchedule
 from cbfsac_cli.rl.alpha_update import AlphaBounds, alpha_dot_from_action, initial_alpha, step_alpha
 from cbfsac_cli.rl.sac import SACAgent
 from cbfsac_cli.runtime.episode.cycle import PolicyState
@@ -29,7 +29,7 @@ class AlphaDecision:
     alpha_unclipped: float | None = None
 
 
-class AlphaSchedule(Protocol):
+class AlphaSource(Protocol):
     learns: bool  # True when the decisions are SAC actions worth logging as transitions
 
     def reset(self) -> float | None:
@@ -75,7 +75,7 @@ class ScheduledAlpha:
 
     learns = False
 
-    def __init__(self, schedule: ContactTimeSchedule) -> None:
+    def __init__(self, schedule: HandSchedule) -> None:
         self.schedule = schedule
 
     def reset(self) -> float:

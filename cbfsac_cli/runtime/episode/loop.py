@@ -36,7 +36,7 @@ from cbfsac_cli.modes import ControllerName
 from cbfsac_cli.planning.planner import GridView, Planner
 from cbfsac_cli.planning.progress import progress, route_speed
 from cbfsac_cli.rl.reward import compute_reward, discounted_return
-from cbfsac_cli.runtime.episode.alpha_sources import AlphaDecision, AlphaSchedule
+from cbfsac_cli.runtime.episode.alpha_sources import AlphaDecision, AlphaSource
 from cbfsac_cli.runtime.episode.cycle import EpisodeParams, PolicyState
 from cbfsac_cli.runtime.episode.records import Odometry, Trace, Transitions, episode_row
 from cbfsac_cli.sim.env import JackalSim, RobotState, Sensed, Status, StepResult
@@ -137,7 +137,7 @@ class EpisodeRunner:
             self._sim = (key, sim)
         return sim
 
-    def run(self, spec: EpisodeSpec, controller: Controller, alpha_source: AlphaSchedule) -> EpisodeResult:
+    def run(self, spec: EpisodeSpec, controller: Controller, alpha_source: AlphaSource) -> EpisodeResult:
         """Run one episode to success, collision or timeout."""
         loop = EpisodeLoop(self, spec, controller, alpha_source)
         try:
@@ -159,7 +159,7 @@ class EpisodeLoop:
     then finish (or abort)."""
 
     def __init__(self, runner: EpisodeRunner, spec: EpisodeSpec, controller: Controller,
-                 alpha_source: AlphaSchedule) -> None:
+                 alpha_source: AlphaSource) -> None:
         self.runner, self.spec, self.controller, self.alpha_source = runner, spec, controller, alpha_source
         self.ep = ep = runner.params(spec.controller)
         self.wall_start = time.perf_counter()

@@ -25,7 +25,7 @@ from cbfsac_cli.config import Config
 from cbfsac_cli.geometry.world import World
 from cbfsac_cli.modes import CbfMode
 from cbfsac_cli.runtime import params
-from cbfsac_cli.runtime.episode.alpha_sources import AlphaSchedule
+from cbfsac_cli.runtime.episode.alpha_sources import AlphaSource
 from cbfsac_cli.runtime.episode.loop import EpisodeResult, EpisodeRunner, EpisodeSpec
 from cbfsac_cli.runtime.execution.worker_start import prepare_workers, sigint_ignored, worker_context
 
@@ -105,7 +105,7 @@ class EpisodeWorker:
             self._agents[version] = SACAgent.from_bytes(blob if blob is not None else self.setup.policies[version])
         return self._agents[version]
 
-    def alpha_schedule(self, job: Job, cfg: Config) -> AlphaSchedule:
+    def alpha_schedule(self, job: Job, cfg: Config) -> AlphaSource:
         agent = (self._agent(job.policy_version, job.policy_blob)
                  if job.cbf == CbfMode.sac and job.policy_version is not None else None)
         return params.alpha_source(cfg, job.controller, job.cbf, alpha=job.alpha, agent=agent,  # type: ignore[arg-type]

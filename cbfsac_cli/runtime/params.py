@@ -48,40 +48,46 @@ from cbfsac_cli.sim.odometry import OdometryNoise
 from cbfsac_cli.sim.robot import WHEEL_LATERAL_FRICTION, RobotProfile
 
 
+def _build(cls: type[Any], section: object, **given: object) -> Any:
+    """The parameter dataclass `cls` with each field read from the config section's value of the same name, or
+    taken from `given` (a derived value, or one named otherwise in the config); lists become tuples (the
+    dataclasses are frozen and hashed). A field neither has is a wiring error: ValueError names it. So a new
+    configured value is declared once, in configs/default.toml and its section, and used through its field."""
+    values: dict[str, object] = {}
+    for f in dataclasses.fields(cls):
+        if f.name in given:
+            values[f.name] = given[f.name]
+        elif hasattr(section, f.name):
+            value = getattr(section, f.name)
+            values[f.name] = tuple(value) if isinstance(value, list) else value
+        else:
+            raise ValueError(f"{cls.__name__}.{f.name}: neither in the config section nor given")
+    unknown = set(given) - set(values)
+    if unknown:
+        raise ValueError(f"{cls.__name__} has no field {', '.join(sorted(unknown))}")
+    return cls(**values)
+
+
 def robot_profile(cfg: Config, controller: str = ControllerName.mpc) -> RobotProfile:
     """The simulated body and its limits; the DWA alone may reverse, down to dwa.escape_vel (the MPC and PD only
     in a deadlock manoeuvre, per step: ControlStep.v_floor)."""
     r = cfg.robot
     v_min = min(r.v_min, cfg.dwa.escape_vel) if controller == ControllerName.dwa else r.v_min
-    return RobotProfile(
-        name=r.name, length=r.length, width=r.width, height=r.height, ground_clearance=r.ground_clearance,
-        mass=r.mass, wheel_radius=r.wheel_radius, track=r.track, wheelbase=r.wheelbase, v_min=v_min,
-        v_max=r.v_max, a_max=r.a_max, omega_max=r.omega_max, wheel_torque_limit=r.wheel_torque_limit,
-        effective_track_factor=r.effective_track_factor, omega_accel_max=r.omega_accel_max,
-    )
+    return _build(RobotProfile, r, v_min=v_min, payload=0.0)  # payload: the model spread draws one per episode
 
 
 def realism(cfg: Config) -> Realism:
     """How the simulated robot differs from its controllers' ideal: the latency, the pose estimate's errors
     (odometry.estimate) and the model spread (spread.enabled); configs/ideal.toml turns all three off."""
     o, s = cfg.odometry, cfg.spread
-    odometry = OdometryNoise(rate_hz=o.rate_hz, wheel_radius_error=o.wheel_radius_error,
-                             wheel_speed_noise=o.wheel_speed_noise, gyro_bias=o.gyro_bias,
-                             gyro_noise=o.gyro_noise) if o.estimate else None
-    spread = ModelSpread(payload_kg=(s.payload_kg[0], s.payload_kg[1]), friction=(s.friction[0], s.friction[1]),
-                         torque_scale=(s.torque_scale[0], s.torque_scale[1])) if s.enabled else None
+    odometry = _build(OdometryNoise, o) if o.estimate else None
+    spread = _build(ModelSpread, s) if s.enabled else None
     return Realism(latency_s=cfg.robot.latency_s, odometry=odometry, spread=spread)
 
 
 def mover_params(cfg: Config, count: int) -> MoverParams:
     """`count` movers drawn as movers.* says."""
-    m = cfg.movers
-    return MoverParams(count=count, radius=m.radius, speed_min=m.speed_min, speed_max=m.speed_max,
-                       profiles=tuple(m.profiles), start_clearance=m.start_clearance, goal_clearance=m.goal_clearance,
-                       circle_radius_min=m.circle_radius_min, circle_radius_max=m.circle_radius_max,
-                       x_margin=m.x_margin, region_start_margin=m.region_start_margin,
-                       region_goal_margin=m.region_goal_margin, sweep_overhang=m.sweep_overhang,
-                       waypoint_leg_min=m.waypoint_leg_min)
+    return _build(MoverParams, cfg.movers, count=count)
 
 
 def robot_name(cfg: Config) -> str:
@@ -90,16 +96,11 @@ def robot_name(cfg: Config) -> str:
 
 
 def unstick_params(cfg: Config) -> UnstickParams:
-    u = cfg.unstick
-    return UnstickParams(after_s=u.after_s, rest_speed=u.rest_speed, creep=u.creep, speed=u.speed,
-                         turn_rate=min(u.turn_rate, cfg.robot.omega_max), duration_s=u.duration_s, turn_s=u.turn_s,
-                         lookahead=u.lookahead, retrace_m=u.retrace_m)
+    return _build(UnstickParams, cfg.unstick, turn_rate=min(cfg.unstick.turn_rate, cfg.robot.omega_max))
 
 
 def lidar_params(cfg: Config) -> LidarParams:
-    s = cfg.sensor
-    return LidarParams(fov_deg=s.fov_deg, beams=s.beams, range_min=s.range_min, range_max=s.range_max,
-                       noise_std=s.noise_std, mount_x=s.mount_x, mount_z=s.mount_z)
+    return _build(LidarParams, cfg.sensor)
 
 
 def control_hz(cfg: Config, controller: str = ControllerName.mpc) -> float:
@@ -114,8 +115,7 @@ def sim_params(cfg: Config, controller: str = ControllerName.mpc) -> SimParams:
 
 
 def map_params(cfg: Config) -> MapParams:
-    m = cfg.map
-    return MapParams(resolution=m.resolution, margin=m.margin, esdf_max_distance=m.esdf_max_distance)
+    return _build(MapParams, cfg.map)
 
 
 def input_bounds(cfg: Config) -> InputBounds:
@@ -157,22 +157,15 @@ def barrier(cfg: Config) -> Barrier:
 
 
 def pd_gains(cfg: Config) -> PDGains:
-    g = cfg.pd
-    return PDGains(k_s=g.k_s, k_v=g.k_v, k_y=g.k_y, k_theta=g.k_theta)
+    return _build(PDGains, cfg.pd)
 
 
 def filter_params(cfg: Config) -> FilterParams:
-    return FilterParams(method=cfg.filter.method, slack_penalty=cfg.filter.slack_penalty)
+    return _build(FilterParams, cfg.filter)
 
 
 def mpc_params(cfg: Config) -> MPCParams:
-    m = cfg.mpc
-    return MPCParams(
-        horizon=m.horizon, dt=m.dt, q=tuple(m.q), p=tuple(m.p), m=tuple(m.m),  # type: ignore[arg-type]
-        bounds=input_bounds(cfg), barrier=barrier(cfg), barrier_form=m.barrier_form,
-        sqp_iterations=m.sqp_iterations, sqp_step_tol=m.sqp_step_tol, time_budget_ms=m.time_budget_ms,
-        slack_weight=m.slack_weight,
-    )
+    return _build(MPCParams, cfg.mpc, bounds=input_bounds(cfg), barrier=barrier(cfg))
 
 
 def _zcbf_section(controller: str) -> str:
@@ -205,8 +198,7 @@ def state_normalisation(cfg: Config, controller: str) -> StateNormalisation:
 
 def sac_params(cfg: Config) -> SACParams:
     s = cfg.sac
-    return SACParams(hidden_sizes=tuple(s.hidden), lr=s.lr, gamma=s.gamma, tau=s.tau,
-                     target_entropy=s.target_entropy, initial_beta=s.init_temperature)
+    return _build(SACParams, s, hidden_sizes=tuple(s.hidden), initial_beta=s.init_temperature)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -249,9 +241,7 @@ def stored_alpha_rates(config: Mapping[str, Any], controller: str) -> tuple[floa
 
 
 def reward_weights(cfg: Config) -> RewardWeights:
-    w = cfg.reward
-    return RewardWeights(mu_d=w.mu_d, mu_rho=w.mu_rho, mu_r=w.mu_r, mu_b=w.mu_b, mu_h=w.mu_h,
-                         collision_reward=w.collision, d_o_cap=w.d_o_cap)
+    return _build(RewardWeights, cfg.reward, collision_reward=cfg.reward.collision)
 
 
 def dwa_footprint(cfg: Config) -> np.ndarray:
@@ -262,32 +252,13 @@ def dwa_footprint(cfg: Config) -> np.ndarray:
 
 def dwa_params(cfg: Config) -> DWAParams:
     d = cfg.dwa
-    return DWAParams(
-        acc_lim_x=d.acc_lim_x, acc_lim_theta=d.acc_lim_theta, max_vel_x=d.max_vel_x, min_vel_x=d.min_vel_x,
-        max_vel_theta=d.max_vel_theta, min_vel_theta=d.min_vel_theta, min_in_place_vel_theta=d.min_in_place_vel_theta,
-        escape_vel=d.escape_vel, sim_time=d.sim_time, sim_granularity=d.sim_granularity,
-        angular_sim_granularity=d.angular_sim_granularity, vx_samples=d.vx_samples, vtheta_samples=d.vtheta_samples,
-        pdist_scale=d.pdist_scale, gdist_scale=d.gdist_scale, occdist_scale=d.occdist_scale,
-        meter_scoring=d.meter_scoring, scale_occdist=d.scale_occdist, heading_lookahead=d.heading_lookahead,
-        oscillation_reset_dist=d.oscillation_reset_dist, escape_reset_dist=d.escape_reset_dist,
-        escape_reset_theta=d.escape_reset_theta, sim_period=d.sim_period or 1.0 / d.controller_frequency,
-        footprint=dwa_footprint(cfg),
-    )
+    return _build(DWAParams, d, sim_period=d.sim_period or 1.0 / d.controller_frequency, footprint=dwa_footprint(cfg))
 
 
 def move_base_params(cfg: Config) -> MoveBaseParams:
     d = cfg.dwa
-    costmap = CostmapParams(footprint=dwa_footprint(cfg), inflation_radius=d.inflation_radius,
-                            cost_scaling_factor=d.cost_scaling_factor, obstacle_range=d.obstacle_range,
-                            local_size=d.local_costmap_size)
-    return MoveBaseParams(
-        planner_frequency=d.planner_frequency, controller_patience=d.controller_patience,
-        planner_patience=d.planner_patience, recovery_behaviors=tuple(d.recovery_behaviors),
-        conservative_reset_distance=d.conservative_reset_distance, prune_distance=d.prune_distance,
-        rotate_granularity=d.rotate_granularity, rotate_tolerance=d.rotate_tolerance, costmap=costmap,
-        oscillation_timeout=d.oscillation_timeout, oscillation_distance=d.oscillation_distance,
-        obstacle_layer=d.obstacle_layer, raytrace_range=d.raytrace_range,
-    )
+    costmap = _build(CostmapParams, d, footprint=dwa_footprint(cfg), local_size=d.local_costmap_size)
+    return _build(MoveBaseParams, d, costmap=costmap)
 
 
 # ------------------------------------------------------------------------------------- the parts built here

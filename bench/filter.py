@@ -15,15 +15,19 @@ import numpy as np
 
 from cbfsac_cli.control.qp_filter import ClarabelFilter, CvxpyFilter, certify_closed_form
 from cbfsac_cli.control.unicycle import InputBounds
+from cbfsac_cli.control.zcbf import ZcbfRow
 
 BOUNDS = InputBounds(a_min=-3.0, a_max=3.0, omega_max=1.8, v_min=0.0, v_max=2.0)
 
 
-def _instances(n: int, rng: np.random.Generator) -> list[tuple]:
-    return [
-        (rng.uniform(-4, 4, 2), rng.uniform(-8, 8), rng.uniform(-2, 2, 2), rng.uniform(-0.5, 2.0), rng.uniform(1, 8))
-        for _ in range(n)
-    ]
+def _instances(n: int, rng: np.random.Generator) -> list[tuple[np.ndarray, ZcbfRow]]:
+    """(u_Lambda, row) pairs: lf, L_g h, h and alpha drawn as before the row had its own type (same stream)."""
+    out = []
+    for _ in range(n):
+        u, lf, lg, h, alpha = (rng.uniform(-4, 4, 2), rng.uniform(-8, 8), rng.uniform(-2, 2, 2),
+                               rng.uniform(-0.5, 2.0), rng.uniform(1, 8))
+        out.append((u, ZcbfRow.continuous(lf, lg, h, alpha)))
+    return out
 
 
 def _time(fn, instances: list[tuple]) -> np.ndarray:

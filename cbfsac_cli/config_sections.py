@@ -14,7 +14,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from cbfsac_cli.modes import ZCBF_CONTROLLERS, ControllerName
+from cbfsac_cli.modes import ZCBF_CONTROLLERS, ControllerName, has_zcbf
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -444,7 +444,7 @@ class Config(_Section):
 
     def zcbf_of(self, controller: Literal["mpc", "pd"]) -> ControllerZcbf:
         """The alpha settings (zcbf.<controller>) of a controller with a ZCBF; ValueError for any other."""
-        if controller not in ZCBF_CONTROLLERS:
+        if not has_zcbf(controller):
             raise ValueError(f"controller {controller!r} has no ZCBF (those with one: {', '.join(ZCBF_CONTROLLERS)})")
         return self.zcbf.mpc if controller == ControllerName.mpc else self.zcbf.pd
 

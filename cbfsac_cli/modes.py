@@ -35,8 +35,14 @@ class Outcome(StrEnum):
 
 
 CONTROLLERS: tuple[str, ...] = tuple(c.value for c in ControllerName)
-#: The controllers that carry a ZCBF (and so an alpha to adapt).
+#: The controllers that carry a ZCBF (and so an alpha to adapt); the DWA baseline has none. Decided here only:
+#: everything else asks has_zcbf.
 ZCBF_CONTROLLERS: tuple[str, ...] = (ControllerName.mpc.value, ControllerName.pd.value)
+
+
+def has_zcbf(controller: str) -> bool:
+    """Whether a ZCBF filters `controller` (a name or ControllerName), so that it has an alpha to set."""
+    return str(controller) in ZCBF_CONTROLLERS
 CBF_MODES: tuple[str, ...] = tuple(m.value for m in CbfMode)
 OUTCOMES: tuple[str, ...] = tuple(o.value for o in Outcome)
 #: Outcomes that end an episode as a terminal state (d_t = 1); a timeout is a truncation.

@@ -23,7 +23,7 @@ from cbfsac_cli.cli.state import (
 )
 from cbfsac_cli.config_paths import available_robots
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.modes import CbfMode, ControllerName, Outcome
+from cbfsac_cli.modes import CbfMode, ControllerName, Outcome, has_zcbf
 
 # The store (SQLAlchemy, pandas), the worlds (scipy) and the episode machinery (PyBullet, torch) are imported
 # inside the commands: `cbfsac --help` and `cbfsac eval --help` stay fast.
@@ -66,7 +66,7 @@ def eval_command(
         run_matrix(ctx, worlds, trials, seed, spec, resume, as_json, gui)
         return
     controller = controller or ControllerName.mpc
-    cbf = cbf or (CbfMode.none if controller is ControllerName.dwa else CbfMode.const)
+    cbf = cbf or (CbfMode.const if has_zcbf(controller) else CbfMode.none)
     if robot not in available_robots():
         raise UsageError(f"--robot {robot!r}: unknown profile (known: {', '.join(available_robots())})")
     if alpha is not None and cbf is not CbfMode.const:
@@ -75,8 +75,8 @@ def eval_command(
         raise UsageError(f"--alpha must be a finite number > 0 (the class-K slope, 1/s), got {alpha:g}")
     if policy is not None and cbf is not CbfMode.sac:
         raise UsageError("--policy goes with --cbf sac")
-    if controller is ControllerName.dwa and cbf is not CbfMode.none:
-        raise UsageError("--controller dwa has no ZCBF: use --cbf none (or leave --cbf out)")
+    if not has_zcbf(controller) and cbf is not CbfMode.none:
+        raise UsageError(f"--controller {controller.value} has no ZCBF: use --cbf none (or leave --cbf out)")
     from cbfsac_cli.runtime import worlds as world_runtime
     from cbfsac_cli.store import schema
 

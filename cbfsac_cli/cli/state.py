@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.modes import ControllerName
+from cbfsac_cli.modes import ZCBF_CONTROLLERS, ControllerName, has_zcbf
 
 # Heavy modules (pydantic through the config, the store, the runtime) are imported where used: `--help` stays fast.
 if TYPE_CHECKING:
@@ -162,8 +162,9 @@ def carry_db(text: str, db_url: str | None) -> str:
 
 def zcbf_controller(controller: ControllerName) -> str:
     """The name of a controller that a ZCBF filters (collect and train learn its alpha); the DWA is refused."""
-    if controller is ControllerName.dwa:
-        raise UsageError("--controller dwa has no ZCBF, so no alpha to learn: use mpc or pd")
+    if not has_zcbf(controller):
+        raise UsageError(f"--controller {controller.value} has no ZCBF, so no alpha to learn: "
+                         f"use {' or '.join(ZCBF_CONTROLLERS)}")
     return controller.value
 
 

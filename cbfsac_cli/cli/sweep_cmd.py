@@ -21,7 +21,7 @@ from cbfsac_cli.cli.state import (
     workers_option,
 )
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.modes import ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome
+from cbfsac_cli.modes import CONTROLLERS, ZCBF_CONTROLLERS, CbfMode, ControllerName, Outcome, has_zcbf
 
 # The store (SQLAlchemy, pandas), the worlds (scipy), the report tables and the episode machinery (PyBullet,
 # torch) are imported inside the command: `cbfsac --help` stays fast.
@@ -151,9 +151,9 @@ def sweep_command(
       cbfsac report --out report/        # the "alpha sweep" figure and alpha_sweep.csv
     """
     state: AppState = ctx.obj
-    if controller not in ZCBF_CONTROLLERS:  # a ZCBF, hence an alpha to sweep
-        reason = "has no ZCBF, so no alpha to sweep" if controller == ControllerName.dwa else "is not a controller"
-        raise UsageError(f"--controller {controller} {reason}: use mpc or pd")
+    if not has_zcbf(controller):  # a ZCBF, hence an alpha to sweep
+        reason = "has no ZCBF, so no alpha to sweep" if controller in CONTROLLERS else "is not a controller"
+        raise UsageError(f"--controller {controller} {reason}: use {' or '.join(ZCBF_CONTROLLERS)}")
     if (alphas is None) == (steps is None):
         raise UsageError("give exactly one of --alphas A,B,... (the alphas) or --steps N (N alphas from "
                          "alpha_min to alpha_max on a log scale)")

@@ -112,17 +112,19 @@ class Barrier(ABC):
         """(b_x (n, 4), b_x' (n, 4), rhs (n,)) of the discrete-time ZCBF h(x_{k+1}) - (1 - rate_k dt) h(x_k) >= 0
         over stages k = 0..n-1 (rate_k from `rate` at h(x_k); alpha [1/s], dt [s]), each h linearised with its
         gradient at the n + 1 states x (n+1, 4): h_lin (n+1,) and grad_lin (n+1, 4) from `linearise`."""
-        decay = np.maximum(0.0, 1.0 - self.rate(h_lin[:-1], alpha, x[:-1, 3]) * dt)
+        decay = self.decay(h_lin[:-1], alpha, x[:-1, 3], dt)
         affine = h_lin - np.einsum("ki,ki->k", grad_lin, x)  # h(x) ~ grad . x + affine
         return -decay[:, None] * grad_lin[:-1], grad_lin[1:].copy(), -affine[1:] + decay * affine[:-1]
 
     # ------------------------------------------------------------------------------------------ PD row
+    def decay(self, h: np.ndarray | float, alpha: float, v: np.ndarray | float, dt: float) -> np.ndarray:
+        """The discrete-time condition's factor 1 - rate dt over dt [s] (h(x_{k+1}) >= factor h(x_k)), floored at 0:
+        a larger rate would let h change sign, so the row then asks h(x_{k+1}) >= 0."""
+        return np.maximum(0.0, 1.0 - self.rate(h, alpha, v) * dt)
+
     def one_step_target(self, h_now: float, alpha: float, v: float, dt: float) -> float:
-        """target [m] of the discrete-time ZCBF over one control period, h(x_{k+1}) >= (1 - slope dt) h(x_k), at
-        speed v [m/s]: slope is `rate` capped at 1 / dt (beyond it the row would let h turn negative; it then
-        asks h(x_{k+1}) >= 0)."""
-        slope = min(float(self.rate(h_now, alpha, v)), 1.0 / dt)
-        return (1.0 - slope * dt) * float(h_now)
+        """target [m] of the discrete-time ZCBF over one control period at speed v [m/s]: decay x h(x_k)."""
+        return float(self.decay(h_now, alpha, v, dt)) * float(h_now)
 
     def h_after(self, x: np.ndarray, u: np.ndarray, field: DistanceField, dt: float) -> np.ndarray | float:
         """h [m] after one midpoint-rule step of eq:unicycle_dynamics from x with u held for dt [s]: a float for

@@ -18,6 +18,7 @@ import numpy as np
 from cbfsac_cli.control.barrier import Barrier
 from cbfsac_cli.control.qp_filter import FilterInfo, QPFilter
 from cbfsac_cli.control.unicycle import InputBounds, clip_input
+from cbfsac_cli.control.zcbf import ZcbfRow
 from cbfsac_cli.geometry.field import DistanceField
 
 #: Linearisations of the condition per cycle, then bisections toward a braking input where the answer still
@@ -56,7 +57,7 @@ class OneStepCertificate:
         u_lin = clip_input(u_desired, box)
         for k in range(LINEARISATIONS):
             lf, lg = self.barrier.one_step_condition(x, u_lin, field, target, self.dt)
-            u, info = self.filter.certify(u_desired, lf, lg, 0.0, 0.0, box)
+            u, info = self.filter.certify(u_desired, ZcbfRow(lf, lg), box)
             if not info.intervened:
                 if k == 0:
                     return u, info  # read at the applied input itself: the linearised row is the model's

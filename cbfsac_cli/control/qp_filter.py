@@ -3,7 +3,8 @@
     u* = argmin ||u - u_Lambda||^2  s.t.  L_f h + L_g h u + alpha h >= 0,
                                           a_min <= a <= a_max,  |omega| <= omega_max.
 
-Writing c = -(L_f h + alpha h), the CBF constraint is the half-plane L_g h . u >= c in the (a, omega) plane.
+The constraint comes as one control.zcbf.ZcbfRow, the half-plane L_g h . u >= c, c = -(L_f h + alpha h), in the
+(a, omega) plane.
 When the half-plane misses the box (no admissible input), the filter returns the defined fallback: among the
 box points that maximise L_g h . u (the largest h_dot: hardest braking / turning toward safety) the one
 closest to u_Lambda, and reports the shortfall as `slack` [m/s]. That is the lexicographic solution
@@ -19,7 +20,7 @@ Every h is treated alike: below h = 0 the caller passes the extended class-K fun
 would not (the paper's form, whose derivatives flip sign with d_o - r_v, negative only with the centre inside
 r_v), the controller applies the barrier's recovery input before the filter is asked (control.trackers).
 
-Interface as safe-control-gym's filters: `certify(u_Lambda, lf, lg, h, alpha, bounds) -> (u, FilterInfo)`.
+Interface as safe-control-gym's filters: `certify(u_Lambda, row, bounds) -> (u, FilterInfo)`.
 Pure: numpy, scipy.sparse, clarabel, cvxpy; never raises on an infeasible instance.
 """
 
@@ -33,6 +34,7 @@ from typing import Protocol
 import numpy as np
 
 from cbfsac_cli.control.unicycle import InputBounds
+from cbfsac_cli.control.zcbf import ZcbfRow
 
 #: |L_g h| below this [s, m/rad] means h does not depend on u: the constraint is then 0 >= c.
 _LG_ZERO = 1e-12
@@ -121,9 +123,7 @@ def _on_line(
     return _clip(p0 + s * t0, lo[0], hi[0]), _clip(p1 + s * t1, lo[1], hi[1])
 
 
-def certify_closed_form(
-    u_Lambda: np.ndarray, lf: float, lg: np.ndarray, h: float, alpha: float, bounds: Bounds
-) -> tuple[np.ndarray, FilterInfo]:
+def certify_closed_form(u_Lambda: np.ndarray, row: ZcbfRow, bounds: Bounds) -> tuple[np.ndarray, FilterInfo]:
     """Exact ZCBF-QP solution by KKT cases: box-clipped u_Lambda, else on the constraint line, else fallback.
 
     If the box-clipped u_Lambda satisfies the half-plane it is optimal; otherwise the constraint is active and
@@ -131,8 +131,8 @@ def certify_closed_form(
     """
     lo, hi = (bounds.a_min, -bounds.omega_max), (bounds.a_max, bounds.omega_max)
     u0, u1 = float(u_Lambda[0]), float(u_Lambda[1])
-    n0, n1 = float(lg[0]), float(lg[1])
-    c = -(float(lf) + alpha * float(h))
+    n0, n1 = float(row.lg[0]), float(row.lg[1])
+    c = row.c
     a, w = _clip(u0, lo[0], hi[0]), _clip(u1, lo[1], hi[1])
     clipped = a != u0 or w != u1
     intervened = infeasible = False
@@ -179,11 +179,10 @@ def _normalised(lg: np.ndarray, c: float) -> tuple[np.ndarray, float]:
     return np.asarray(lg, dtype=float) / norm, c / norm
 
 
-def _solver_row(lf: float, lg: np.ndarray, h: float, alpha: float) -> tuple[float, np.ndarray, float]:
-    """(c, n, c / |L_g h|) of the constraint L_g h . u >= c = -(L_f h + alpha h), as the solver paths state it."""
-    c = -(float(lf) + alpha * float(h))
-    n, c_n = _normalised(lg, c)
-    return c, n, c_n
+def _solver_row(row: ZcbfRow) -> tuple[float, np.ndarray, float]:
+    """(c, n, c / |L_g h|) of the constraint L_g h . u >= c, as the solver paths state it."""
+    n, c_n = _normalised(row.lg, row.c)
+    return row.c, n, c_n
 
 
 class ClarabelFilter:
@@ -207,10 +206,8 @@ class ClarabelFilter:
             setattr(self._settings, name, value)
         self._cones = [clarabel.NonnegativeConeT(6)]
 
-    def certify(
-        self, u_Lambda: np.ndarray, lf: float, lg: np.ndarray, h: float, alpha: float, bounds: Bounds
-    ) -> tuple[np.ndarray, FilterInfo]:
-        c, n, c_n = _solver_row(lf, lg, h, alpha)
+    def certify(self, u_Lambda: np.ndarray, row: ZcbfRow, bounds: Bounds) -> tuple[np.ndarray, FilterInfo]:
+        c, n, c_n = _solver_row(row)
         A = np.array(
             [
                 [-n[0], -n[1], -1.0],  # n.u + s >= c_n
@@ -227,7 +224,7 @@ class ClarabelFilter:
         solver = self._clarabel.DefaultSolver(self._P, q, A, b, self._cones, self._settings)
         u = np.asarray(solver.solve().x[:2], dtype=float)
         u = np.clip(u, [bounds.a_min, -bounds.omega_max], [bounds.a_max, bounds.omega_max])
-        return u, _classify(u_Lambda, u, lg, c, bounds)
+        return u, _classify(u_Lambda, u, row.lg, c, bounds)
 
 
 class CvxpyFilter:
@@ -248,17 +245,15 @@ class CvxpyFilter:
         self._problem = cp.Problem(objective, constraints)
         self._solver = cp.CLARABEL
 
-    def certify(
-        self, u_Lambda: np.ndarray, lf: float, lg: np.ndarray, h: float, alpha: float, bounds: Bounds
-    ) -> tuple[np.ndarray, FilterInfo]:
-        c, n, c_n = _solver_row(lf, lg, h, alpha)
+    def certify(self, u_Lambda: np.ndarray, row: ZcbfRow, bounds: Bounds) -> tuple[np.ndarray, FilterInfo]:
+        c, n, c_n = _solver_row(row)
         self._u_Lambda.value = np.asarray(u_Lambda, dtype=float)
         self._n.value, self._c.value = n, c_n
         self._lo.value = np.array([bounds.a_min, -bounds.omega_max])
         self._hi.value = np.array([bounds.a_max, bounds.omega_max])
         self._problem.solve(solver=self._solver, **_TIGHT_TOLERANCES)
         u = np.clip(np.asarray(self._u.value, dtype=float), self._lo.value, self._hi.value)
-        return u, _classify(u_Lambda, u, lg, c, bounds)
+        return u, _classify(u_Lambda, u, row.lg, c, bounds)
 
 
 class QPFilter:

@@ -23,6 +23,7 @@ from cbfsac_cli.control.one_step import OneStepCertificate
 from cbfsac_cli.control.qp_filter import FilterParams, QPFilter, tightened_bounds
 from cbfsac_cli.control.unicycle import InputBounds, clip_input
 from cbfsac_cli.control.unstick import H_TOLERANCE, Manoeuvre, UnstickParams, choose, creep, route_target
+from cbfsac_cli.control.zcbf import ZcbfRow
 from cbfsac_cli.modes import ControllerName
 
 #: [m/s]: a recovery input whose ZCBF condition value is above minus this meets it (round-off of the Lie terms).
@@ -87,18 +88,20 @@ class PDController:
             # The centre inside the barrier's radius: move only so as to get back out. Infeasible only where that
             # input misses the condition (a robot at rest there meets "h must not fall" by standing still).
             u = self.barrier.recovery_input(u_nominal, p.x, p.grad, box.a_min, box.a_max, box.omega_max)
-            rate = float(self.barrier.rate(p.h, alpha, float(p.x[3])))
-            constraint = p.lf + float(p.lg @ u) + rate * p.h
-            wanted = p.lf + float(p.lg @ clip_input(u_nominal, box)) + rate * p.h
+            row = self._row(p, alpha)
+            constraint = row.value(u)
             return ControlStep(u=u, intervened=True, infeasible=constraint < -_CONSTRAINT_TOL,
                                solve_ms=(time.perf_counter() - start) * 1e3, cbf_constraint=constraint,
-                               cbf_constraint_wanted=wanted)
-        rate = float(self.barrier.rate(p.h, alpha, float(p.x[3])))  # the extended class-K slope at this h
-        u, info = self.filter.certify(u_nominal, p.lf, p.lg, p.h, rate, box)
+                               cbf_constraint_wanted=row.value(clip_input(u_nominal, box)))
+        row = self._row(p, alpha)
+        u, info = self.filter.certify(u_nominal, row, box)
         solve_ms = (time.perf_counter() - start) * 1e3
-        wanted = p.lf + float(p.lg @ clip_input(u_nominal, box)) + rate * p.h
         return ControlStep(u=u, intervened=info.intervened, infeasible=info.infeasible, solve_ms=solve_ms,
-                           cbf_constraint=info.constraint, cbf_constraint_wanted=wanted)
+                           cbf_constraint=info.constraint, cbf_constraint_wanted=row.value(clip_input(u_nominal, box)))
+
+    def _row(self, p: Perception, alpha: float) -> ZcbfRow:
+        """eq:cbf_qp's row at the perceived state, with the extended class-K slope at this h."""
+        return ZcbfRow.continuous(p.lf, p.lg, p.h, float(self.barrier.rate(p.h, alpha, float(p.x[3]))))
 
 
 @dataclass(frozen=True)

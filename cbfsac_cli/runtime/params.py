@@ -34,7 +34,7 @@ from cbfsac_cli.dwa.move_base import MoveBaseParams
 from cbfsac_cli.errors import ConfigError
 from cbfsac_cli.geometry.movers import MoverParams
 from cbfsac_cli.geometry.occupancy import MapParams
-from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, CbfMode, ControllerName
+from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, CbfMode, ControllerName, has_zcbf
 from cbfsac_cli.planning.planner import PlannerParams
 from cbfsac_cli.rl.alpha_update import AlphaBounds
 from cbfsac_cli.rl.reward import RewardWeights
@@ -307,7 +307,7 @@ def alpha_source(cfg: Config, controller: str, cbf: str, alpha: float | None = N
     `rng`). The SAC source scales the unit action with the rates the agent recorded (today's config for random
     actions or a policy without them): a `--set zcbf.*.alpha_dot_max` must not rescale what a trained actor emits,
     and the learner unscales each tuple with the same rates (learner.collection_rates)."""
-    if cbf == CbfMode.none or controller == ControllerName.dwa:
+    if cbf == CbfMode.none or not has_zcbf(controller):
         return NoZcbf()
     if cbf == CbfMode.const:
         default = cfg.zcbf_of(controller).alpha_const  # type: ignore[arg-type]

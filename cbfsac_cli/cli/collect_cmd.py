@@ -80,7 +80,6 @@ def collect_command(
     from cbfsac_cli.runtime.execution.pool import WorkerSetup
     from cbfsac_cli.runtime.learning.collect import CollectPlan
     from cbfsac_cli.runtime.learning.learner import limit_threads
-    from cbfsac_cli.store import schema
 
     if protocol is ProtocolName.async_ and updates != 0:
         from cbfsac_cli.runtime.execution.worker_start import prepare_workers
@@ -92,7 +91,7 @@ def collect_command(
     spec = executor_spec(executor, workers, ray_address, gui)
     name = zcbf_controller(controller)
     cfg = state.with_robot(robot)
-    engine = schema.open_store(state.db_url, create=True)
+    engine = state.store(create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
     setup = WorkerSetup.of(cfg, gui=gui)
     defaults = params.training_defaults(cfg)

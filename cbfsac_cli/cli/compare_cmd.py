@@ -28,11 +28,10 @@ def compare_command(
     goal, and how many pairs only A, only B or neither finished; each figure with its 95 % interval over worlds
     (a bootstrap that resamples worlds with all their pairs). Runs with no common pair are refused."""
     from cbfsac_cli.report.compare import compare
-    from cbfsac_cli.store import schema
 
     state: AppState = ctx.obj
     first, second = _parse(run_a), _parse(run_b)
-    engine = schema.open_store(state.db_url)
+    engine = state.store()
     (label_a, frame_a), (label_b, frame_b) = _episodes(engine, *first), _episodes(engine, *second)
     result = compare(frame_a, frame_b, seed=seed)
     if as_json:

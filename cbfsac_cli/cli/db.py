@@ -171,11 +171,10 @@ def prune_command(
       cbfsac db prune --keep-policies 5 --keep-transitions 100000
     """
     from cbfsac_cli.store.prune import prune
-    from cbfsac_cli.store.schema import open_store
 
     if keep_policies is None and keep_transitions is None:
         raise UsageError("say what to prune: --keep-policies N and/or --keep-transitions N")
-    engine = open_store(ctx.obj.db_url)
+    engine = ctx.obj.store()
     try:
         result = prune(engine, keep_policies, keep_transitions, dry_run)
     finally:

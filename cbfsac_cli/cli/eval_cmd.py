@@ -78,10 +78,9 @@ def eval_command(
     if not has_zcbf(controller) and cbf is not CbfMode.none:
         raise UsageError(f"--controller {controller.value} has no ZCBF: use --cbf none (or leave --cbf out)")
     from cbfsac_cli.runtime import worlds as world_runtime
-    from cbfsac_cli.store import schema
 
     cfg = state.with_robot(robot)
-    engine = schema.open_store(state.db_url, create=True)
+    engine = state.store(create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
     blobs: dict[int, bytes] = {}
     version = None
@@ -105,10 +104,9 @@ def run_matrix(ctx: typer.Context, worlds: str, trials: int, seed: int, spec, re
     display."""
     from cbfsac_cli.runtime import worlds as world_runtime
     from cbfsac_cli.runtime.execution import evaluate
-    from cbfsac_cli.store import schema
 
     state: AppState = ctx.obj
-    engine = schema.open_store(state.db_url, create=True)
+    engine = state.store(create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
     console = Console(stderr=as_json)
     rows, blobs = evaluate.table_one(engine, on_skip=lambda ctrl, exc: console.print(

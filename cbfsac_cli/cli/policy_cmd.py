@@ -23,9 +23,9 @@ app = typer.Typer(help="Inspect and export SAC policy versions.", no_args_is_hel
 def policy_list(ctx: typer.Context,
                 as_json: bool = typer.Option(False, "--json", help="One JSON object per version.")) -> None:
     """Every stored policy version with its lineage and training metrics."""
-    from cbfsac_cli.store import policies, runs, schema
+    from cbfsac_cli.store import policies, runs
 
-    engine = schema.open_store(ctx.obj.db_url)
+    engine = ctx.obj.store()
     runs.reap_crashed(engine)  # a version's run shows as crashed when its process died
     status = {r.id: r.status for r in runs.list_runs(engine)}
     metas = policies.list_policies(engine)
@@ -57,9 +57,8 @@ def policy_export(
     batch, to alpha_dot (B, 1); it loads with torch alone: torch.export.load(FILE).module()."""
     from cbfsac_cli.rl.serialize import export_actor
     from cbfsac_cli.runtime.policy import load_agent
-    from cbfsac_cli.store import schema
 
-    engine = schema.open_store(ctx.obj.db_url)
+    engine = ctx.obj.store()
     number, agent, meta = load_agent(engine, version)  # a store or version problem is named first
     if out.suffix != ".pt2":  # torch.export.load warns on any other name (and means to refuse it)
         raise UsageError(f"--out {out}: the exported actor is a torch.export archive, name it FILE.pt2")

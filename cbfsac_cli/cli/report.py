@@ -34,12 +34,11 @@ def report_command(
     plus CSV files of every table."""
     from cbfsac_cli.report import build
     from cbfsac_cli.runtime.worlds import load_set
-    from cbfsac_cli.store import schema
 
     state: AppState = ctx.obj
     build.check_format(fmt)  # before opening the store: a typo should not wait for it
     output_dir(out, "--out")
-    engine = schema.open_store(state.db_url)
+    engine = state.store()
     # The worlds as every command loads them (own set from package data, others from the store): the report
     # sits below runtime and is handed the loader.
     with writing("--out", out):

@@ -20,6 +20,8 @@ from cbfsac_cli.modes import ZCBF_CONTROLLERS, ControllerName, has_zcbf
 
 # Heavy modules (pydantic through the config, the store, the runtime) are imported where used: `--help` stays fast.
 if TYPE_CHECKING:
+    from sqlalchemy.engine import Engine
+
     from cbfsac_cli.config import Config
     from cbfsac_cli.runtime.execution.executor import ExecutorSpec
     from cbfsac_cli.runtime.execution.pool import WorkerSetup
@@ -33,6 +35,7 @@ class AppState:
     config_files: list[Path] = field(default_factory=list)
     overrides: list[str] = field(default_factory=list)
     robot: str | None = None
+    _engine: Engine | None = field(default=None, init=False, repr=False)
 
     @cached_property
     def config(self) -> Config:
@@ -47,6 +50,16 @@ class AppState:
         from cbfsac_cli.config import load_config
 
         return load_config(self.config_files, self.overrides, robot=robot)
+
+    def store(self, create: bool = False) -> Engine:
+        """The command's one store object (an Engine on --db), opened on first use and passed down from there;
+        create: make and migrate a new store (a command that writes), else the store must exist and be current
+        (SchemaError). Opened once per command: a later call returns the same object."""
+        if self._engine is None:
+            from cbfsac_cli.store import schema
+
+            self._engine = schema.open_store(self.db_url, create=create)
+        return self._engine
 
     def worker_setup(self, robots: Iterable[str], policies: Mapping[int, bytes] | None = None,
                      gui: bool = False) -> WorkerSetup:

@@ -73,9 +73,10 @@ def alpha_labels(controller: str, alphas: list[float]) -> dict[float, str]:
     raise AssertionError("distinct floats always get distinct 17-digit labels")
 
 
-def sweep_note(controller: str, alphas: list[float], alpha: float) -> dict[str, object]:
-    """What marks an eval run as part of a sweep (in its notes, beside the signature): the report reads it."""
-    return {"controller": controller, "alphas": list(alphas), "alpha": alpha}
+def sweep_note(controller: str, alphas: list[float]) -> dict[str, object]:
+    """What marks an eval run as part of a sweep (in its notes, beside the signature; its alpha is the run's
+    alpha column): the report reads it."""
+    return {"controller": controller, "alphas": list(alphas)}
 
 
 @dataclass
@@ -159,7 +160,6 @@ def sweep_command(
                          "alpha_min to alpha_max on a log scale)")
     spec = executor_spec(executor, workers, ray_address)
     from cbfsac_cli.runtime import worlds as world_runtime
-    from cbfsac_cli.store import schema
 
     cfg = state.with_robot(ROBOT)
     if alphas is not None:
@@ -168,7 +168,7 @@ def sweep_command(
         from cbfsac_cli.runtime import params
 
         values = geometric_alphas(*params.alpha_range(cfg, controller), int(steps))  # type: ignore[arg-type]
-    engine = schema.open_store(state.db_url, create=True)
+    engine = state.store(create=True)
     world_list = world_runtime.resolve(worlds, lambda: engine)
     run_sweep(state, engine, controller, values, world_list, trials, seed, spec, resume, as_json,
               cfg.to_json())
@@ -195,7 +195,7 @@ def _run_alphas(engine, controller: str, alphas: list[float], world_list, trials
     labels = alpha_labels(controller, alphas)
     plans = [_plan_alpha(engine, evaluate, controller, a, labels[a], world_list, trials, seed, resume)
              for a in alphas]
-    note = {a: sweep_note(controller, alphas, a) for a in alphas}
+    note = sweep_note(controller, alphas)
     resumed = [p for p in plans if p.run_id is not None]
     if resumed:
         console.print("resuming eval runs " + ", ".join(f"{p.run_id} ({p.label}: {p.before[1]} of {len(p.jobs)})"
@@ -208,7 +208,7 @@ def _run_alphas(engine, controller: str, alphas: list[float], world_list, trials
         for plan in plans:
             bars.progress.start_task(bars.tasks[plan.label])
             eval_plan = evaluate.open_eval_run(engine, plan.jobs, plan.signature, command_line(), config_json,
-                                               resume=plan.run_id is not None, notes={"sweep": note[plan.alpha]})
+                                               resume=plan.run_id is not None, notes={"sweep": note})
             run_ids[plan.alpha] = eval_plan.run_id
             try:
                 evaluate.execute(engine, eval_plan, executor,

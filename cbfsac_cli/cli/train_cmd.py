@@ -44,14 +44,14 @@ def train_command(
     from cbfsac_cli.runtime.learning.train import train_once
     from cbfsac_cli.runtime.learning.train import watch as watch_loop
     from cbfsac_cli.runtime.policy import LATEST, has_policy
-    from cbfsac_cli.store import runs, schema
+    from cbfsac_cli.store import runs
     from cbfsac_cli.store.engine import display_url
 
     limit_threads(threads)
 
     state: AppState = ctx.obj
     name = zcbf_controller(controller)
-    engine = schema.open_store(state.db_url)
+    engine = state.store()
     if policy == LATEST and not has_policy(engine, name):
         policy = "new"  # the first round for this controller starts a fresh agent
     if policy not in (LATEST, "new"):

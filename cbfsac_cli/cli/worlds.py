@@ -43,7 +43,6 @@ def _engine_factory(state: AppState, spec: str) -> Callable[[], Engine]:
     names the command that imports one (it creates the store) rather than `db upgrade`."""
     def open_engine() -> Engine:
         from cbfsac_cli import worldset
-        from cbfsac_cli.store import schema
         from cbfsac_cli.store.engine import check_sqlite_directory, display_url, sqlite_file
 
         check_sqlite_directory(state.db_url)  # a mistyped folder first: importing would not help there
@@ -53,7 +52,7 @@ def _engine_factory(state: AppState, spec: str) -> Callable[[], Engine]:
             raise UsageError(f"world set {name!r} is not in store {display_url(state.db_url)}, which does not exist "
                              f"yet: import the set with `cbfsac worlds import-barn DIR --name {name}` (DIR a BARN "
                              "folder with grid_files/ and path_files/; it creates the store)")
-        return schema.open_store(state.db_url)
+        return state.store()
 
     return open_engine
 
@@ -98,13 +97,12 @@ def list_worlds(
     """List worlds with their family, split and the five BARN difficulty metrics (cell units)."""
     from cbfsac_cli.geometry.world import METRIC_NAMES
     from cbfsac_cli.runtime import worlds as world_runtime
-    from cbfsac_cli.store import schema
 
     state: AppState = ctx.obj
     worlds = world_runtime.resolve(spec, _engine_factory(state, spec))
     set_name = worlds[0].set_name
     project = not world_runtime.needs_store(set_name)
-    engine = None if project else schema.open_store(state.db_url)
+    engine = None if project else state.store()
     split_of = _split_of(worlds, world_runtime.set_splits(set_name, engine))
     records = [_record(w, split_of.get(w.world_id)) for w in worlds]
     if as_json:
@@ -176,7 +174,7 @@ def import_barn(
     file stops the import with its name and nothing is stored.
     """
     from cbfsac_cli import worldset
-    from cbfsac_cli.store import runs, schema
+    from cbfsac_cli.store import runs
     from cbfsac_cli.store import worlds as world_store
 
     state: AppState = ctx.obj
@@ -189,7 +187,7 @@ def import_barn(
         if i in splits:
             raise UsageError(f"world {i} is in both --train and --test")
         splits[i] = "test"
-    engine = schema.open_store(state.db_url, create=True)
+    engine = state.store(create=True)
     run_id = runs.start_run(engine, "import", command_line(), state.config.to_json(), __version__)
     try:
         count = world_store.save_world_set(engine, name, worlds, splits or None, replace=replace)

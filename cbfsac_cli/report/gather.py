@@ -136,25 +136,20 @@ def sample_traces(engine: Engine, episodes: pd.DataFrame, limit: int,
 
 
 def sweep_alphas(runs: Sequence[RunInfo]) -> dict[int, float]:
-    """Eval run id -> its constant alpha, for the runs `cbfsac sweep` marked as part of a sweep (a `sweep` entry
-    in the run's notes beside the signature); other runs, and notes that cannot be read, are left out."""
+    """Eval run id -> its constant alpha (runs.alpha), for the runs `cbfsac sweep` marked as part of a sweep (a
+    `sweep` entry in the run's notes beside the signature); other runs, and notes that cannot be read, are left
+    out."""
     found: dict[int, float] = {}
     for run in runs:
         try:
             notes = json.loads(run.notes or "{}")
         except json.JSONDecodeError:
             continue
-        sweep = notes.get("sweep") if isinstance(notes, dict) else None
-        if not isinstance(sweep, dict):
+        if not (isinstance(notes, dict) and isinstance(notes.get("sweep"), dict)):
             continue
-        alpha = sweep.get("alpha")
-        signature = notes.get("signature")
-        rows = signature.get("rows") if isinstance(signature, dict) else None
-        if alpha is None and isinstance(rows, list) and len(rows) == 1 and isinstance(rows[0], dict):
-            alpha = rows[0].get("alpha")  # the alpha of the run's single row
         try:
-            value = float(alpha)
-        except (TypeError, ValueError):
+            value = float(run.alpha or "nan")
+        except ValueError:
             continue
         if math.isfinite(value) and value > 0:
             found[run.id] = value

@@ -5,7 +5,7 @@ parameters), so no other module of the runtime, and nothing below it, reads the 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -238,6 +238,25 @@ def stored_alpha_rates(config: Mapping[str, Any], controller: str) -> tuple[floa
         return float(section["alpha_dot_min"]), float(section["alpha_dot_max"])
     except (KeyError, TypeError, ValueError):
         return None
+
+
+def run_alpha(rows: Sequence[Mapping[str, Any]], config: Mapping[str, Any]) -> str | None:
+    """An eval run's alpha label (store.runs.RunInfo.alpha) from its rows (EvalRow fields) and its stored config:
+    the constant ("1.5", zcbf.<controller>.alpha_const where the row gave none), or "none", "schedule",
+    "sac vN"; None for a run of several rows (each episode records its own)."""
+    if len(rows) != 1:
+        return None
+    row = rows[0]
+    cbf = row.get("cbf")
+    if cbf == CbfMode.const:
+        alpha = row.get("alpha")
+        if alpha is None:
+            alpha = config.get("zcbf", {}).get(row.get("controller"), {}).get("alpha_const")
+        return None if alpha is None else repr(float(alpha))
+    if cbf == CbfMode.sac:
+        version = row.get("policy_version")
+        return "sac" if version is None else f"sac v{version}"
+    return str(cbf) if cbf in (CbfMode.none, CbfMode.schedule) else None
 
 
 def reward_weights(cfg: Config) -> RewardWeights:

@@ -57,6 +57,9 @@ class Run(Base):
     notes: Mapped[str | None] = mapped_column(Text, nullable=True)
     owner_host: Mapped[str | None] = mapped_column(String(255), nullable=True, doc="host of the process running it")
     owner_pid: Mapped[int | None] = mapped_column(Integer, nullable=True, doc="its process id")
+    alpha: Mapped[str | None] = mapped_column(String(32), nullable=True,
+                                              doc='an eval run\'s alpha: the constant ("1.5") or the source ("none", '
+                                              '"schedule", "sac v3"); NULL for several rows or another kind')
 
 
 class WorldRow(Base):

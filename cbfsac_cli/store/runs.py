@@ -37,6 +37,7 @@ class RunInfo:
     notes: str | None
     owner_host: str | None = None
     owner_pid: int | None = None
+    alpha: str | None = None  # an eval run's alpha (the constant, or "none", "schedule", "sac vN"): models.Run.alpha
 
 
 def _utc(moment: datetime | None) -> datetime | None:
@@ -60,20 +61,22 @@ def start_run(
     config: Mapping[str, Any] | str,
     version: str,
     notes: str | None = None,
+    alpha: str | None = None,
 ) -> int:
-    """Record the start of a run (status "running"); `config` is the resolved config (dict or JSON text)."""
+    """Record the start of a run (status "running"); `config` is the resolved config (dict or JSON text); alpha:
+    an eval run's alpha label (RunInfo.alpha)."""
     if not kind or len(kind) > 32:
         raise ValueError("run kind must be 1 to 32 characters")
     with write_scope(engine) as conn:
-        return _insert_run(conn, kind, command, config, version, notes)
+        return _insert_run(conn, kind, command, config, version, notes, alpha)
 
 
 def _insert_run(conn, kind: str, command: str, config: Mapping[str, Any] | str, version: str,  # noqa: ANN001
-                notes: str | None) -> int:
+                notes: str | None, alpha: str | None = None) -> int:
     """Insert a running run owned by this process on `conn`; its id."""
     resolved = json.loads(config) if isinstance(config, str) else jsonable(config)
     values = {"kind": kind, "command": command, "config": resolved, "version": version,
-              "started_at": datetime.now(UTC), "status": "running", "notes": notes, **_me()}
+              "started_at": datetime.now(UTC), "status": "running", "notes": notes, "alpha": alpha, **_me()}
     return int(conn.execute(_R.insert().values(**values)).inserted_primary_key[0])
 
 

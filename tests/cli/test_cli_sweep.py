@@ -39,7 +39,8 @@ def test_sweep_runs_one_eval_run_per_alpha_and_resume_adds_none(tmp_path: Path) 
     assert [r.id for r in runs] == [r["eval_run_id"] for r in summary["runs"]]
     for run, alpha in zip(runs, (2.0, 4.0), strict=True):
         notes = json.loads(run.notes)
-        assert notes["sweep"] == {"controller": "pd", "alphas": [2.0, 4.0], "alpha": alpha}
+        assert notes["sweep"] == {"controller": "pd", "alphas": [2.0, 4.0]}
+        assert run.alpha == repr(alpha)  # the run's alpha column (migration 0004)
         assert notes["signature"]["rows"][0]["alpha"] == alpha
     frame = episodes_frame(engine)
     assert len(frame) == 2 and set(frame["cbf_mode"]) == {"const"}

@@ -35,7 +35,7 @@ def test_tables_only_writes_each_familys_table_between_the_markers(tmp_path: Pat
                 "barn_score": 0.4 if world else 0.0, "wall_time": 1.0, "steps": 10})
     # A sweep run's episodes stay out of Table I (they are the sweep's).
     swept = start_run(engine, "eval", "cbfsac sweep", {}, "0.1.0",
-                      notes=json.dumps({"sweep": {"controller": "mpc", "alphas": [3.0], "alpha": 3.0}}))
+                      notes=json.dumps({"sweep": {"controller": "mpc", "alphas": [3.0]}}), alpha="3.0")
     for world in range(4):
         record_episode(engine, swept, {
             "world_set": "own", "world_id": world, "controller": "mpc", "cbf_mode": "const", "robot": "jackal",

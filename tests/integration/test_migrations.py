@@ -187,3 +187,42 @@ def test_0003_keeps_a_filled_store_and_trains_its_old_rows_with_the_rates_they_w
         trained.append(agent.actor.state_dict())
     for key, value in trained[0].items():
         assert torch.equal(value, trained[1][key]), key
+
+
+def test_0004_fills_the_run_alpha_column_from_what_the_notes_held(url: str) -> None:
+    import json
+
+    from sqlalchemy import text
+
+    from cbfsac_cli.config import load_config
+
+    engine = make_engine(url)
+    upgrade(engine)
+    downgrade(engine, "0003")  # the store as the code before 0004 left it: the alpha lived in the notes
+    config = json.loads(load_config().to_json())
+
+    def run(notes: dict | None, kind: str = "eval") -> int:
+        with engine.begin() as conn:
+            conn.execute(text("INSERT INTO runs (kind, command, config, version, started_at, status, notes) "
+                              "VALUES (:k, 'c', :cfg, 'v', CURRENT_TIMESTAMP, 'done', :n)"),
+                         {"k": kind, "cfg": json.dumps(config), "n": None if notes is None else json.dumps(notes)})
+            return int(conn.execute(text("SELECT MAX(id) FROM runs")).scalar_one())
+
+    def row(cbf: str, alpha: float | None = None, version: int | None = None) -> dict:
+        return {"controller": "mpc", "cbf": cbf, "robot": "jackal", "alpha": alpha, "policy_version": version}
+
+    ids = {
+        "sweep": run({"signature": {"rows": [row("const", 0.3)]}, "sweep": {"alphas": [0.3], "alpha": 0.3}}),
+        "const default": run({"signature": {"rows": [row("const")]}}),
+        "schedule": run({"signature": {"rows": [row("schedule")]}}),
+        "sac": run({"signature": {"rows": [row("sac", version=7)]}}),
+        "matrix": run({"signature": {"rows": [row("none"), row("const")]}}),
+        "no notes": run(None),
+        "collect": run({"signature": {"rows": [row("const", 2.0)]}}, kind="collect"),
+    }
+    upgrade(engine)
+    with engine.connect() as conn:
+        alpha = dict(conn.execute(text("SELECT id, alpha FROM runs")).all())
+    assert {name: alpha[i] for name, i in ids.items()} == {
+        "sweep": "0.3", "const default": repr(float(config["zcbf"]["mpc"]["alpha_const"])), "schedule": "schedule",
+        "sac": "sac v7", "matrix": None, "no notes": None, "collect": None}

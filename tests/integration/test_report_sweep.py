@@ -60,8 +60,9 @@ def _store(path: Path, sweep: bool) -> Engine:
         for alpha in ALPHAS:
             row = {"controller": "mpc", "cbf": "const", "robot": "jackal", "alpha": alpha, "policy_version": None}
             notes = {"signature": {"rows": [row], "worlds": [f"own:{w}" for w in range(4)], "trials": 1, "seed": 0,
-                                   "sweep": True}, "sweep": sweep_note("mpc", ALPHAS, alpha)}
-            run = start_run(engine, "eval", "cbfsac sweep --controller mpc", {}, "0.1.0", notes=json.dumps(notes))
+                                   "sweep": True}, "sweep": sweep_note("mpc", ALPHAS)}
+            run = start_run(engine, "eval", "cbfsac sweep --controller mpc", {}, "0.1.0", notes=json.dumps(notes),
+                            alpha=repr(alpha))
             for world, outcome in enumerate(SWEEP_OUTCOMES[alpha]):
                 _add(engine, run, "const", world, outcome, alpha=alpha, infeasible=2 * world)
     return engine

@@ -117,3 +117,16 @@ def test_a_shipped_overlay_is_reachable_by_name() -> None:
     assert paper.zcbf.mpc.alpha_min == default.zcbf.mpc.alpha_min  # the barrier stays ours
     with pytest.raises(ConfigError, match="not found"):
         load_config([Path("no-such-overlay")])
+
+
+def test_an_eval_runs_alpha_label_is_the_constant_or_the_source() -> None:
+    config = {"zcbf": {"pd": {"alpha_const": 1.5}}}
+
+    def row(cbf: str, alpha: float | None = None, version: int | None = None) -> dict:
+        return {"controller": "pd", "cbf": cbf, "robot": "jackal", "alpha": alpha, "policy_version": version}
+
+    assert params.run_alpha([row("const", 0.1)], config) == "0.1"
+    assert params.run_alpha([row("const")], config) == "1.5"  # the config's constant where the row gave none
+    assert [params.run_alpha([row(m)], config) for m in ("none", "schedule", "sac")] == ["none", "schedule", "sac"]
+    assert params.run_alpha([row("sac", version=4)], config) == "sac v4"
+    assert params.run_alpha([row("none"), row("const")], config) is None  # a matrix: each episode records its own

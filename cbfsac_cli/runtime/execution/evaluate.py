@@ -18,6 +18,7 @@ from cbfsac_cli.report import intervals
 from cbfsac_cli.runtime import policy
 from cbfsac_cli.runtime.execution.executor import EpisodeExecutor
 from cbfsac_cli.runtime.execution.pool import Job, episode_seed
+from cbfsac_cli.runtime.params import run_alpha
 from cbfsac_cli.store import episodes as episode_store
 from cbfsac_cli.store import runs
 
@@ -124,8 +125,10 @@ def open_eval_run(engine: Engine, jobs: Sequence[Job], sig: dict[str, object], c
     if run_id is not None:
         runs.claim_run(engine, run_id)  # refused while another live process runs it
     if run_id is None:
+        rows = sig.get("rows")
+        alpha = run_alpha(rows, json.loads(config_json)) if isinstance(rows, list) else None
         run_id = runs.start_run(engine, "eval", command, config_json, __version__,
-                                notes=json.dumps({"signature": sig, **(notes or {})}))
+                                notes=json.dumps({"signature": sig, **(notes or {})}), alpha=alpha)
         done: set[episode_store.EpisodeKey] = set()
     else:
         done = episode_store.finished_keys(engine, run_id)

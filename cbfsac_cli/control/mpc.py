@@ -45,13 +45,11 @@ from cbfsac_cli.control.barrier import CRAWL_SPEED, Barrier, PointBarrier
 from cbfsac_cli.control.mpc_model import (  # MPCParams and stage_weights: importable from here, as before
     MPCParams,
     aligned_reference_states,
-    feasible_accel,
-    rollout,
     stage_weights,
 )
 from cbfsac_cli.control.mpc_qp import NU, NX, ClarabelQP, QPData, QPSolution
 from cbfsac_cli.control.mpc_reference import Reference
-from cbfsac_cli.control.unicycle import linearise_dynamics
+from cbfsac_cli.control.unicycle import feasible_accel, linearise_dynamics, rollout
 from cbfsac_cli.geometry.field import DistanceField, bounded_curvature, field_samples
 
 MPCStatus = Literal["ok", "fallback_shift", "fallback_brake"]

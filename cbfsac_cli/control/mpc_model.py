@@ -22,7 +22,7 @@ import numpy as np
 from cbfsac_cli.control.barrier import Barrier
 from cbfsac_cli.control.mpc_qp import NX
 from cbfsac_cli.control.mpc_reference import Reference
-from cbfsac_cli.control.unicycle import InputBounds, speed_limited_accel
+from cbfsac_cli.control.unicycle import InputBounds
 
 BarrierForm = Literal["discrete", "continuous"]
 
@@ -54,32 +54,6 @@ class MPCParams:
     sqp_step_tol: float
     time_budget_ms: float
     slack_weight: float
-
-
-def feasible_accel(v: float, a: float, dt: float, bounds: InputBounds) -> float:
-    """a [m/s^2] kept in the speed range where the box allows; the box [a_min, a_max] wins when both cannot hold."""
-    # min(max()) on floats, as np.clip computes it: the rollout calls this per stage
-    return min(max(speed_limited_accel(v, a, dt, bounds), bounds.a_min), bounds.a_max)
-
-
-def rollout(
-    x0: np.ndarray, inputs: np.ndarray, dt: float, bounds: InputBounds
-) -> tuple[np.ndarray, np.ndarray]:
-    """(states (n+1, 4), inputs (n, 2)): inputs clipped to the box and to the speed range, then predicted."""
-    used = np.clip(np.asarray(inputs, dtype=float), bounds.lower, bounds.upper)
-    x, y, th, v = (float(c) for c in np.asarray(x0, dtype=float))
-    states = [(x, y, th, v)]
-    accel = used[:, 0].tolist()
-    omega = used[:, 1].tolist()
-    for k in range(used.shape[0]):  # plain floats: predict_step on one state costs ~20x more in numpy calls
-        a = feasible_accel(v, accel[k], dt, bounds)
-        accel[k] = a
-        speed, heading = v + 0.5 * dt * a, th + 0.5 * dt * omega[k]
-        x, y = x + dt * speed * math.cos(heading), y + dt * speed * math.sin(heading)
-        th, v = th + dt * omega[k], v + dt * a
-        states.append((x, y, th, v))
-    used[:, 0] = accel
-    return np.array(states), used
 
 
 # ----------------------------------------------------------------------------------------------- cost

@@ -3,11 +3,17 @@
 State x = [x, y, theta, v] [m, m, rad, m/s]; input u = [a, omega] [m/s^2, rad/s].
 x_dot = f(x) + g(x) u, f = [v cos(theta), v sin(theta), 0, 0]; g maps a -> v_dot and omega -> theta_dot.
 
-Pure: numpy only.
+Every motion of it is computed here: the prediction model (predict_step, its linearisation, `rollout` over an
+input sequence: the MPC, the barrier's one-step condition, the certificate), the exact arcs of a held speed and
+turn rate (`arcs`: the deadlock manoeuvres, which command v itself), and `step`, the accurate RK4 reference the
+tests and benches hold the models against.
+
+Pure: numpy and math only.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,3 +132,44 @@ def linearise_dynamics(x: np.ndarray, u: np.ndarray, dt: float) -> tuple[np.ndar
     b[:, 2, 1], b[:, 3, 0] = dt, dt
     c = predict_step(x, u, dt) - np.einsum("kij,kj->ki", a, x) - np.einsum("kij,kj->ki", b, u)
     return a, b, c
+
+
+# ----------------------------------------------------------------------------------------------- rollouts
+def feasible_accel(v: float, a: float, dt: float, bounds: InputBounds) -> float:
+    """a [m/s^2] kept in the speed range where the box allows; the box [a_min, a_max] wins when both cannot hold."""
+    # min(max()) on floats, as np.clip computes it: the rollout calls this per stage
+    return min(max(speed_limited_accel(v, a, dt, bounds), bounds.a_min), bounds.a_max)
+
+
+def rollout(
+    x0: np.ndarray, inputs: np.ndarray, dt: float, bounds: InputBounds
+) -> tuple[np.ndarray, np.ndarray]:
+    """(states (n+1, 4), inputs (n, 2)): inputs [a, omega] clipped to the box and to the speed range, then
+    predicted by the midpoint rule of predict_step, one stage after another (the MPC's prediction model)."""
+    used = np.clip(np.asarray(inputs, dtype=float), bounds.lower, bounds.upper)
+    x, y, th, v = (float(c) for c in np.asarray(x0, dtype=float))
+    states = [(x, y, th, v)]
+    accel = used[:, 0].tolist()
+    omega = used[:, 1].tolist()
+    for k in range(used.shape[0]):  # plain floats: predict_step on one state costs ~20x more in numpy calls
+        a = feasible_accel(v, accel[k], dt, bounds)
+        accel[k] = a
+        speed, heading = v + 0.5 * dt * a, th + 0.5 * dt * omega[k]
+        x, y = x + dt * speed * math.cos(heading), y + dt * speed * math.sin(heading)
+        th, v = th + dt * omega[k], v + dt * a
+        states.append((x, y, th, v))
+    used[:, 0] = accel
+    return np.array(states), used
+
+
+def arcs(x: np.ndarray, v: float, omega: float, steps: int, dt: float) -> np.ndarray:
+    """States (steps, 4) [x, y, theta, v] after each of `steps` periods dt [s] of the speed v [m/s] and turn rate
+    omega [rad/s] held from x (exact arcs): the deadlock manoeuvres' commands (control.unstick), which set v itself."""
+    k = np.arange(1, steps + 1) * dt
+    theta = x[2] + omega * k
+    if abs(omega) > 1e-9:
+        px = x[0] + v / omega * (np.sin(theta) - math.sin(x[2]))
+        py = x[1] - v / omega * (np.cos(theta) - math.cos(x[2]))
+    else:
+        px, py = x[0] + v * k * math.cos(x[2]), x[1] + v * k * math.sin(x[2])
+    return np.stack([px, py, theta, np.full(steps, v)], axis=1)

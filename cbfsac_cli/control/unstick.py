@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbfsac_cli.control.unicycle import wrap_angle
+from cbfsac_cli.control.unicycle import arcs, wrap_angle
 
 #: [m]: h may fall by this much below the floor (round-off of the ESDF interpolation).
 H_TOLERANCE = 1e-4
@@ -98,18 +98,6 @@ def route_target(route: np.ndarray, xy: np.ndarray, lookahead: float) -> np.ndar
     return rest[i] + frac * (rest[i + 1] - rest[i])
 
 
-def rollout(x: np.ndarray, v: float, omega: float, steps: int, dt: float) -> np.ndarray:
-    """States (steps, 4) [x, y, theta, v] after each of `steps` periods dt [s] of (v, omega) held (exact arcs)."""
-    k = np.arange(1, steps + 1) * dt
-    theta = x[2] + omega * k
-    if abs(omega) > 1e-9:
-        px = x[0] + v / omega * (np.sin(theta) - math.sin(x[2]))
-        py = x[1] - v / omega * (np.cos(theta) - math.cos(x[2]))
-    else:
-        px, py = x[0] + v * k * math.cos(x[2]), x[1] + v * k * math.sin(x[2])
-    return np.stack([px, py, theta, np.full(steps, v)], axis=1)
-
-
 def retrace(x: np.ndarray, trail: np.ndarray, params: UnstickParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Backing along the robot's own trail (n, 2) [m], oldest first (where it drove forward), from its point
     nearest x, at p.speed for up to p.retrace_m, the rear steered by pure pursuit toward the trail
@@ -135,7 +123,7 @@ def retrace(x: np.ndarray, trail: np.ndarray, params: UnstickParams, dt: float) 
         gap = float(wrap_angle(math.atan2(aim[1] - state[1], aim[0] - state[0]) - back))
         dist = max(float(np.hypot(*(aim - state[:2]))), 1e-6)
         omega = max(-params.turn_rate, min(params.turn_rate, 2.0 * params.speed * math.sin(gap) / dist))
-        state = rollout(state, -params.speed, omega, 1, dt)[0]
+        state = arcs(state, -params.speed, omega, 1, dt)[0]
         commands[k], states[k] = (-params.speed, omega), state
     return commands, states
 
@@ -165,7 +153,7 @@ def _turn_toward(end: np.ndarray, target: np.ndarray, h_of: HOfStates, floor: fl
     if steps == 0:
         return np.zeros((0, 2)), abs(gap)
     rate = math.copysign(min(params.turn_rate, abs(gap) / (steps * dt)), gap)
-    states = rollout(np.array([end[0], end[1], end[2], 0.0]), 0.0, rate, steps, dt)
+    states = arcs(np.array([end[0], end[1], end[2], 0.0]), 0.0, rate, steps, dt)
     n = _admissible_steps(states, h_of, floor)  # the turn stops before its first inadmissible step
     error = _bearing_error(states[n - 1], target) if n else abs(gap)
     return np.tile([0.0, rate], (n, 1)), error
@@ -191,7 +179,7 @@ def choose(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, par
     best = Manoeuvre(stay_turn, stay_error)
     steps = max(1, int(round(params.duration_s / dt)))
     for v, w in candidates(params):
-        states = rollout(here, v, w, steps, dt)
+        states = arcs(here, v, w, steps, dt)
         if (h_of(states) < floor - H_TOLERANCE).any():
             continue
         turn, error = _turn_toward(states[-1], target, h_of, floor, params, dt)
@@ -221,7 +209,7 @@ def creep(x: np.ndarray, h_now: float, target: np.ndarray, h_of: HOfStates, para
     here = np.array([x[0], x[1], x[2], 0.0])
     steps = max(1, int(round(params.duration_s / dt)))
     omega = max(-params.turn_rate, min(params.turn_rate, _heading_gap(here, target) / (steps * dt)))
-    states = rollout(here, params.speed, omega, steps, dt)
+    states = arcs(here, params.speed, omega, steps, dt)
     n = _admissible_steps(states, h_of, floor)
     if n * params.speed * dt < MIN_ADVANCE:
         return None

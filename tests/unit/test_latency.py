@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cbfsac_cli.control.latency import CommandsInFlight
-from cbfsac_cli.control.unstick import rollout
+from cbfsac_cli.control.unicycle import arcs
 
 DT = 0.1  # s, the control period
 A_MAX = 3.0  # m/s^2
@@ -35,11 +35,11 @@ def test_nothing_in_flight_holds_the_robot_at_rest_and_brakes_a_moving_one() -> 
 @given(v=st.floats(0.0, 2.0), omega=st.floats(-1.8, 1.8), theta=st.floats(-math.pi, math.pi))
 def test_one_period_in_flight_at_constant_speed_is_the_unicycle_arc(v: float, omega: float, theta: float) -> None:
     """L = one period: the previous command alone is at the wheels until the new one arrives; at the speed it
-    asks for, the prediction is the unicycle's arc (control/unstick.py rollout) to 1 mm."""
+    asks for, the prediction is the unicycle's arc (control/unicycle.py arcs) to 1 mm."""
     flight = CommandsInFlight(DT, DT, A_MAX)
     flight.send(-DT, v, omega)  # sent in the previous cycle
     x = np.array([0.5, -1.0, theta, v])
-    arc = rollout(x, v, omega, 1, DT)[0]
+    arc = arcs(x, v, omega, 1, DT)[0]
     out = flight.arrival(x, 0.0)
     assert np.hypot(*(out[:2] - arc[:2])) < 1e-3
     assert math.isclose(math.remainder(out[2] - arc[2], 2 * math.pi), 0.0, abs_tol=1e-9)

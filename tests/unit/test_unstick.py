@@ -13,7 +13,8 @@ from cbfsac_cli.config import load_config
 from cbfsac_cli.control import unicycle
 from cbfsac_cli.control.interface import Perception
 from cbfsac_cli.control.trackers import UnstickWrapper
-from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, creep, retrace, rollout, route_target
+from cbfsac_cli.control.unicycle import arcs
+from cbfsac_cli.control.unstick import H_TOLERANCE, UnstickParams, choose, creep, retrace, route_target
 from cbfsac_cli.planning.trajectory import Trajectory
 from cbfsac_cli.runtime.params import barrier, make_controller
 
@@ -46,7 +47,7 @@ def _nosed_in(heading: float) -> np.ndarray:
 def test_rollout_is_the_unicycle_held_at_v_and_omega(v: float, w: float, theta: float) -> None:
     """Exact arcs: the same poses as integrating the unicycle finely with the speed held."""
     x = np.array([0.3, -0.2, theta, v])
-    poses = rollout(x, v, w, 10, DT)
+    poses = arcs(x, v, w, 10, DT)
     fine = x.copy()
     for _ in range(100):
         fine = unicycle.step(fine, np.array([0.0, w]), DT / 10)
@@ -69,14 +70,14 @@ def test_nosed_into_a_wall_it_backs_out_then_turns_to_the_route_and_h_never_fall
     h_of = _h_of(WALL)
     h_now = float(h_of(x[None])[0])
     target = np.array([-5.0, x[1]])
-    turned = rollout(x, 0.0, 1.0, 12, DT)  # the short way toward the target, in place
+    turned = arcs(x, 0.0, 1.0, 12, DT)  # the short way toward the target, in place
     assert h_of(turned).min() < -0.01  # blocked: why the tracker is stuck
     m = choose(x, h_now, target, h_of, PARAMS, DT)
     assert m is not None and m.commands[0, 0] < 0.0  # backs up first
     assert m.error < 0.1  # and ends facing the target
     states, pose = [], np.array([x[0], x[1], x[2], 0.0])
     for v, w in m.commands:
-        pose = rollout(pose, v, w, 1, DT)[0]
+        pose = arcs(pose, v, w, 1, DT)[0]
         states.append(pose)
     assert h_of(np.array(states)).min() >= min(h_now, 0.0) - H_TOLERANCE
 
@@ -150,7 +151,7 @@ def test_a_stalled_robot_creeps_along_the_route_and_h_never_falls_below_zero() -
     m = creep(x, float(h_of(x[None])[0]), np.array([-5.0, x[1]]), h_of, PARAMS, DT)
     assert m is not None and m.commands.shape == (int(round(PARAMS.duration_s / DT)), 2)
     assert np.all(m.commands[:, 0] == PARAMS.speed) and m.error < 0.05
-    states = rollout(x, PARAMS.speed, float(m.commands[0, 1]), m.commands.shape[0], DT)
+    states = arcs(x, PARAMS.speed, float(m.commands[0, 1]), m.commands.shape[0], DT)
     assert h_of(states).min() >= -H_TOLERANCE
 
 
@@ -161,7 +162,7 @@ def test_the_creep_stops_before_h_would_cross_zero_and_is_refused_where_it_canno
     toward = _below_wall(math.pi / 2, 0.2)
     m = creep(toward, 0.2, np.array([0.0, 5.0]), h_of, PARAMS, DT)
     assert m is not None and 0 < m.commands.shape[0] < int(round(PARAMS.duration_s / DT))
-    states = rollout(toward, PARAMS.speed, 0.0, m.commands.shape[0], DT)
+    states = arcs(toward, PARAMS.speed, 0.0, m.commands.shape[0], DT)
     assert h_of(states).min() >= -H_TOLERANCE
     nosed = _nosed_in(math.pi / 2)  # h = 0 already: no step forward is admissible
     assert creep(nosed, float(h_of(nosed[None])[0]), np.array([0.0, 5.0]), h_of, PARAMS, DT) is None
@@ -195,7 +196,7 @@ def _drive(x: np.ndarray, commands: np.ndarray) -> np.ndarray:
     """The states (n, 4) the commands (n, 2) reach from x, one control period each."""
     states, pose = [], np.array([x[0], x[1], x[2], 0.0])
     for v, w in commands:
-        pose = rollout(pose, v, w, 1, DT)[0]
+        pose = arcs(pose, v, w, 1, DT)[0]
         states.append(pose)
     return np.array(states)
 
@@ -234,7 +235,7 @@ def test_the_retrace_starts_from_the_trail_point_nearest_the_robot() -> None:
     """A robot that has backed 0.3 m straight off the end of its trail (an earlier manoeuvre) retraces from where
     it stands onto the trail and along it, not forward to the trail's end first."""
     trail, end = _arc_trail(0.8, 1.6)
-    x = rollout(end, -PARAMS.speed, 0.0, 12, DT)[-1]
+    x = arcs(end, -PARAMS.speed, 0.0, 12, DT)[-1]
     x[3] = 0.0
     commands, states = retrace(x, trail, PARAMS, DT)
     retraced = commands.shape[0] * PARAMS.speed * DT
@@ -256,8 +257,8 @@ def test_in_a_curved_dead_end_the_retrace_backs_the_robot_out_where_nothing_else
     h_now = float(h_of(x[None])[0])
     assert h_now > 0.0
     target = np.array([-0.5, 1.0])  # the route back, out of the corridor's mouth and off to the left
-    assert h_of(rollout(x, -PARAMS.speed, 0.0, 20, DT)).min() < 0.0  # backing straight for 0.5 m hits a wall
-    assert h_of(rollout(x, 0.0, PARAMS.turn_rate, 10, DT)).min() < 0.0  # so does turning in place
+    assert h_of(arcs(x, -PARAMS.speed, 0.0, 20, DT)).min() < 0.0  # backing straight for 0.5 m hits a wall
+    assert h_of(arcs(x, 0.0, PARAMS.turn_rate, 10, DT)).min() < 0.0  # so does turning in place
     without = choose(x, h_now, target, h_of, PARAMS, DT)
     m = choose(x, h_now, target, h_of, PARAMS, DT, trail)
     assert m is not None and m.retraced >= PARAMS.retrace_m - PARAMS.speed * DT - 1e-9

@@ -17,7 +17,9 @@ from cbfsac_cli.sim.odometry import OdometryNoise
 from cbfsac_cli.sim.robot import WHEEL_LATERAL_FRICTION
 
 MOVERS = MoverParams(count=4, radius=0.075, speed_min=0.25, speed_max=1.0, profiles=("sweep", "circle", "waypoints"),
-                     start_clearance=1.0, goal_clearance=1.5, circle_radius_min=0.5, circle_radius_max=1.5)
+                     start_clearance=1.0, goal_clearance=1.5, circle_radius_min=0.5, circle_radius_max=1.5,
+                     x_margin=0.35, region_start_margin=1.0, region_goal_margin=0.5, sweep_overhang=0.5,
+                     waypoint_leg_min=1.0)
 ODOMETRY = OdometryNoise(rate_hz=50.0, wheel_radius_error=0.01, wheel_speed_noise=0.05, gyro_bias=0.0005,
                          gyro_noise=0.003)
 SPREAD = ModelSpread(payload_kg=(0.0, 20.0), friction=(0.6, 1.0), torque_scale=(0.8, 1.0))

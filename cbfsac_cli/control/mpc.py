@@ -139,12 +139,14 @@ class TrackingMPC:
         """One control cycle: u0 = [a, omega] (2,) to apply now, and what the MPC did.
 
         x0: [x, y, theta, v] measured state. ref: reference at t0 + k dt, k = 0..N. field/alpha: the sensed
-        distance field and the class-K parameter; either None means no ZCBF ("--cbf none"). clock: seconds,
+        distance field and the class-K parameter; alpha None means no ZCBF ("--cbf none"). clock: seconds,
         e.g. time.perf_counter, for the time budget and solve_time_ms.
         """
         start = clock() if clock is not None else 0.0
         x0 = np.asarray(x0, dtype=float)
-        use_cbf = field is not None and alpha is not None
+        use_cbf = alpha is not None
+        if use_cbf and field is None:
+            raise ValueError("the ZCBF needs the sensed distance field: alpha given without one")
         ref_states = aligned_reference_states(ref, float(x0[2]))
         weights = stage_weights(self.params, ref_states[:, 2])
         x_lin, u_lin = self._initial_guess(x0, ref)

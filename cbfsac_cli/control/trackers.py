@@ -151,8 +151,7 @@ class MPCController:
 
     def act(self, p: Perception, u_nominal: np.ndarray, alpha: float | None) -> ControlStep:
         ref = sample_reference(p.traj, p.t, self.params.dt, self.params.horizon)
-        field = p.field if alpha is not None else None
-        u, info = self.mpc.solve(p.x, ref, field, alpha, clock=time.perf_counter)
+        u, info = self.mpc.solve(p.x, ref, p.field, alpha, clock=time.perf_counter)
         barrier = self.params.barrier
         if alpha is not None and barrier.outside(p.d_o):
             # The centre within the barrier's radius (r_v + sensing margin) of an obstacle: a turn sweeps the

@@ -319,11 +319,18 @@ def test_sqp_stops_early_only_once_the_plan_sits_at_its_linearisation_point() ->
     np.testing.assert_allclose(info_tight.inputs, info_fixed.inputs, atol=5e-3)  # converged to the same plan
 
 
-def test_without_field_no_barrier_values_and_no_violation() -> None:
+def test_without_alpha_or_field_no_barrier_values_and_no_violation() -> None:
     ref = sample_reference(Line(v=1.5), 2.0, DT, N)
-    _, info = TrackingMPC(_params()).solve(np.array([3.0, 0.0, 0.0, 1.5]), ref, None, 0.5)
+    _, info = TrackingMPC(_params()).solve(np.array([3.0, 0.0, 0.0, 1.5]), ref, None, None)
     assert info.status == "ok" and np.all(np.isnan(info.h)) and info.slack_max == 0.0 and not info.violated
     assert info.states.shape == (N + 1, 4) and info.inputs.shape == (N, 2) and info.solve_time_ms is None
+
+
+def test_an_alpha_without_a_field_is_refused() -> None:
+    """"No ZCBF" is alpha None alone: a field that is missing is a caller's error, not a way to turn it off."""
+    ref = sample_reference(Line(v=1.5), 2.0, DT, N)
+    with pytest.raises(ValueError, match="needs the sensed distance field"):
+        TrackingMPC(_params()).solve(np.array([3.0, 0.0, 0.0, 1.5]), ref, None, 0.5)
 
 
 # ------------------------------------------------------------------------------------------------ solvers

@@ -25,9 +25,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cbfsac_cli import worldset  # noqa: E402
 from cbfsac_cli.config import load_config  # noqa: E402
+from cbfsac_cli.control import trackers as controllers  # noqa: E402
 from cbfsac_cli.dwa.controller import DWAController  # noqa: E402
 from cbfsac_cli.geometry import clearance, esdf  # noqa: E402
-from cbfsac_cli.runtime import controllers, episode  # noqa: E402
+from cbfsac_cli.runtime.episode import loop as episode  # noqa: E402
 from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup  # noqa: E402
 from cbfsac_cli.sim import env, lidar  # noqa: E402
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,7 +31,6 @@ from cbfsac_cli.rl.sac import Batch
 from cbfsac_cli.runtime.learning.learner import window_batch
 from cbfsac_cli.store import open_store, record_episode, start_run
 from cbfsac_cli.store.replay import _E, _T, _WINDOW_COLUMNS, load_recent
-from devtools.local_services import postgres, postgres_unavailable
 
 
 def _episode(rng: np.random.Generator, length: int) -> dict[str, np.ndarray]:
@@ -174,6 +174,9 @@ def main() -> None:
         report("sqlite", sqlite, args)
         figures |= sqlite
     if "postgresql" in backends:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # devtools/ sits beside the package
+        from devtools.local_services import postgres, postgres_unavailable
+
         reason = postgres_unavailable()
         if reason is None:
             with postgres() as server:

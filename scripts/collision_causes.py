@@ -35,7 +35,7 @@ from cbfsac_cli.geometry import barn  # noqa: E402
 from cbfsac_cli.geometry.clearance import FootprintClearance  # noqa: E402
 from cbfsac_cli.modes import CbfMode, ControllerName, Outcome  # noqa: E402
 from cbfsac_cli.planning.planner import Planner  # noqa: E402
-from cbfsac_cli.runtime import episode as episode_mod  # noqa: E402
+from cbfsac_cli.runtime.episode import loop as episode_mod  # noqa: E402
 from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup, episode_seed  # noqa: E402
 
 REFERENCE_CONTACT_M = 0.05

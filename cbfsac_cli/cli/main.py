@@ -19,6 +19,7 @@ from cbfsac_cli.cli import (
     eval_cmd,
     policy_cmd,
     report,
+    runs_cmd,
     sweep_cmd,
     train_cmd,
     worlds,
@@ -120,6 +121,7 @@ app.command("report")(report.report_command)
 app.add_typer(policy_cmd.app, name="policy")
 app.add_typer(db.app, name="db")
 app.add_typer(worlds.app, name="worlds")
+app.add_typer(runs_cmd.app, name="runs")
 
 
 def _version(value: bool) -> None:

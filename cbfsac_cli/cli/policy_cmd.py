@@ -27,7 +27,7 @@ def policy_list(ctx: typer.Context,
 
     engine = ctx.obj.store()
     runs.reap_crashed(engine)  # a version's run shows as crashed when its process died
-    status = {r.id: r.status for r in runs.list_runs(engine)}
+    status = {r.id: runs.shown_status(r) for r in runs.list_runs(engine)}  # "probably crashed" read-only
     metas = policies.list_policies(engine)
     if as_json:
         typer.echo(json.dumps([{"version": m.version, "parent": m.parent_version, "controller": m.controller,

@@ -10,12 +10,13 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import Engine, Row, select, update
+from sqlalchemy import Engine, Row, func, select, update
+from sqlalchemy.exc import DBAPIError
 
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.store._json import jsonable
 from cbfsac_cli.store.engine import read_scope, write_scope
-from cbfsac_cli.store.models import Run
+from cbfsac_cli.store.models import Episode, Policy, Run
 
 _R = Run.__table__
 #: Values of `runs.status`.
@@ -105,15 +106,81 @@ def _owner_alive(host: str | None, pid: int | None) -> bool:
 def reap_crashed(engine: Engine) -> list[int]:
     """Mark `crashed` every running run whose owner process on this host is gone (kill -9, a power cut, an
     out-of-memory kill: nothing ran to end it), with ended_at now; returns their ids. Runs owned on other hosts
-    are left to those hosts."""
+    are left to those hosts (`cbfsac runs end`). On a store this user cannot write (a read-only file or role)
+    nothing is marked and [] comes back: readers show such a run as probably crashed (`probably_crashed`)."""
     with read_scope(engine) as conn:
         rows = conn.execute(select(_R.c.id, _R.c.owner_host, _R.c.owner_pid).where(_R.c.status == "running")).all()
     dead = [int(i) for i, host, pid in rows if not _owner_alive(host, pid)]
     if dead:
-        with write_scope(engine) as conn:
-            conn.execute(update(_R).where(_R.c.id.in_(dead), _R.c.status == "running")
-                         .values(status="crashed", ended_at=datetime.now(UTC)))
+        try:
+            with write_scope(engine) as conn:
+                conn.execute(update(_R).where(_R.c.id.in_(dead), _R.c.status == "running")
+                             .values(status="crashed", ended_at=datetime.now(UTC)))
+        except DBAPIError as exc:
+            if not refuses_writes(exc):
+                raise
+            return []
     return dead
+
+
+#: SQLSTATEs of a PostgreSQL server refusing a write: no privilege, a read-only transaction (a hot standby, or
+#: default_transaction_read_only).
+_READ_ONLY_STATES = frozenset({"42501", "25006"})
+
+
+def refuses_writes(exc: DBAPIError) -> bool:
+    """Whether the store refused a write because this user may only read it (not any other failure)."""
+    orig = getattr(exc, "orig", None)
+    if getattr(orig, "sqlstate", None) in _READ_ONLY_STATES:
+        return True
+    text = str(orig).lower()
+    return "readonly database" in text or ("read-only" in text and "transaction" in text)
+
+
+def probably_crashed(run: RunInfo) -> bool:
+    """A run still marked running whose owner process on this host is gone: crashed, though the store was not
+    written to say so (read-only). Another host's run cannot be judged from here."""
+    return run.status == "running" and not _owner_alive(run.owner_host, run.owner_pid)
+
+
+def shown_status(run: RunInfo) -> str:
+    """The status a listing shows: the stored one, or "probably crashed" (probably_crashed)."""
+    return "probably crashed" if probably_crashed(run) else run.status
+
+
+def end_crashed(engine: Engine, run_id: int, reason: str, force: bool = False) -> RunInfo:
+    """Mark the running run `run_id` crashed now, with `reason` in its notes (`cbfsac runs end`): for a run whose
+    machine died, which no process will end. Refused (UsageError) for a run that is not running or whose owner is
+    alive on this host, and without `force` for one owned by another host (only that host can tell whether it
+    still runs). Returns the run as it is now."""
+    run = find_run(engine, run_id)
+    if run is None:
+        raise UsageError(f"run {run_id} does not exist")
+    if run.status != "running":
+        raise UsageError(f"run {run_id} is not running (it is {run.status}): nothing to end")
+    here = run.owner_host == socket.gethostname()
+    if here and _owner_alive(run.owner_host, run.owner_pid):
+        raise UsageError(f"run {run_id} is alive here (pid {run.owner_pid}): stop it with Ctrl-C or SIGTERM, which "
+                         "keeps its finished work")
+    if not here and run.owner_host is not None and not force:
+        raise UsageError(f"run {run_id} belongs to pid {run.owner_pid} on {run.owner_host}: this host cannot tell "
+                         f"whether it still runs; if that machine is gone, add --force")
+    with write_scope(engine) as conn:
+        conn.execute(update(_R).where(_R.c.id == run_id, _R.c.status == "running")
+                     .values(status="crashed", ended_at=datetime.now(UTC),
+                             notes=_with_error(run.notes, f"ended by `cbfsac runs end`: {reason}")))
+    ended = find_run(engine, run_id)
+    assert ended is not None
+    return ended
+
+
+def run_counts(engine: Engine) -> tuple[dict[int, int], dict[int, int]]:
+    """({run id: episodes it recorded}, {run id: policy versions it published}); runs with none are absent."""
+    with read_scope(engine) as conn:
+        episodes = conn.execute(select(Episode.run_id, func.count()).group_by(Episode.run_id)).all()
+        versions = conn.execute(select(Policy.run_id, func.count()).where(Policy.run_id.is_not(None))
+                                .group_by(Policy.run_id)).all()
+    return {int(r): int(n) for r, n in episodes}, {int(r): int(n) for r, n in versions}
 
 
 def start_learner_run(engine: Engine, kind: str, command: str, config: Mapping[str, Any] | str, version: str,

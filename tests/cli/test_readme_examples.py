@@ -50,7 +50,10 @@ def _parse(args: list[str]) -> list[str]:
     path: list[str] = []
     while isinstance(ctx.command, typer.core.TyperGroup):
         # the group's own parse leaves the subcommand and its arguments (Click keeps the name apart)
-        name, command, rest = ctx.command.resolve_command(ctx, [*ctx._protected_args, *ctx.args])
+        remaining = [*ctx._protected_args, *ctx.args]
+        if not remaining and ctx.command.invoke_without_command:  # `cbfsac runs`: the group lists by itself
+            break
+        name, command, rest = ctx.command.resolve_command(ctx, remaining)
         path.append(name)
         ctx = command.make_context(name, rest, parent=ctx)
     return path
@@ -61,7 +64,8 @@ COMMANDS = readme_commands()
 
 def test_the_readme_has_an_example_of_every_command() -> None:
     used = {_parse(shlex.split(c)[1:])[0] for c in COMMANDS}
-    for command in ("db", "worlds", "eval", "sweep", "compare", "report", "collect", "train", "policy", "config"):
+    for command in ("db", "worlds", "eval", "sweep", "compare", "report", "collect", "train", "policy", "config",
+                    "runs"):
         assert command in used, f"no README example of `cbfsac {command}`"
 
 

@@ -122,3 +122,29 @@ def test_a_read_only_store_can_be_inspected_and_shows_dead_runs_as_probably_cras
     assert find_run(make_engine(f"sqlite:///{tmp_path / 'store.db'}"), dead).status == "running"  # not written
     refused = runner.invoke(app, ["--db", ro, "runs", "end", str(dead), "--reason", "x"])
     assert refused.exit_code == 3 and "readonly" in refused.stderr
+
+
+def test_a_postgresql_role_that_may_only_read_can_inspect_the_store(pg_url: str) -> None:
+    import psycopg
+    from sqlalchemy.engine import make_url
+
+    engine = make_engine(pg_url)
+    upgrade(engine)
+    dead = start_run(engine, "eval", "cbfsac eval --controller pd", {}, "0.1.0", alpha="1.5")
+    _episode(engine, dead, 0)
+    _owned_by(engine, dead, socket.gethostname(), DEAD_PID)
+    engine.dispose()
+    url = make_url(pg_url)
+    with psycopg.connect(host=url.host, port=url.port, user=url.username, password=url.password,
+                         dbname=url.database, autocommit=True) as conn:
+        role = f"r_{url.database}"[:60]  # roles are the cluster's: one per test database
+        conn.execute(f"CREATE ROLE \"{role}\" LOGIN PASSWORD 'reader'")
+        conn.execute(f'GRANT CONNECT ON DATABASE "{url.database}" TO "{role}"')
+        conn.execute(f'GRANT USAGE ON SCHEMA public TO "{role}"')
+        conn.execute(f'GRANT SELECT ON ALL TABLES IN SCHEMA public TO "{role}"')
+    reader = url.set(username=role, password="reader").render_as_string(hide_password=False)
+    for args in (["db", "stats"], ["policy", "list", "--json"], ["runs", "--json"]):
+        result = runner.invoke(app, ["--db", reader, *args])
+        assert result.exit_code == 0, (args, result.stderr)
+    assert json.loads(runner.invoke(app, ["--db", reader, "runs", "--json"]).output)[0]["status"] == "probably crashed"
+    assert find_run(make_engine(pg_url), dead).status == "running"  # nothing was written

@@ -45,10 +45,23 @@ POSTGRES_EXTRA = "pip install 'cbfsac[postgres]'"
 _PASSWORD = re.compile(r"(//[^/:@]*:)[^/@]*@")
 
 
+def _encoded_userinfo(url: str) -> str:
+    """url with the '@' of its password percent-encoded where the user left them bare
+    (postgresql://cbf:s3cr@t@host/db): a host never holds one, so the last '@' before the host ends the password.
+    SQLAlchemy splits at the first, which put the password's tail into the host (and into messages)."""
+    scheme, sep, rest = url.partition("://")
+    netloc, slash, path = rest.partition("/")
+    if not sep or netloc.count("@") < 2:
+        return url
+    userinfo, host = netloc.rsplit("@", 1)
+    user, colon, password = userinfo.partition(":")
+    return f"{scheme}://{user.replace('@', '%40')}{colon}{password.replace('@', '%40')}@{host}{slash}{path}"
+
+
 def parse_url(url: str) -> URL:
     """The parsed store URL; UsageError (exit 2) naming it when it is not a database URL at all."""
     try:
-        parsed = make_url(url)
+        parsed = make_url(_encoded_userinfo(url))
         port = parsed.port  # a port that is not a number fails here, not at the first connection
     except (ArgumentError, ValueError):
         raise UsageError(f"store URL {_masked(url)!r} (--db or CBFSAC_DB) is not a database URL: "
@@ -115,7 +128,7 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
 def _create(url: str, parsed: URL, **kwargs: Any) -> Engine:
     """create_engine, with an unknown backend or a missing driver (imported here) said in one line."""
     try:
-        return create_engine(url, **kwargs)
+        return create_engine(parsed, **kwargs)  # the parsed URL: a bare "@" of a password already encoded
     except ArgumentError as exc:  # e.g. sqlite://x.db: two slashes, a host where SQLite has none
         slashes = " (SQLite URLs take three slashes before a relative path, four before an absolute one)"
         hint = slashes if parsed.get_backend_name() == "sqlite" else ""
@@ -191,7 +204,7 @@ def display_url(engine_or_url: Engine | str) -> str:
     if isinstance(engine_or_url, Engine):
         return engine_or_url.url.render_as_string(hide_password=True)
     try:
-        return make_url(engine_or_url).render_as_string(hide_password=True)
+        return make_url(_encoded_userinfo(engine_or_url)).render_as_string(hide_password=True)
     except (ArgumentError, ValueError):
         return _masked(engine_or_url)
 
@@ -252,7 +265,7 @@ def _first_line(error: BaseException | None, url: str) -> str:
     whole word (a one-letter password must not mask every 'p' of the message)."""
     lines = str(error or "").strip().splitlines()
     line = lines[0].strip() if lines else type(error).__name__
-    password = make_url(url).password
+    password = make_url(_encoded_userinfo(url)).password
     if not password:
         return line
     return re.sub(rf"(?<![\w]){re.escape(str(password))}(?![\w])", "***", line)

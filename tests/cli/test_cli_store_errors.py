@@ -321,3 +321,14 @@ def test_db_stats_counts_the_built_in_worlds_as_usable(tmp_path: Path) -> None:
     out = " ".join(result.output.split())
     assert "usable worlds │ 301 (300 built in + 1 imported)" in out
     assert "own │ 300 │ built in" in out and "barn │ 1 │ imported" in out
+
+
+def test_a_password_with_a_bare_at_sign_is_masked_whole_and_parsed_whole() -> None:
+    from cbfsac_cli.store.engine import display_url, parse_url
+
+    url = "postgresql://cbf:s3cr@ret@db.lab:5432/store"  # the user did not write %40
+    assert display_url(url) == "postgresql://cbf:***@db.lab:5432/store"
+    parsed = parse_url(url)
+    assert (parsed.password, parsed.host, parsed.database) == ("s3cr@ret", "db.lab", "store")
+    assert display_url("postgresql://cbf:s3cr%40ret@db.lab/store") == "postgresql://cbf:***@db.lab/store"
+    assert parse_url("sqlite:////tmp/a@b/store.db").database == "/tmp/a@b/store.db"  # no netloc: untouched

@@ -130,3 +130,19 @@ def test_a_store_at_an_old_schema_names_db_upgrade_and_upgrade_works(pg_url: str
     assert runner.invoke(app, ["--db", pg_url, "db", "upgrade"]).exit_code == 0
     assert runner.invoke(app, ["--db", pg_url, "policy", "list"]).exit_code == 0
 
+
+
+def test_a_password_with_a_bare_at_sign_connects_and_is_never_printed(postgres_cluster) -> None:  # noqa: ANN001
+    import psycopg
+
+    with psycopg.connect(host="127.0.0.1", port=postgres_cluster.port, user=postgres_cluster.user,
+                         password=postgres_cluster.password, dbname="postgres", autocommit=True) as conn:
+        conn.execute("CREATE ROLE at_user LOGIN SUPERUSER PASSWORD 'pa@ss@word'")
+    postgres_cluster.create_database("at_sign")
+    url = f"postgresql+psycopg://at_user:pa@ss@word@127.0.0.1:{postgres_cluster.port}/at_sign"
+    result = runner.invoke(app, ["--db", url, "db", "upgrade"])
+    assert result.exit_code == 0, result.stderr
+    assert "pa@ss" not in result.output and "ss@word" not in result.output
+    wrong = f"postgresql+psycopg://at_user:pa@ss@wrong@127.0.0.1:{postgres_cluster.port}/at_sign"
+    line = _one_line_error(runner.invoke(app, ["--db", wrong, "db", "stats"]), 3)
+    assert f"at_user:***@127.0.0.1:{postgres_cluster.port}" in line and "wrong" not in line and "pa@" not in line

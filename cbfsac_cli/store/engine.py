@@ -225,9 +225,23 @@ def store_error(exc: BaseException, url: str) -> CbfsacError | None:
         return StoreError(f"store {where}: {sqlite_file(url) or 'the file'} is not a SQLite database; point --db "
                           "at a cbfsac store or at a file that does not exist yet (it is created)")
     if isinstance(exc, OperationalError):
-        fix = _server_fix(reason, url) if parse_url(url).get_backend_name() == "postgresql" else None
+        backend = parse_url(url).get_backend_name()
+        fix = _server_fix(reason, url) if backend == "postgresql" else _file_fix(reason, url)
         return StoreError(f"cannot use store {where}: {reason}" + (f"; {fix}" if fix else ""))
     return StoreError(f"store {where} is damaged: {reason}")
+
+
+def _file_fix(reason: str, url: str) -> str | None:
+    """What to do about a SQLite file the process cannot open or write, by SQLite's message."""
+    path = sqlite_file(url)
+    folder = path.parent if path is not None else None
+    if "unable to open database file" in reason and folder is not None:
+        return (f"this user must be able to write the folder {folder or '.'} (SQLite creates the file, and its -wal "
+                "and -shm files beside it): check its permissions, or point --db at a folder you own")
+    if "readonly database" in reason:
+        return ("this user may only read the store: db stats, policy list, runs and report still work; commands "
+                "that write need write access to the file and its folder")
+    return None
 
 
 #: What to do about a PostgreSQL server that refused the connection, by a phrase of libpq's message.

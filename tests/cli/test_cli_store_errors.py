@@ -332,3 +332,12 @@ def test_a_password_with_a_bare_at_sign_is_masked_whole_and_parsed_whole() -> No
     assert (parsed.password, parsed.host, parsed.database) == ("s3cr@ret", "db.lab", "store")
     assert display_url("postgresql://cbf:s3cr%40ret@db.lab/store") == "postgresql://cbf:***@db.lab/store"
     assert parse_url("sqlite:////tmp/a@b/store.db").database == "/tmp/a@b/store.db"  # no netloc: untouched
+
+
+def test_a_sqlite_file_that_cannot_be_opened_or_written_says_what_to_check() -> None:
+    url = "sqlite:////srv/locked/store.db"
+    unopenable = store_error(OperationalError("SELECT 1", {}, Exception("unable to open database file")), url)
+    assert isinstance(unopenable, StoreError)
+    assert "write the folder /srv/locked" in str(unopenable) and "-wal" in str(unopenable)
+    readonly = store_error(OperationalError("UPDATE", {}, Exception("attempt to write a readonly database")), url)
+    assert "may only read the store" in str(readonly) and "runs and report still work" in str(readonly)

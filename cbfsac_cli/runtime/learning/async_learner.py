@@ -35,7 +35,19 @@ STOP_WAIT_S = 30.0
 
 
 class LearnerError(CbfsacError):
-    """The learner process failed (its reason in the message); finished episodes and versions are kept."""
+    """The learner process failed (its reason in the message); finished episodes and versions are kept. Exit code
+    3 where the store failed it (a full disk, the server gone), as for every other store error; else 1."""
+
+
+def _error_message(exc: BaseException, store_url: str) -> dict[str, Any]:
+    """The learner's last message: why it failed, and the exit code the command should end with."""
+    from cbfsac_cli.store.engine import store_error
+    from cbfsac_cli.store.runs import failure_reason
+
+    error = store_error(exc, store_url) if isinstance(exc, Exception) else None
+    if error is not None:
+        return {"kind": "error", "reason": str(error), "exit_code": error.exit_code}
+    return {"kind": "error", "reason": failure_reason(exc), "exit_code": LearnerError.exit_code}
 
 
 @dataclass(frozen=True)
@@ -118,9 +130,7 @@ def _main(job: LearnerJob, finished: Any, over: Any, stop: Any, messages: Any, p
         engine = schema.open_store(job.store_url)
         learn(engine, job, lambda: int(finished.value), over.is_set, stop.is_set, messages.put)
     except BaseException as exc:  # noqa: BLE001 - reported to the command, which fails the run with it
-        from cbfsac_cli.store.runs import failure_reason
-
-        messages.put({"kind": "error", "reason": failure_reason(exc)})
+        messages.put(_error_message(exc, job.store_url))
         raise SystemExit(1) from None
     messages.put({"kind": "exit"})
 
@@ -144,6 +154,7 @@ class LearnerProcess:
         self.newest: int | None = job.parent_version
         self.updates = 0
         self.error: str | None = None
+        self.error_exit_code = LearnerError.exit_code
         self.short: dict[str, Any] | None = None
         self.starved = False  # the learner could not train: fewer tuples than a batch (until it publishes)
         self._exited = threading.Event()
@@ -171,6 +182,7 @@ class LearnerProcess:
                 self.short = message
             elif kind == "error":
                 self.error = str(message["reason"])
+                self.error_exit_code = int(message.get("exit_code", LearnerError.exit_code))
             if kind in ("exit", "error"):
                 break
             if self._on_message is not None:
@@ -193,7 +205,7 @@ class LearnerProcess:
     def check(self) -> None:
         """Raise LearnerError when the learner has failed or died."""
         if self.error is not None:
-            raise LearnerError(f"the learner process failed: {self.error}")
+            raise LearnerError(f"the learner process failed: {self.error}", exit_code=self.error_exit_code)
         if self._exited.is_set() and not self._over.is_set() and not self._stop.is_set():
             raise LearnerError(f"the learner process ended early (exit code {self._process.exitcode})")
 

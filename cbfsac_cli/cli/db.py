@@ -163,6 +163,9 @@ def prune_command(
     keep_transitions: int | None = typer.Option(None, "--keep-transitions", metavar="N", min=0,
                                                 help="Keep the newest N transitions of the replay buffer."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Only say what would go and how many bytes."),
+    full: bool = typer.Option(False, "--full", help="PostgreSQL: VACUUM FULL the pruned tables, giving their "
+                                                    "bytes back to the file system (locks them while it runs; "
+                                                    "without it the space is reused by later writes)."),
 ) -> None:
     """Bound the store's growth: drop old policy weights and old transitions (a policy version is ~3 MB).
 
@@ -176,14 +179,15 @@ def prune_command(
         raise UsageError("say what to prune: --keep-policies N and/or --keep-transitions N")
     engine = ctx.obj.store()
     try:
-        result = prune(engine, keep_policies, keep_transitions, dry_run)
+        result = prune(engine, keep_policies, keep_transitions, dry_run, full)
     finally:
         engine.dispose()
     verb = "would drop" if result.dry_run else "dropped"
     line = (f"{verb} the weights of {result.policies} policy versions ({_mb(result.policy_bytes)}) and "
             f"{result.transitions:,} transitions (~{_mb(result.transition_bytes)})")
     if not result.dry_run and result.file_bytes_before is not None and result.file_bytes_after is not None:
-        line += f"; store file {_mb(result.file_bytes_before)} -> {_mb(result.file_bytes_after)}"
+        what = "store file" if engine.dialect.name == "sqlite" else "pruned tables on disk"
+        line += f"; {what} {_mb(result.file_bytes_before)} -> {_mb(result.file_bytes_after)}"
     Console().print(line)
 
 

@@ -24,7 +24,8 @@ TRANSITION_ROW_BYTES = 260
 @dataclass(frozen=True)
 class PruneResult:
     """What a prune dropped (or, dry_run, would drop): policy versions whose weights go and their bytes, old
-    transitions and their estimated bytes; file_bytes_before/after: the SQLite file's size (None otherwise)."""
+    transitions and their estimated bytes; file_bytes_before/after: the SQLite file's size, or on PostgreSQL the
+    on-disk size of the pruned tables with their TOAST and indexes (pg_total_relation_size)."""
 
     policies: int
     policy_bytes: int
@@ -64,10 +65,35 @@ def _vacuum(engine: Engine) -> None:
         raw.close()
 
 
+#: The tables a prune writes (PostgreSQL vacuums these).
+_PRUNED = ("policies", "transitions")
+
+
+def _postgres_bytes(engine: Engine) -> int:
+    """The pruned tables' size on disk, TOAST (the weights) and indexes included [B]."""
+    with read_scope(engine) as conn:
+        return int(sum(conn.execute(select(func.pg_total_relation_size(name))).scalar_one() for name in _PRUNED))
+
+
+def _postgres_vacuum(engine: Engine, full: bool) -> None:
+    """VACUUM the pruned tables (outside a transaction): their dead rows' space is reused by the next writes;
+    FULL rewrites them and gives it back to the file system, under an exclusive lock while it runs."""
+    with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as conn:
+        conn.exec_driver_sql(f"VACUUM {'(FULL, ANALYZE)' if full else '(ANALYZE)'} {', '.join(_PRUNED)}")
+
+
+def _size(engine: Engine, path: object) -> int | None:
+    if path is not None:
+        return path.stat().st_size if path.exists() else None  # type: ignore[attr-defined]
+    return _postgres_bytes(engine) if engine.dialect.name == "postgresql" else None
+
+
 def prune(engine: Engine, keep_policies: int | None = None, keep_transitions: int | None = None,
-          dry_run: bool = False) -> PruneResult:
+          dry_run: bool = False, full: bool = False) -> PruneResult:
     """Keep the newest `keep_policies` weights per controller and the newest `keep_transitions` transitions
-    (None: leave that table alone); with dry_run only count. SQLite files are vacuumed so the bytes are freed."""
+    (None: leave that table alone); with dry_run only count. SQLite files are vacuumed so the bytes are freed;
+    on PostgreSQL the pruned tables are vacuumed (full: VACUUM FULL, which returns the bytes to the file system
+    but locks the tables while it rewrites them)."""
     if keep_policies is not None and keep_policies < 1:
         raise ValueError(f"keep_policies must be >= 1, got {keep_policies}")
     if keep_transitions is not None and keep_transitions < 0:
@@ -80,7 +106,7 @@ def prune(engine: Engine, keep_policies: int | None = None, keep_transitions: in
         old = int(conn.execute(select(func.count()).select_from(_T).where(_T.c.id <= cutoff)).scalar_one()) \
             if cutoff is not None else 0
     path = sqlite_file(str(engine.url))
-    before = path.stat().st_size if path is not None and path.exists() else None
+    before = _size(engine, path)
     if dry_run or (not doomed and not old):
         return PruneResult(len(doomed), policy_bytes, old, old * TRANSITION_ROW_BYTES, dry_run, before, before)
     with write_scope(engine) as conn:
@@ -90,5 +116,7 @@ def prune(engine: Engine, keep_policies: int | None = None, keep_transitions: in
             conn.execute(delete(_T).where(_T.c.id <= cutoff))
     if path is not None:
         _vacuum(engine)
-    after = path.stat().st_size if path is not None and path.exists() else None
+    elif engine.dialect.name == "postgresql":
+        _postgres_vacuum(engine, full)
+    after = _size(engine, path)
     return PruneResult(len(doomed), policy_bytes, old, old * TRANSITION_ROW_BYTES, False, before, after)

@@ -19,8 +19,8 @@ runner = CliRunner()
 BLOB = bytes(range(256)) * 4096  # 1 MB of weights per version
 
 
-def _store(tmp_path: Path):  # noqa: ANN202 - Engine
-    engine = open_store(f"sqlite:///{tmp_path / 'prune.db'}", create=True)
+def _store(tmp_path: Path, url: str | None = None):  # noqa: ANN202 - Engine
+    engine = open_store(url or f"sqlite:///{tmp_path / 'prune.db'}", create=True)
     parent = None
     for controller in ("mpc", "mpc", "mpc", "pd", "pd"):
         parent = save_policy(engine, BLOB, parent, 0, controller, {})
@@ -60,3 +60,21 @@ def test_prune_command_says_what_it_would_free(tmp_path: Path) -> None:
     assert "would drop the weights of 1 policy versions (1.0 MB) and 0 transitions" in out.output
     empty = runner.invoke(app, ["--db", url, "db", "prune"])
     assert empty.exit_code == 2 and "--keep-policies" in empty.output
+
+
+def test_prune_on_postgresql_vacuums_the_pruned_tables_and_says_their_bytes(pg_url: str) -> None:
+    import os
+
+    engine = open_store(pg_url, create=True)
+    parent = None
+    for controller in ("mpc", "mpc", "mpc", "pd"):  # weights PostgreSQL cannot compress away: 1 MB each on disk
+        parent = save_policy(engine, os.urandom(len(BLOB)), parent, 0, controller, {})
+    fill(engine, 4, 100)
+    plain = prune(engine, keep_policies=2)  # VACUUM: the space is reused by later writes, the bytes are said
+    assert plain.policies == 1 and plain.file_bytes_before > 3.5e6 and plain.file_bytes_after is not None
+    full = runner.invoke(app, ["--db", pg_url, "db", "prune", "--keep-policies", "1", "--full"])
+    assert full.exit_code == 0 and "pruned tables on disk" in full.output
+    with engine.connect() as conn:  # VACUUM FULL rewrote them: the dropped weights are off the disk
+        tables = ("policies", "transitions")
+        size = sum(conn.execute(select(func.pg_total_relation_size(t))).scalar_one() for t in tables)
+    assert size < 2.5e6 < plain.file_bytes_before

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import signal
 
-from cbfsac_cli.runtime.execution.worker_start import sigint_ignored
+from cbfsac_cli.runtime.execution.worker_start import end_with_parent, sigint_ignored
 
+end_with_parent()  # before the imports: a command killed meanwhile takes the server with it
 with sigint_ignored():
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held by worker_start while this server started
     import torch  # noqa: F401 - imported for the workers

@@ -10,6 +10,7 @@ in the background, so its imports overlap the command's own.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import signal
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -40,6 +41,34 @@ def sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+#: prctl's option that makes the kernel signal this process when its parent dies (linux/prctl.h).
+_PR_SET_PDEATHSIG = 1
+
+
+#: The environment variable that tells the fork server which process started it (end_with_parent).
+PARENT_ENV = "CBFSAC_FORK_SERVER_PARENT"
+
+
+def end_with_parent() -> None:
+    """On Linux, have the kernel SIGKILL this process the moment its parent dies (kill -9 included): for the fork
+    server, whose preload imports take seconds, during which it outlived a killed command by 5-7 s. A parent that
+    died before this ran (PARENT_ENV names it) ends the server at once. Elsewhere nothing: the server then
+    notices its parent gone when the imports are done."""
+    import os
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    import contextlib
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    expected = os.environ.get(PARENT_ENV)
+    if expected is not None and expected != str(os.getppid()):
+        os._exit(1)
+
+
 def prepare_workers() -> None:
     """Start the fork server now (idempotent); it imports PRELOAD while the caller goes on."""
     if "forkserver" in mp.get_all_start_methods():
@@ -51,8 +80,12 @@ def prepare_workers() -> None:
         # 0.3 s); its preload unblocks SIGINT once it ignores it. Here the held Ctrl-C arrives right after. The
         # resource tracker first: starting it unblocks SIGINT in this process, which would undo the hold.
         resource_tracker.ensure_running()
+        # The server checks that this process is still its parent (end_with_parent); set for its start only, so
+        # no other child (or a server some child starts) inherits a pid that is not its parent's.
+        os.environ[PARENT_ENV] = str(os.getpid())
         held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             forkserver.ensure_running()
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, held)
+            os.environ.pop(PARENT_ENV, None)

@@ -94,6 +94,7 @@ class PostgresCluster:
     database: str
     _prefix: list[str]
     _bindir: Path
+    _options: str = ""  # its postgres -c options, to start it again after a stop
 
     def url(self, database: str | None = None, password: str | None = None) -> str:
         """A SQLAlchemy URL of one database (this cluster's by default), psycopg 3 as the driver."""
@@ -108,6 +109,18 @@ class PostgresCluster:
                              dbname="postgres", autocommit=True) as conn:
             conn.execute(f'CREATE DATABASE "{name}"')
         return self.url(name)
+
+    def restart(self, down_s: float = 0.0) -> float:
+        """Restart the server: a fast stop (open sessions ended), `down_s` seconds with no server (connections
+        refused), then a start with the same options; the seconds it took."""
+        start = time.monotonic()
+        ctl = [*self._prefix, str(self._bindir / "pg_ctl"), "-D", str(self.root / "data"), "-w", "-t",
+               str(int(PG_START_S))]
+        _run_logged([*ctl, "-m", "fast", "stop"], "pg_ctl stop", self.root / "server.log")
+        time.sleep(down_s)
+        _run_logged([*ctl, "-l", str(self.root / "server.log"), "-o", self._options, "start"], "pg_ctl start",
+                    self.root / "server.log")
+        return time.monotonic() - start
 
     def stop(self) -> None:
         """Stop the server (fast shutdown: open sessions are ended) and remove its data directory."""
@@ -142,6 +155,7 @@ def start_postgres(settings: dict[str, str] | None = None) -> PostgresCluster:
         options = {"listen_addresses": "127.0.0.1", "port": str(cluster.port), "unix_socket_directories": "",
                    "max_connections": "60", **(settings or {})}
         flags = " ".join(f"-c {key}={value}" for key, value in options.items())
+        cluster._options = flags
         _run_logged([*prefix, str(bindir / "pg_ctl"), "-D", str(root / "data"), "-l", str(root / "server.log"),
                      "-o", flags, "-w", "-t", str(int(PG_START_S)), "start"], "pg_ctl start", root / "server.log")
         cluster.create_database(cluster.database)

@@ -12,15 +12,25 @@ lease, an episode's step numbering) are atomic under READ COMMITTED as they are 
 and transition ids are drawn in commit order, so "the newest N_d ids" is the newest N_d tuples and a
 watcher's bookmark (max id seen) never skips a tuple that commits later with a smaller id. Readers never
 wait for it. Connecting gives up after PG_CONNECT_TIMEOUT_S instead of the TCP default (minutes).
+
+A lost connection is not the end of a long command: PostgreSQL engines check a pooled connection before lending
+it (pool_pre_ping), and the store functions a run calls again and again (an episode's or a version's write, the
+run's bookkeeping, the learner's and the collectors' reads) are `retrying`: a transient failure (a server
+restart or failover, an idle disconnect, a refused or reset connection) is retried with backoff for up to
+CBFSAC_DB_RETRY_S seconds (RETRY_S by default), each attempt its own transaction, so a retry never writes twice;
+beyond that the one-line error as before.
 """
 
 from __future__ import annotations
 
+import functools
+import os
 import re
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, ParamSpec, TypeVar
 
 from sqlalchemy import Connection, Engine, create_engine, event
 from sqlalchemy.engine import URL, make_url
@@ -43,6 +53,58 @@ _URL_FORMS = "e.g. sqlite:///cbfsac.db (a file here), sqlite:////abs/path/store.
 POSTGRES_EXTRA = "pip install 'cbfsac[postgres]'"
 # user:password@ in a URL SQLAlchemy could not parse, so the password can still be masked in the message.
 _PASSWORD = re.compile(r"(//[^/:@]*:)[^/@]*@")
+#: [s] How long a store function retries through a lost connection (a `pg_ctl restart` takes ~1 s, a failover
+#: tens); the environment variable CBFSAC_DB_RETRY_S overrides it (0: fail at once, as before).
+RETRY_S = 60.0
+RETRY_ENV = "CBFSAC_DB_RETRY_S"
+#: Phrases of a driver message that mean the connection, not the statement, failed (libpq, psycopg).
+_TRANSIENT = ("server closed the connection", "terminating connection", "connection refused",
+              "the database system is starting up", "the database system is shutting down", "could not receive data",
+              "could not send data", "connection timed out", "connection is closed", "no connection to the server",
+              "connection reset", "the connection is lost", "consuming input failed", "server conn crashed",
+              "the database system is in recovery mode", "cannot connect now")
+
+_P = ParamSpec("_P")
+_T = TypeVar("_T")
+
+
+def retry_seconds() -> float:
+    """The retry window [s]: CBFSAC_DB_RETRY_S when set to a number >= 0, else RETRY_S."""
+    try:
+        value = float(os.environ.get(RETRY_ENV, RETRY_S))
+    except ValueError:
+        return RETRY_S
+    return value if value >= 0 else RETRY_S
+
+
+def transient(exc: BaseException) -> bool:
+    """Whether a store failure is a lost or refused connection that a new attempt may get past."""
+    if not isinstance(exc, DBAPIError):
+        return False
+    if exc.connection_invalidated:
+        return True
+    text = str(exc.orig).lower() if isinstance(exc, OperationalError) else ""
+    return any(phrase in text for phrase in _TRANSIENT)
+
+
+def retrying(fn: Callable[_P, _T]) -> Callable[_P, _T]:
+    """`fn` (a store function: each call its own transactions) retried with backoff (0.1 s doubling to 2 s) for
+    up to retry_seconds() while it fails transiently (`transient`); then, or for any other failure, it raises."""
+
+    @functools.wraps(fn)
+    def call(*args: _P.args, **kwargs: _P.kwargs) -> _T:
+        deadline = time.monotonic() + retry_seconds()
+        delay = 0.1
+        while True:
+            try:
+                return fn(*args, **kwargs)
+            except DBAPIError as exc:
+                if not transient(exc) or time.monotonic() + delay > deadline:
+                    raise
+            time.sleep(delay)
+            delay = min(2.0 * delay, 2.0)
+
+    return call
 
 
 def _encoded_userinfo(url: str) -> str:
@@ -113,6 +175,7 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
     check_sqlite_directory(url)
     if parsed.get_backend_name() == "postgresql":
         connect_args = {"connect_timeout": PG_CONNECT_TIMEOUT_S, **kwargs.pop("connect_args", {})}
+        kwargs.setdefault("pool_pre_ping", True)  # a connection the server dropped is replaced, not lent
         engine = _create(url, parsed, connect_args=connect_args, **kwargs)
         event.listen(engine, "begin", _postgres_on_begin)
         return engine

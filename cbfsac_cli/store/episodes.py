@@ -20,7 +20,7 @@ from sqlalchemy.exc import IntegrityError
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, OUTCOMES, TRANSITION_PARTS
 from cbfsac_cli.store._json import jsonable
-from cbfsac_cli.store.engine import read_scope, write_scope
+from cbfsac_cli.store.engine import read_scope, retrying, write_scope
 from cbfsac_cli.store.models import Episode, EpisodeTrace, Run
 from cbfsac_cli.store.replay import insert_rows, transition_rows
 
@@ -127,21 +127,43 @@ def record_episode(
     rows = [] if transitions is None else transition_rows(*_transition_parts(transitions))
     blob = None if trace is None else encode_trace(trace)
     values |= {"run_id": int(run_id), "n_transitions": len(rows), "created_at": datetime.now(UTC)}
-    with write_scope(engine) as conn:
-        if conn.execute(select(_RUNS.c.id).where(_RUNS.c.id == run_id)).first() is None:
-            raise UsageError(f"run {run_id} does not exist: start it with start_run")
-        try:
-            episode_id = int(conn.execute(_E.insert().values(**values)).inserted_primary_key[0])
-        except IntegrityError:
-            raise UsageError(f"run {run_id} already holds the episode {values.get('world_set')}:"
-                             f"{values.get('world_id')} {values.get('controller')}/{values.get('cbf_mode')} trial "
-                             f"{values.get('trial')}: another process is writing this run") from None
-        insert_rows(conn, episode_id, 0, rows)
-        if blob is not None:
-            conn.execute(_TR.insert().values(episode_id=episode_id, data=blob))
-    return episode_id
+    attempts = 0
+
+    @retrying
+    def write() -> int:
+        nonlocal attempts
+        attempts += 1
+        with write_scope(engine) as conn:
+            if conn.execute(select(_RUNS.c.id).where(_RUNS.c.id == run_id)).first() is None:
+                raise UsageError(f"run {run_id} does not exist: start it with start_run")
+            if attempts > 1:  # the connection was lost: the last attempt may have committed before it went
+                written = conn.execute(select(_E.c.id).where(*_identity(values))).first()
+                if written is not None:
+                    return int(written[0])
+            try:
+                episode_id = int(conn.execute(_E.insert().values(**values)).inserted_primary_key[0])
+            except IntegrityError:
+                raise UsageError(f"run {run_id} already holds the episode {values.get('world_set')}:"
+                                 f"{values.get('world_id')} {values.get('controller')}/{values.get('cbf_mode')} "
+                                 f"trial {values.get('trial')}: another process is writing this run") from None
+            insert_rows(conn, episode_id, 0, rows)
+            if blob is not None:
+                conn.execute(_TR.insert().values(episode_id=episode_id, data=blob))
+        return episode_id
+
+    return write()
 
 
+#: The columns that name an episode inside its run (models.Episode's unique key).
+_IDENTITY = ("run_id", "world_set", "world_id", "controller", "cbf_mode", "robot", "trial")
+
+
+def _identity(values: Mapping[str, Any]) -> list[Any]:
+    """WHERE clauses matching the episode `values` names (a NULL robot matches NULL)."""
+    return [_E.c[name].is_(None) if values.get(name) is None else _E.c[name] == values[name] for name in _IDENTITY]
+
+
+@retrying
 def load_trace(engine: Engine, episode_id: int) -> dict[str, np.ndarray]:
     """The per-step trace arrays of an episode; raises UsageError when it has none."""
     with engine.connect() as conn:
@@ -151,6 +173,7 @@ def load_trace(engine: Engine, episode_id: int) -> dict[str, np.ndarray]:
     return decode_trace(blob)
 
 
+@retrying
 def episodes_frame(engine: Engine, run_ids: Iterable[int] | None = None) -> pd.DataFrame:
     """Every episode (of `run_ids`) as one row per episode, all columns of `episodes`, ordered by id."""
     query = select(_E).order_by(_E.c.id)
@@ -161,6 +184,7 @@ def episodes_frame(engine: Engine, run_ids: Iterable[int] | None = None) -> pd.D
     return pd.DataFrame(rows, columns=[column.name for column in _E.c])
 
 
+@retrying
 def finished_keys(engine: Engine, run_id: int) -> set[EpisodeKey]:
     """Keys of the episodes a run already recorded; a resumed run skips them."""
     columns = [_E.c.world_set, _E.c.world_id, _E.c.controller, _E.c.cbf_mode, _E.c.robot, _E.c.trial]
@@ -170,6 +194,7 @@ def finished_keys(engine: Engine, run_id: int) -> set[EpisodeKey]:
 
 
 
+@retrying
 def collection_sources(engine: Engine, episode_ids: Iterable[int]
                        ) -> tuple[dict[int, tuple[int | None, int]], dict[int, dict[str, Any]]]:
     """What episodes were collected with: ({episode id: (policy_version, None for random actions; run id)},

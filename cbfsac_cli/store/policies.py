@@ -12,7 +12,7 @@ from sqlalchemy import Engine, Row, select, update
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.modes import ControllerName
 from cbfsac_cli.store._json import jsonable
-from cbfsac_cli.store.engine import write_scope
+from cbfsac_cli.store.engine import retrying, write_scope
 from cbfsac_cli.store.models import Policy
 from cbfsac_cli.store.replay import count_transitions
 from cbfsac_cli.store.runs import _utc
@@ -50,18 +50,35 @@ def save_policy(
     metrics: Mapping[str, Any] | None,
     run_id: int | None = None,
 ) -> int:
-    """Store new weights; returns the new version (1, 2, ... never reused). `parent` must exist."""
+    """Store new weights; returns the new version (1, 2, ... never reused). `parent` must exist. Retried through
+    a lost connection (store.engine.retrying) without writing twice: a retry first looks for the row an attempt
+    may have committed before the connection went (its creation time is the attempt's own)."""
     values: dict[str, Any] = {"parent_version": parent, "created_at": datetime.now(UTC)}
     values |= {"transitions_seen": int(transitions_seen), "controller": controller, "run_id": run_id}
     values["weights"] = bytes(blob)
     values["metrics"] = None if metrics is None else jsonable(metrics)
-    with write_scope(engine) as conn:
-        known = select(_P.c.version).where(_P.c.version == parent)
-        if parent is not None and conn.execute(known).first() is None:
-            raise UsageError(f"parent policy version {parent} does not exist")
-        return int(conn.execute(_P.insert().values(**values)).inserted_primary_key[0])
+    attempts = 0
+
+    @retrying
+    def write() -> int:
+        nonlocal attempts
+        attempts += 1
+        with write_scope(engine) as conn:
+            known = select(_P.c.version).where(_P.c.version == parent)
+            if parent is not None and conn.execute(known).first() is None:
+                raise UsageError(f"parent policy version {parent} does not exist")
+            if attempts > 1:
+                written = conn.execute(select(_P.c.version).where(_P.c.created_at == values["created_at"],
+                                                                  _P.c.transitions_seen == values["transitions_seen"])
+                                       ).first()
+                if written is not None:
+                    return int(written[0])
+            return int(conn.execute(_P.insert().values(**values)).inserted_primary_key[0])
+
+    return write()
 
 
+@retrying
 def load_policy(
     engine: Engine, version: int | Literal["latest"] = "latest", *, controller: str | None = None
 ) -> tuple[int, bytes, PolicyMeta]:
@@ -89,6 +106,7 @@ def load_policy(
     return int(fields["version"]), bytes(weights), PolicyMeta(**fields)
 
 
+@retrying
 def load_readable_policy(
     engine: Engine, version: int | Literal["latest"] = "latest", *, controller: str | None = None
 ) -> tuple[int, bytes, PolicyMeta]:
@@ -121,6 +139,7 @@ def _no_policy(engine: Engine, version: int | str, controller: str | None) -> Us
                       f"trains one ({train} needs its transitions first)")
 
 
+@retrying
 def replace_weights(engine: Engine, version: int, blob: bytes) -> None:
     """Store new weights for an existing version (a slimmer checkpoint of the same policy)."""
     with write_scope(engine) as conn:
@@ -128,12 +147,14 @@ def replace_weights(engine: Engine, version: int, blob: bytes) -> None:
             raise UsageError(f"no policy {version} in the store")
 
 
+@retrying
 def list_policies(engine: Engine) -> list[PolicyMeta]:
     """Every version's metadata (no weights), oldest first."""
     with engine.connect() as conn:
         return [_meta(row) for row in conn.execute(select(*_META_COLUMNS).order_by(_P.c.version))]
 
 
+@retrying
 def latest_policy(engine: Engine, controller: str | None = None) -> PolicyMeta | None:
     """Metadata of the newest version (for `controller` when given), None when none was saved."""
     query = select(*_META_COLUMNS)

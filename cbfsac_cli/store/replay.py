@@ -17,7 +17,7 @@ import numpy as np
 from sqlalchemy import Connection, Engine, delete, func, select, update
 
 from cbfsac_cli.errors import UsageError
-from cbfsac_cli.store.engine import write_scope
+from cbfsac_cli.store.engine import retrying, write_scope
 from cbfsac_cli.store.models import NEXT_STATE_FIELDS, STATE_FIELDS, Episode, Transition
 
 _T = Transition.__table__
@@ -192,6 +192,7 @@ def insert_episode_transitions(
     return len(rows)
 
 
+@retrying
 def count_transitions(engine: Engine, controller: str | None = None) -> int:
     """Number of stored tuples (of episodes run with `controller` when given: what its learner draws from)."""
     query = select(func.count()).select_from(_T)
@@ -201,12 +202,14 @@ def count_transitions(engine: Engine, controller: str | None = None) -> int:
         return int(conn.execute(query).scalar_one())
 
 
+@retrying
 def max_transition_id(engine: Engine) -> int:
     """The newest tuple's id, 0 for an empty buffer; the asynchronous trainer's bookmark."""
     with engine.connect() as conn:
         return int(conn.execute(select(func.max(_T.c.id))).scalar_one() or 0)
 
 
+@retrying
 def transitions_since(engine: Engine, after_id: int) -> int:
     """How many tuples have an id above `after_id` (new since the bookmark); compare it with N_r."""
     with engine.connect() as conn:
@@ -291,6 +294,7 @@ def _recent_sql(paramstyle: str, newest: int, controller: str | None, robot: str
     return sql + f" ORDER BY t.id DESC LIMIT {int(newest)}", values
 
 
+@retrying
 def load_recent(engine: Engine, newest: int, controller: str | None = None, robot: str | None = None) -> RecentWindow:
     """The newest `newest` (N_d) tuples, optionally only those of episodes run with `controller` / `robot`, with
     each one's episode id.

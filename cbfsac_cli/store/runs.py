@@ -15,7 +15,7 @@ from sqlalchemy.exc import DBAPIError
 
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.store._json import jsonable
-from cbfsac_cli.store.engine import read_scope, write_scope
+from cbfsac_cli.store.engine import read_scope, retrying, write_scope
 from cbfsac_cli.store.models import Episode, Policy, Run
 
 _R = Run.__table__
@@ -55,6 +55,7 @@ def _info(row: Row[Any]) -> RunInfo:
     return RunInfo(**fields)
 
 
+@retrying
 def start_run(
     engine: Engine,
     kind: str,
@@ -103,6 +104,7 @@ def _owner_alive(host: str | None, pid: int | None) -> bool:
     return True
 
 
+@retrying
 def reap_crashed(engine: Engine) -> list[int]:
     """Mark `crashed` every running run whose owner process on this host is gone (kill -9, a power cut, an
     out-of-memory kill: nothing ran to end it), with ended_at now; returns their ids. Runs owned on other hosts
@@ -148,6 +150,7 @@ def shown_status(run: RunInfo) -> str:
     return "probably crashed" if probably_crashed(run) else run.status
 
 
+@retrying
 def end_crashed(engine: Engine, run_id: int, reason: str, force: bool = False) -> RunInfo:
     """Mark the running run `run_id` crashed now, with `reason` in its notes (`cbfsac runs end`): for a run whose
     machine died, which no process will end. Refused (UsageError) for a run that is not running or whose owner is
@@ -174,6 +177,7 @@ def end_crashed(engine: Engine, run_id: int, reason: str, force: bool = False) -
     return ended
 
 
+@retrying
 def run_counts(engine: Engine) -> tuple[dict[int, int], dict[int, int]]:
     """({run id: episodes it recorded}, {run id: policy versions it published}); runs with none are absent."""
     with read_scope(engine) as conn:
@@ -183,6 +187,7 @@ def run_counts(engine: Engine) -> tuple[dict[int, int], dict[int, int]]:
     return {int(r): int(n) for r, n in episodes}, {int(r): int(n) for r, n in versions}
 
 
+@retrying
 def start_learner_run(engine: Engine, kind: str, command: str, config: Mapping[str, Any] | str, version: str,
                       controller: str) -> int:
     """start_run for a run that publishes policy versions for `controller` (train, train --watch, a collect that
@@ -202,6 +207,7 @@ def start_learner_run(engine: Engine, kind: str, command: str, config: Mapping[s
         return _insert_run(conn, kind, command, config, version, mark)
 
 
+@retrying
 def claim_run(engine: Engine, run_id: int) -> None:
     """Take the lease of run `run_id` for this process (a resume): refused with the owner named while another
     live process holds it, so two resumes cannot run the same jobs; afterwards the run is running again, owned
@@ -225,6 +231,7 @@ def failure_reason(exc: BaseException) -> str:
     return text if len(text) <= 300 else text[:297] + "..."
 
 
+@retrying
 def end_run(engine: Engine, run_id: int, status: str = "done", notes: str | None = None,
             reason: str | None = None) -> None:
     """Mark a run finished now with `status` (one of RUN_STATUSES); `notes`, when given, replace the old;
@@ -257,6 +264,7 @@ def _with_error(notes: str | None, reason: str) -> str:
     return json.dumps({**parsed, "error": reason})
 
 
+@retrying
 def find_run(
     engine: Engine, run_id: int | None = None, *, kind: str | None = None, status: str | None = None
 ) -> RunInfo | None:
@@ -273,6 +281,7 @@ def find_run(
     return None if row is None else _info(row)
 
 
+@retrying
 def list_runs(engine: Engine, kind: str | None = None) -> list[RunInfo]:
     """All runs (of one kind), oldest first."""
     query = select(_R).order_by(_R.c.id)

@@ -381,6 +381,7 @@ class Episode(_Section):
     goal_distance: Pos
     success_radius: Pos
     timeout_s: Pos
+    retries: Annotated[int, Field(ge=0)] = Field(description="runs again of an episode lost with its worker")
 
 
 class Config(_Section):

@@ -90,6 +90,11 @@ def mover_params(cfg: Config, count: int) -> MoverParams:
     return _build(MoverParams, cfg.movers, count=count)
 
 
+def episode_retries(cfg: Config) -> int:
+    """How many times an episode lost with its worker is run again before the run fails (episode.retries)."""
+    return cfg.episode.retries
+
+
 def robot_name(cfg: Config) -> str:
     """The robot profile's name (robot.name: jackal, spot, ...)."""
     return cfg.robot.name

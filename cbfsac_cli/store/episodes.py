@@ -195,6 +195,20 @@ def finished_keys(engine: Engine, run_id: int) -> set[EpisodeKey]:
 
 
 @retrying
+def stored_meta(engine: Engine, run_id: int, key: EpisodeKey | tuple[Any, ...]) -> dict[str, Any] | None:
+    """The stored row of run `run_id`'s episode `key` (EpisodeKey fields) as an episode's meta, None when the run
+    has not recorded it: what a retried Ray task returns when its first attempt recorded the episode."""
+    world_set, world_id, controller, cbf_mode, robot, trial = key
+    values = {"run_id": run_id, "world_set": world_set, "world_id": world_id, "controller": controller,
+              "cbf_mode": cbf_mode, "robot": robot, "trial": trial}
+    with read_scope(engine) as conn:
+        row = conn.execute(select(_E).where(*_identity(values))).first()
+    if row is None:
+        return None
+    return {k: v for k, v in row._mapping.items() if k not in ("id", "run_id", "created_at", "n_transitions")}
+
+
+@retrying
 def collection_sources(engine: Engine, episode_ids: Iterable[int]
                        ) -> tuple[dict[int, tuple[int | None, int]], dict[int, dict[str, Any]]]:
     """What episodes were collected with: ({episode id: (policy_version, None for random actions; run id)},

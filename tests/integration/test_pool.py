@@ -152,3 +152,46 @@ def test_jobs_are_read_as_workers_free_up_not_all_at_once() -> None:
         rest = [job.world.world_id for job, _ in stream]
     assert at_first_result < len(jobs), "the pool read every job before the first episode ended"
     assert rest == [j.world.world_id for j in jobs[1:]] and len(pulled) == len(jobs)
+
+
+def test_an_episode_lost_with_its_worker_runs_again_and_every_job_comes_back_once() -> None:
+    from cbfsac_cli import worldset
+    from cbfsac_cli.config import load_config
+    from cbfsac_cli.runtime.execution.pool import Job, WorkerPool, WorkerSetup
+
+    worlds = worldset.load_project_worlds()[:5]
+    jobs = [Job(world=w, controller="pd", cbf="const", trial=0, seed=w.world_id) for w in worlds]
+    with WorkerPool(WorkerSetup.of(load_config()), 2) as pool:
+        reference = {job.key: result.meta["outcome"] for job, result in pool.run(list(jobs[:2]))}
+        submit, submitted = pool._submit, []  # noqa: SLF001 - counting what the pool runs
+        pool._submit = lambda job: submitted.append(job.key) or submit(job)  # noqa: SLF001
+        seen, killed = [], False
+        for job, result in pool.run(jobs):
+            seen.append((job.key, result.meta["outcome"]))
+            if not killed:  # an episode is running on the other worker: kill one worker mid-episode
+                victim = next(iter(pool._pool._processes))  # noqa: SLF001 - the test reaches into the pool
+                os.kill(victim, signal.SIGKILL)
+                killed = True
+    assert killed and sorted(k for k, _ in seen) == sorted(j.key for j in jobs)  # each job once
+    assert len(submitted) > len(jobs)  # the lost ones ran again
+    assert all(dict(seen)[key] == outcome for key, outcome in reference.items())  # the same episode again
+
+
+def test_a_worker_lost_more_often_than_episode_retries_fails_the_run() -> None:
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    from cbfsac_cli.runtime.execution.pool import stream_results
+
+    submitted = []
+
+    def submit(job: object) -> Future:
+        submitted.append(job)
+        future: Future = Future()
+        future.set_exception(BrokenProcessPool("a worker died"))
+        return future
+
+    with pytest.raises(BrokenProcessPool):
+        list(stream_results(submit, 1, iter(["job"]), False, retry=lambda e: isinstance(e, BrokenProcessPool),
+                            retries=2))
+    assert submitted == ["job"] * 3  # the first run and two more

@@ -148,3 +148,41 @@ def test_a_malformed_ray_address_is_a_usage_error(address: str) -> None:
 def test_ray_address_needs_the_ray_executor() -> None:
     result = runner.invoke(app, ["eval", "--worlds", "own:0", "--ray-address", "127.0.0.1:6379"])
     assert result.exit_code == 2 and "--ray-address goes with --executor ray" in result.stderr
+
+
+def test_a_ray_worker_killed_mid_episode_is_retried_and_the_eval_completes_once(pg_url: str, ray_cluster) -> None:  # noqa: ANN001
+    args = [sys.executable, "-m", "cbfsac_cli", "--db", pg_url, *SHORT, "eval", "--controller", "pd", "--worlds",
+            "own:0-5", "--trials", "2", "--executor", "ray", "--ray-address", ray_cluster.address, "--json"]
+    command = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ray_cluster.env)
+    engine = make_engine(pg_url)
+
+    def stored() -> int:
+        try:
+            with engine.connect() as conn:
+                return int(conn.execute(select(func.count()).select_from(Episode)).scalar_one())
+        except Exception:  # noqa: BLE001 - the store is created by the command
+            return 0
+
+    def running_episodes() -> list[int]:  # Ray names a worker's process after the task it runs
+        found = []
+        for entry in Path("/proc").iterdir():
+            if entry.name.isdigit():
+                try:
+                    if (entry / "cmdline").read_bytes().startswith(b"ray::run_episode"):
+                        found.append(int(entry.name))
+                except OSError:
+                    continue
+        return found
+
+    deadline, killed = time.monotonic() + 240, None
+    while killed is None and time.monotonic() < deadline and command.poll() is None:
+        workers = running_episodes() if stored() >= 1 else []
+        if workers:
+            killed = workers[0]
+            os.kill(killed, signal.SIGKILL)
+        time.sleep(0.1)
+    out, err = command.communicate(timeout=300)
+    assert killed is not None, "no Ray worker was seen running an episode"
+    assert command.returncode == 0, err[-2000:]
+    frame = episodes_frame(engine)
+    assert len(frame) == 12 and not frame.duplicated(["world_id", "trial"]).any()

@@ -17,6 +17,7 @@ import time
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,6 +69,11 @@ class WorkerSetup:
     configs: Mapping[str, Config]
     policies: dict[int, bytes] = field(default_factory=dict)
     gui: bool = False
+
+    @property
+    def retries(self) -> int:
+        """episode.retries of the run (the same for every robot profile of it: one command, one config)."""
+        return max(params.episode_retries(cfg) for cfg in self.configs.values())
 
     @classmethod
     def of(cls, cfg: Config, policies: Mapping[int, bytes] | None = None, gui: bool = False) -> WorkerSetup:
@@ -216,22 +222,33 @@ class WorkerPool:
             for job in jobs:
                 yield job, self._local.run(job)
             return
-        if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=worker_context(),
-                                             initializer=_init_worker, initargs=(self.setup, os.getpid()))
-        yield from self._stream(self._pool, iter(jobs), ordered)
+        yield from stream_results(self._submit, self.workers, iter(jobs), ordered,
+                                  retry=lambda exc: isinstance(exc, BrokenProcessPool), retries=self.setup.retries)
 
-    def _stream(self, pool: ProcessPoolExecutor, jobs: Iterator[Job],
-                ordered: bool) -> Iterator[tuple[Job, EpisodeResult]]:
-        yield from stream_results(lambda job: pool.submit(_run_in_worker, job), self.workers, jobs, ordered)
+    def _submit(self, job: Job) -> Future[EpisodeResult]:
+        """The episode on a worker; a pool that lost a worker (killed, out of memory) is replaced first: every
+        episode it was running then comes back BrokenProcessPool, and stream_results runs them again."""
+        for _ in range(2):
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=worker_context(),
+                                                 initializer=_init_worker, initargs=(self.setup, os.getpid()))
+            try:
+                return self._pool.submit(_run_in_worker, job)
+            except BrokenProcessPool:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = None
+        raise BrokenProcessPool("the worker processes could not be started again")
 
 
 def stream_results(submit: Callable[[Job], Future[EpisodeResult]], capacity: int, jobs: Iterator[Job],
                    ordered: bool, cancel: Callable[[Future[EpisodeResult]], None] | None = None,
+                   retry: Callable[[BaseException], bool] | None = None, retries: int = 0,
                    ) -> Iterator[tuple[Job, EpisodeResult]]:
     """(job, result) of `capacity` episodes kept in flight through `submit` (any executor that hands back a
     concurrent Future: the process pool, Ray), as they finish or, when `ordered`, in job order. `cancel(future)`
-    stops an episode still pending when the stream is closed (default: Future.cancel)."""
+    stops an episode still pending when the stream is closed (default: Future.cancel). An episode whose future
+    fails with an error `retry` accepts (its worker was lost) is submitted again, up to `retries` times; beyond,
+    or for any other error, the error is raised."""
     pending: dict[Future[EpisodeResult], int] = {}
     running: dict[int, Job] = {}  # by job index, until yielded (a job may carry a policy's weights)
     submitted = 0
@@ -252,13 +269,25 @@ def stream_results(submit: Callable[[Job], Future[EpisodeResult]], capacity: int
             running[submitted] = job
             submitted += 1
 
+    again: dict[int, int] = {}  # job index -> times it was run again
+
+    def settle(future: Future[EpisodeResult]) -> None:
+        index = pending.pop(future)
+        try:
+            finished[index] = future.result()
+        except Exception as exc:
+            if retry is None or not retry(exc) or again.get(index, 0) >= retries:
+                raise
+            again[index] = again.get(index, 0) + 1
+            pending[submit(running[index])] = index  # the same job: its seed, so the same episode
+
     try:
         refill()
         while pending or finished:
             if pending:
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
-                    finished[pending.pop(future)] = future.result()
+                    settle(future)
                 refill()
             if ordered:
                 while next_out in finished:

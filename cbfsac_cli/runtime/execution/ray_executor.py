@@ -33,6 +33,7 @@ from cbfsac_cli.errors import CbfsacError, ClusterError, UsageError
 from cbfsac_cli.runtime.episode.loop import EpisodeResult
 from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup, stream_results
 from cbfsac_cli.runtime.execution.recording import record
+from cbfsac_cli.store import episodes as episode_store
 from cbfsac_cli.store.engine import make_engine, parse_url, user_errors
 
 #: [s] How long the cluster's address may take to accept a TCP connection before it is called unreachable.
@@ -135,7 +136,8 @@ class RayExecutor:
         self._store_url = store_url if parse_url(store_url).get_backend_name() != "sqlite" else None
         self._setup = [ray.put(setup)]  # in a list: Ray would fetch a bare ref for every task
         self._setup_key = uuid.uuid4().hex
-        self._task = ray.remote(num_cpus=1, max_retries=0)(run_episode)
+        # A task whose worker or node died runs again (episode.retries); an episode's own error does not.
+        self._task = ray.remote(num_cpus=1, max_retries=setup.retries, retry_exceptions=False)(run_episode)
         self._refs: dict[Future[EpisodeResult], Any] = {}
 
     def __enter__(self) -> RayExecutor:
@@ -202,14 +204,21 @@ def _episode_worker(setup_box: list[Any], setup_key: str) -> EpisodeWorker:
 def run_episode(setup_box: list[Any], setup_key: str, job: Job, store_url: str | None, run_id: int | None,
                 driver_version: str) -> EpisodeResult:
     """One episode in a Ray worker; with a store URL it is recorded here (the result then comes back without
-    its transitions and trace, which are in the store)."""
+    its transitions and trace, which are in the store). A retried task (its first worker died) whose episode an
+    earlier attempt recorded before dying returns that record instead of running it again."""
     if driver_version != __version__:
         raise ClusterError(f"the Ray worker on {socket.gethostname()} runs cbfsac {__version__}, the command "
                            f"{driver_version}: install the same cbfsac on every node")
+    engine = None
+    if store_url is not None:
+        with user_errors(store_url):
+            engine = _ENGINES.get(store_url) or _ENGINES.setdefault(store_url, make_engine(store_url))
+            stored = episode_store.stored_meta(engine, int(run_id), job.key)  # type: ignore[arg-type]
+        if stored is not None:
+            return EpisodeResult(meta=stored, trace={}, transitions=None, reward_terms={})
     result = _episode_worker(setup_box, setup_key).run(job)
-    if store_url is None:
+    if engine is None:
         return result
-    with user_errors(store_url):
-        engine = _ENGINES.get(store_url) or _ENGINES.setdefault(store_url, make_engine(store_url))
+    with user_errors(store_url):  # type: ignore[arg-type]
         record(engine, int(run_id), result)  # type: ignore[arg-type]
     return EpisodeResult(meta=result.meta, trace={}, transitions=None, reward_terms=result.reward_terms)

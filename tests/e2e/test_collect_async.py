@@ -198,3 +198,41 @@ def test_a_policy_acts_with_the_alpha_dot_range_it_recorded(tmp_path: Path) -> N
                                                                           recorded.alpha_dot_max)
     assert acting.bounds.alpha_max == 6.0  # the alpha range itself is today's config
     assert (random.bounds.alpha_dot_min, random.bounds.alpha_dot_max) == (-1.0, 1.0)
+
+
+#: [s] An episode that finished this little before a job was issued may not have reached the command yet (its
+#: result in the pipe): the job cannot depend on it.
+RESULT_LATENCY_S = 0.25
+
+
+def _lag_violations(url: str, max_lag: int) -> list[str]:
+    """Episodes that acted with a version paying for fewer than (episodes finished before it was issued) -
+    max_lag episodes: the lag --max-lag promises, read from the store (issued_at, finished_at: one machine's
+    clock, the local workers')."""
+    with make_engine(url).connect() as conn:
+        rows = conn.execute(select(Episode.id, Episode.policy_version, Episode.extra)).all()
+        paid = {v: m.get("episodes_paid", 0.0) for v, m in conn.execute(select(Policy.version, Policy.metrics))}
+    finished = [extra["finished_at"] for _, _, extra in rows]
+    bad = []
+    for episode_id, version, extra in rows:
+        before = sum(t < extra["issued_at"] - RESULT_LATENCY_S for t in finished)
+        owed = before - max_lag
+        got = 0.0 if version is None else float(paid[version])
+        if got < owed:
+            bad.append(f"episode {episode_id}: issued after {before} finished, acted with v{version} paying {got}")
+    return bad
+
+
+LAG_K = 400
+
+
+@pytest.mark.timeout(400)
+@pytest.mark.parametrize("max_lag", [0, 1])
+def test_max_lag_holds_with_two_workers(tmp_path: Path, max_lag: int) -> None:
+    url = f"sqlite:///{tmp_path / 'lag.db'}"
+    # K large enough that a round outlasts an episode: the learner lags, and the bound has to hold it back
+    out = runner.invoke(app, ["--db", url, *FAST, "--set", f"sac.updates_per_episode={LAG_K}", "collect",
+                              "--controller", "pd", "--worlds", "7,21,42", "--episodes-per-world", "2", "--policy",
+                              "random", "--workers", "2", "--max-lag", str(max_lag)])
+    assert out.exit_code == 0, out.output
+    assert _lag_violations(url, max_lag) == []

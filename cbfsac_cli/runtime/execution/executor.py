@@ -11,7 +11,7 @@ finished episode, and `--resume` skips it.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
@@ -45,11 +45,12 @@ class EpisodeExecutor(Protocol):
 
     workers: int
 
-    def run(self, jobs: Iterable[Job], ordered: bool = False,
-            record_into: int | None = None) -> Iterator[tuple[Job, EpisodeResult]]:
+    def run(self, jobs: Iterable[Job], ordered: bool = False, record_into: int | None = None,
+            ready: Callable[[], bool] | None = None) -> Iterator[tuple[Job, EpisodeResult]]:
         """(job, result) as episodes finish (in job order when `ordered`), each recorded into run
-        `record_into` first when given. Jobs are read lazily, one as a worker frees up; closing the iterator
-        (or Ctrl-C) cancels the episodes not yet finished."""
+        `record_into` first when given. Jobs are read lazily, one as a worker frees up (with `ready`: only while
+        it holds and once the results finished so far are recorded and handed on: pool.stream_results); closing
+        the iterator (or Ctrl-C) cancels the episodes not yet finished."""
         ...
 
     def close(self) -> None: ...
@@ -78,9 +79,9 @@ class LocalExecutor:
     def close(self) -> None:
         self._pool.close()
 
-    def run(self, jobs: Iterable[Job], ordered: bool = False,
-            record_into: int | None = None) -> Iterator[tuple[Job, EpisodeResult]]:
-        for job, result in self._pool.run(jobs, ordered):
+    def run(self, jobs: Iterable[Job], ordered: bool = False, record_into: int | None = None,
+            ready: Callable[[], bool] | None = None) -> Iterator[tuple[Job, EpisodeResult]]:
+        for job, result in self._pool.run(jobs, ordered, ready):
             if record_into is not None:
                 record(self._engine, record_into, result)
             yield job, result

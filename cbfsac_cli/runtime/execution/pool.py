@@ -47,6 +47,9 @@ class Job:
     explore: bool = False
     # Weights of policy_version when the workers were not given them at start (collection publishes new ones).
     policy_blob: bytes | None = field(default=None, compare=False, repr=False)
+    # When the command issued it [s since the epoch], kept in the episode's extra with the time it finished: what
+    # a collector's lag is checked against (the episodes finished before it was issued).
+    issued_at: float | None = field(default=None, compare=False)
 
     @property
     def key(self) -> tuple[str, int, str, str, str, int]:
@@ -124,7 +127,10 @@ class EpisodeWorker:
         runner = self._runners[job.robot]
         spec = EpisodeSpec(world=job.world, controller=job.controller, cbf=job.cbf, seed=job.seed, trial=job.trial,
                            alpha=job.alpha, policy_version=job.policy_version)
-        return runner.run(spec, params.make_controller(job.controller, cfg), self.alpha_schedule(job, cfg))
+        result = runner.run(spec, params.make_controller(job.controller, cfg), self.alpha_schedule(job, cfg))
+        if job.issued_at is not None:  # and when it finished here (this machine's clock): a collector's lag check
+            result.meta["extra"].update(issued_at=job.issued_at, finished_at=time.time())  # type: ignore[union-attr]
+        return result
 
 
 _WORKER: EpisodeWorker | None = None
@@ -210,7 +216,8 @@ class WorkerPool:
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
 
-    def run(self, jobs: Iterable[Job], ordered: bool = False) -> Iterator[tuple[Job, EpisodeResult]]:
+    def run(self, jobs: Iterable[Job], ordered: bool = False,
+            ready: Callable[[], bool] | None = None) -> Iterator[tuple[Job, EpisodeResult]]:
         """Yield (job, result) as episodes finish, or in the jobs' order when `ordered` (what a learner fed from
         the results needs to be reproducible). `jobs` is read lazily, one job as a worker frees up, so a job made
         by a generator is made when its episode starts (a collector following `latest` picks the version then).
@@ -219,11 +226,12 @@ class WorkerPool:
         if self.workers == 1:
             if self._local is None:
                 self._local = EpisodeWorker(self.setup)
-            for job in jobs:
+            for job in _when_ready(jobs, ready):
                 yield job, self._local.run(job)
             return
         yield from stream_results(self._submit, self.workers, iter(jobs), ordered,
-                                  retry=lambda exc: isinstance(exc, BrokenProcessPool), retries=self.setup.retries)
+                                  retry=lambda exc: isinstance(exc, BrokenProcessPool), retries=self.setup.retries,
+                                  ready=ready)
 
     def _submit(self, job: Job) -> Future[EpisodeResult]:
         """The episode on a worker; a pool that lost a worker (killed, out of memory) is replaced first: every
@@ -243,12 +251,17 @@ class WorkerPool:
 def stream_results(submit: Callable[[Job], Future[EpisodeResult]], capacity: int, jobs: Iterator[Job],
                    ordered: bool, cancel: Callable[[Future[EpisodeResult]], None] | None = None,
                    retry: Callable[[BaseException], bool] | None = None, retries: int = 0,
-                   ) -> Iterator[tuple[Job, EpisodeResult]]:
+                   ready: Callable[[], bool] | None = None) -> Iterator[tuple[Job, EpisodeResult]]:
     """(job, result) of `capacity` episodes kept in flight through `submit` (any executor that hands back a
     concurrent Future: the process pool, Ray), as they finish or, when `ordered`, in job order. `cancel(future)`
     stops an episode still pending when the stream is closed (default: Future.cancel). An episode whose future
     fails with an error `retry` accepts (its worker was lost) is submitted again, up to `retries` times; beyond,
-    or for any other error, the error is raised."""
+    or for any other error, the error is raised. ready: the next job is taken from `jobs` only while ready() holds
+    and once every result finished so far was handed on (a job made from what the caller did with them: a
+    collector's lag bound), results still flowing meanwhile; a worker may idle while it waits."""
+    if ready is not None:
+        yield from _stream_when_ready(submit, capacity, jobs, ordered, cancel, retry, retries, ready)
+        return
     pending: dict[Future[EpisodeResult], int] = {}
     running: dict[int, Job] = {}  # by job index, until yielded (a job may carry a policy's weights)
     submitted = 0
@@ -296,6 +309,78 @@ def stream_results(submit: Callable[[Job], Future[EpisodeResult]], capacity: int
             else:
                 for index in sorted(finished):
                     yield running.pop(index), finished.pop(index)
+    finally:
+        for future in pending:
+            if cancel is None:
+                future.cancel()
+            else:
+                cancel(future)
+
+
+#: [s] how often a stream waiting on `ready` looks again (and at the episodes in flight).
+READY_POLL_S = 0.05
+
+
+def _when_ready(jobs: Iterable[Job], ready: Callable[[], bool] | None) -> Iterator[Job]:
+    """The jobs, each taken only once ready() holds (as they come without a `ready`)."""
+    if ready is None:
+        yield from jobs
+        return
+    jobs = iter(jobs)
+    while True:
+        while not ready():
+            time.sleep(READY_POLL_S)
+        job = next(jobs, None)
+        if job is None:
+            return
+        yield job
+
+
+def _stream_when_ready(submit: Callable[[Job], Future[EpisodeResult]], capacity: int, jobs: Iterator[Job],
+                       ordered: bool, cancel: Callable[[Future[EpisodeResult]], None] | None,
+                       retry: Callable[[BaseException], bool] | None, retries: int,
+                       ready: Callable[[], bool]) -> Iterator[tuple[Job, EpisodeResult]]:
+    """stream_results with `ready`: a job is issued only while nothing finished is waiting to be handed on and
+    ready() holds, so the job is made from every result that has come back (a collector's version then covers
+    them); results are collected every READY_POLL_S while it waits."""
+    pending: dict[Future[EpisodeResult], int] = {}
+    running: dict[int, Job] = {}
+    finished: dict[int, EpisodeResult] = {}
+    again: dict[int, int] = {}
+    submitted, next_out, exhausted = 0, 0, False
+    try:
+        while True:
+            if pending:
+                done, _ = wait(pending, timeout=READY_POLL_S, return_when=FIRST_COMPLETED)
+                for future in done:
+                    index = pending.pop(future)
+                    try:
+                        finished[index] = future.result()
+                    except Exception as exc:
+                        if retry is None or not retry(exc) or again.get(index, 0) >= retries:
+                            raise
+                        again[index] = again.get(index, 0) + 1
+                        pending[submit(running[index])] = index
+            if ordered:
+                while next_out in finished:
+                    yield running.pop(next_out), finished.pop(next_out)
+                    next_out += 1
+            else:
+                for index in sorted(finished):
+                    yield running.pop(index), finished.pop(index)
+            while (not exhausted and len(pending) < capacity and not any(f.done() for f in pending)
+                   and (ordered or not finished) and ready()):
+                job = next(jobs, None)
+                if job is None:
+                    exhausted = True
+                    break
+                pending[submit(job)] = submitted
+                running[submitted] = job
+                submitted += 1
+            if exhausted and not pending and not finished:
+                return
+            if not pending and not exhausted:
+                time.sleep(READY_POLL_S)  # nothing in flight: waiting on ready()
     finally:
         for future in pending:
             if cancel is None:

@@ -22,7 +22,7 @@ import signal
 import socket
 import threading
 import uuid
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future
 from typing import Any
 
@@ -159,8 +159,8 @@ class RayExecutor:
             with contextlib.suppress(Exception):  # already finished, or the cluster is gone
                 self._ray.cancel(ref, force=True)
 
-    def run(self, jobs: Iterable[Job], ordered: bool = False,
-            record_into: int | None = None) -> Iterator[tuple[Job, EpisodeResult]]:
+    def run(self, jobs: Iterable[Job], ordered: bool = False, record_into: int | None = None,
+            ready: Callable[[], bool] | None = None) -> Iterator[tuple[Job, EpisodeResult]]:
         in_workers = record_into is not None and not ordered and self._store_url is not None
         url, run_id = (self._store_url, record_into) if in_workers else (None, None)
 
@@ -173,7 +173,8 @@ class RayExecutor:
             return future
 
         try:
-            for job, result in stream_results(submit, self.workers, iter(jobs), ordered, self._cancel):
+            for job, result in stream_results(submit, self.workers, iter(jobs), ordered, self._cancel,
+                                              ready=ready):
                 if record_into is not None and not in_workers:
                     record(self._engine, record_into, result)
                 yield job, result

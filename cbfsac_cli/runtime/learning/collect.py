@@ -19,6 +19,8 @@ K = 0 only collects (for `cbfsac train --watch` beside it).
 
 from __future__ import annotations
 
+import dataclasses
+import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -207,22 +209,32 @@ def collect_async(engine: Engine, cfg: Config, setup: WorkerSetup, plan: Collect
     order = [(w, e) for w in plan.worlds for e in range(plan.episodes_per_world)]
     learner_process = LearnerProcess(job, on_learner)
 
+    def lag_kept() -> bool:
+        """The learner owes for at most plan.max_lag recorded episodes (or cannot train yet): the paper's ratio
+        while collecting, not only at the end. Raises LearnerError once the learner failed."""
+        learner_process.check()
+        if plan.max_lag is None:
+            return True
+        return learner_process.starved or learner_process.updates >= plan.updates * (state.episodes - plan.max_lag)
+
     def stream() -> Iterator[Job]:
         for item in order:
-            if plan.max_lag is not None:  # the paper's ratio while collecting, not only at the end
-                learner_process.wait_for(plan.updates * (state.episodes - plan.max_lag))
             newest = learner_process.newest
             if newest is not None and newest != state.version:
                 state.version, state.blob, _ = policies.load_readable_policy(engine, newest)
                 if on_policy is not None:
                     on_policy(newest)
-            yield from _jobs(plan, state, [item])
+            for job in _jobs(plan, state, [item]):
+                yield dataclasses.replace(job, issued_at=time.time())
 
     with nullcontext(executor) if executor is not None else LocalExecutor(setup, plan.workers, engine) as pool:
         learner_process.start()
         try:
-            # As episodes finish, whichever worker ran them: the learner's debt grows with each one recorded.
-            for episode_job, result in pool.run(stream(), ordered=False, record_into=run_id):
+            # As episodes finish, whichever worker ran them: the learner's debt grows with each one recorded. With
+            # a lag bound the next episode is issued only once every finished one is recorded and paid for down to
+            # the lag (it was issued while a finished one waited unrecorded, with too old a version).
+            for episode_job, result in pool.run(stream(), ordered=False, record_into=run_id,
+                                                ready=lag_kept if plan.max_lag is not None else None):
                 _record_episode(state, dict(result.meta), result.transitions)
                 learner_process.episode_finished()
                 if on_episode is not None:

@@ -87,6 +87,22 @@ def transient(exc: BaseException) -> bool:
     return any(phrase in text for phrase in _TRANSIENT)
 
 
+def write_once(engine: Engine, write: Callable[[Connection, bool], _T]) -> _T:
+    """write(conn, retried) in one write transaction, retrying through a lost connection (`retrying`); retried is
+    True after a lost attempt, which may have committed before its connection went: `write` then looks for what
+    it wrote and returns that instead of writing it twice."""
+    attempts = 0
+
+    @retrying
+    def attempt() -> _T:
+        nonlocal attempts
+        attempts += 1
+        with write_scope(engine) as conn:
+            return write(conn, attempts > 1)
+
+    return attempt()
+
+
 def retrying(fn: Callable[_P, _T]) -> Callable[_P, _T]:
     """`fn` (a store function: each call its own transactions) retried with backoff (0.1 s doubling to 2 s) for
     up to retry_seconds() while it fails transiently (`transient`); then, or for any other failure, it raises."""

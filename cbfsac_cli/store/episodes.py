@@ -14,13 +14,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import Engine, select
+from sqlalchemy import Connection, Engine, select
 from sqlalchemy.exc import IntegrityError
 
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.modes import CBF_MODES, CONTROLLERS, OUTCOMES, TRANSITION_PARTS
 from cbfsac_cli.store._json import jsonable
-from cbfsac_cli.store.engine import read_scope, retrying, write_scope
+from cbfsac_cli.store.engine import read_scope, retrying, write_once
 from cbfsac_cli.store.models import Episode, EpisodeTrace, Run
 from cbfsac_cli.store.replay import insert_rows, transition_rows
 
@@ -127,31 +127,25 @@ def record_episode(
     rows = [] if transitions is None else transition_rows(*_transition_parts(transitions))
     blob = None if trace is None else encode_trace(trace)
     values |= {"run_id": int(run_id), "n_transitions": len(rows), "created_at": datetime.now(UTC)}
-    attempts = 0
-
-    @retrying
-    def write() -> int:
-        nonlocal attempts
-        attempts += 1
-        with write_scope(engine) as conn:
-            if conn.execute(select(_RUNS.c.id).where(_RUNS.c.id == run_id)).first() is None:
-                raise UsageError(f"run {run_id} does not exist: start it with start_run")
-            if attempts > 1:  # the connection was lost: the last attempt may have committed before it went
-                written = conn.execute(select(_E.c.id).where(*_identity(values))).first()
-                if written is not None:
-                    return int(written[0])
-            try:
-                episode_id = int(conn.execute(_E.insert().values(**values)).inserted_primary_key[0])
-            except IntegrityError:
-                raise UsageError(f"run {run_id} already holds the episode {values.get('world_set')}:"
-                                 f"{values.get('world_id')} {values.get('controller')}/{values.get('cbf_mode')} "
-                                 f"trial {values.get('trial')}: another process is writing this run") from None
-            insert_rows(conn, episode_id, 0, rows)
-            if blob is not None:
-                conn.execute(_TR.insert().values(episode_id=episode_id, data=blob))
+    def write(conn: Connection, retried: bool) -> int:
+        if conn.execute(select(_RUNS.c.id).where(_RUNS.c.id == run_id)).first() is None:
+            raise UsageError(f"run {run_id} does not exist: start it with start_run")
+        if retried:  # the connection was lost: the last attempt may have committed before it went
+            written = conn.execute(select(_E.c.id).where(*_identity(values))).first()
+            if written is not None:
+                return int(written[0])
+        try:
+            episode_id = int(conn.execute(_E.insert().values(**values)).inserted_primary_key[0])
+        except IntegrityError:
+            raise UsageError(f"run {run_id} already holds the episode {values.get('world_set')}:"
+                             f"{values.get('world_id')} {values.get('controller')}/{values.get('cbf_mode')} "
+                             f"trial {values.get('trial')}: another process is writing this run") from None
+        insert_rows(conn, episode_id, 0, rows)
+        if blob is not None:
+            conn.execute(_TR.insert().values(episode_id=episode_id, data=blob))
         return episode_id
 
-    return write()
+    return write_once(engine, write)
 
 
 #: The columns that name an episode inside its run (models.Episode's unique key).

@@ -7,12 +7,12 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, Literal
 
-from sqlalchemy import Engine, Row, select, update
+from sqlalchemy import Connection, Engine, Row, select, update
 
 from cbfsac_cli.errors import UsageError
 from cbfsac_cli.modes import ControllerName
 from cbfsac_cli.store._json import jsonable
-from cbfsac_cli.store.engine import retrying, write_scope
+from cbfsac_cli.store.engine import retrying, write_once, write_scope
 from cbfsac_cli.store.models import Policy
 from cbfsac_cli.store.replay import count_transitions
 from cbfsac_cli.store.runs import _utc
@@ -57,25 +57,19 @@ def save_policy(
     values |= {"transitions_seen": int(transitions_seen), "controller": controller, "run_id": run_id}
     values["weights"] = bytes(blob)
     values["metrics"] = None if metrics is None else jsonable(metrics)
-    attempts = 0
+    def write(conn: Connection, retried: bool) -> int:
+        known = select(_P.c.version).where(_P.c.version == parent)
+        if parent is not None and conn.execute(known).first() is None:
+            raise UsageError(f"parent policy version {parent} does not exist")
+        if retried:
+            written = conn.execute(select(_P.c.version).where(_P.c.created_at == values["created_at"],
+                                                              _P.c.transitions_seen == values["transitions_seen"])
+                                   ).first()
+            if written is not None:
+                return int(written[0])
+        return int(conn.execute(_P.insert().values(**values)).inserted_primary_key[0])
 
-    @retrying
-    def write() -> int:
-        nonlocal attempts
-        attempts += 1
-        with write_scope(engine) as conn:
-            known = select(_P.c.version).where(_P.c.version == parent)
-            if parent is not None and conn.execute(known).first() is None:
-                raise UsageError(f"parent policy version {parent} does not exist")
-            if attempts > 1:
-                written = conn.execute(select(_P.c.version).where(_P.c.created_at == values["created_at"],
-                                                                  _P.c.transitions_seen == values["transitions_seen"])
-                                       ).first()
-                if written is not None:
-                    return int(written[0])
-            return int(conn.execute(_P.insert().values(**values)).inserted_primary_key[0])
-
-    return write()
+    return write_once(engine, write)
 
 
 @retrying

@@ -181,7 +181,7 @@ def test_a_worker_lost_more_often_than_episode_retries_fails_the_run() -> None:
     from concurrent.futures import Future
     from concurrent.futures.process import BrokenProcessPool
 
-    from cbfsac_cli.runtime.execution.pool import stream_results
+    from cbfsac_cli.runtime.execution.streaming import stream_results
 
     submitted = []
 

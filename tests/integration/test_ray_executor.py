@@ -5,6 +5,7 @@ line. The commands run as subprocesses, as a user runs them (ray.init is for a p
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -38,6 +39,15 @@ def _cbfsac(url: str, *args: str, env: dict[str, str] | None = None,
                           text=True, env=env, timeout=timeout)
     assert "Traceback" not in done.stderr, done.stderr[-3000:]
     return done
+
+
+def _stored(engine) -> int:  # noqa: ANN001 - an Engine
+    """Episodes in the store so far (0 while the command is still creating it)."""
+    try:
+        with engine.connect() as conn:
+            return int(conn.execute(select(func.count()).select_from(Episode)).scalar_one())
+    except Exception:  # noqa: BLE001 - the store is created by the command
+        return 0
 
 
 def _episodes(url: str, run_id: int):  # noqa: ANN202 - a DataFrame
@@ -83,13 +93,7 @@ def test_ctrl_c_cancels_the_episodes_in_flight_and_resume_finishes_the_run(pg_ur
     command = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                env=ray_cluster.env, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     engine = make_engine(pg_url)
-
-    def stored() -> int:
-        try:
-            with engine.connect() as conn:
-                return int(conn.execute(select(func.count()).select_from(Episode)).scalar_one())
-        except Exception:  # noqa: BLE001 - the store is created by the command
-            return 0
+    stored = functools.partial(_stored, engine)
 
     deadline = time.monotonic() + 240
     while stored() < 3 and time.monotonic() < deadline and command.poll() is None:
@@ -155,13 +159,7 @@ def test_a_ray_worker_killed_mid_episode_is_retried_and_the_eval_completes_once(
             "own:0-5", "--trials", "2", "--executor", "ray", "--ray-address", ray_cluster.address, "--json"]
     command = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ray_cluster.env)
     engine = make_engine(pg_url)
-
-    def stored() -> int:
-        try:
-            with engine.connect() as conn:
-                return int(conn.execute(select(func.count()).select_from(Episode)).scalar_one())
-        except Exception:  # noqa: BLE001 - the store is created by the command
-            return 0
+    stored = functools.partial(_stored, engine)
 
     def running_episodes() -> list[int]:  # Ray names a worker's process after the task it runs
         found = []

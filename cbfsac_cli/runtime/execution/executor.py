@@ -49,7 +49,7 @@ class EpisodeExecutor(Protocol):
             ready: Callable[[], bool] | None = None) -> Iterator[tuple[Job, EpisodeResult]]:
         """(job, result) as episodes finish (in job order when `ordered`), each recorded into run
         `record_into` first when given. Jobs are read lazily, one as a worker frees up (with `ready`: only while
-        it holds and once the results finished so far are recorded and handed on: pool.stream_results); closing
+        it holds and once the results finished so far are recorded and handed on: streaming.stream_results); closing
         the iterator (or Ctrl-C) cancels the episodes not yet finished."""
         ...
 

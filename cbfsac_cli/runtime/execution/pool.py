@@ -16,7 +16,7 @@ import threading
 import time
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 
@@ -28,6 +28,7 @@ from cbfsac_cli.modes import CbfMode
 from cbfsac_cli.runtime import params
 from cbfsac_cli.runtime.episode.alpha_sources import AlphaSource
 from cbfsac_cli.runtime.episode.loop import EpisodeResult, EpisodeRunner, EpisodeSpec
+from cbfsac_cli.runtime.execution.streaming import stream_results, when_ready
 from cbfsac_cli.runtime.execution.worker_start import prepare_workers, sigint_ignored, worker_context
 
 
@@ -226,7 +227,7 @@ class WorkerPool:
         if self.workers == 1:
             if self._local is None:
                 self._local = EpisodeWorker(self.setup)
-            for job in _when_ready(jobs, ready):
+            for job in when_ready(jobs, ready):
                 yield job, self._local.run(job)
             return
         yield from stream_results(self._submit, self.workers, iter(jobs), ordered,
@@ -246,147 +247,6 @@ class WorkerPool:
                 self._pool.shutdown(wait=False, cancel_futures=True)
                 self._pool = None
         raise BrokenProcessPool("the worker processes could not be started again")
-
-
-def stream_results(submit: Callable[[Job], Future[EpisodeResult]], capacity: int, jobs: Iterator[Job],
-                   ordered: bool, cancel: Callable[[Future[EpisodeResult]], None] | None = None,
-                   retry: Callable[[BaseException], bool] | None = None, retries: int = 0,
-                   ready: Callable[[], bool] | None = None) -> Iterator[tuple[Job, EpisodeResult]]:
-    """(job, result) of `capacity` episodes kept in flight through `submit` (any executor that hands back a
-    concurrent Future: the process pool, Ray), as they finish or, when `ordered`, in job order. `cancel(future)`
-    stops an episode still pending when the stream is closed (default: Future.cancel). An episode whose future
-    fails with an error `retry` accepts (its worker was lost) is submitted again, up to `retries` times; beyond,
-    or for any other error, the error is raised. ready: the next job is taken from `jobs` only while ready() holds
-    and once every result finished so far was handed on (a job made from what the caller did with them: a
-    collector's lag bound), results still flowing meanwhile; a worker may idle while it waits."""
-    if ready is not None:
-        yield from _stream_when_ready(submit, capacity, jobs, ordered, cancel, retry, retries, ready)
-        return
-    pending: dict[Future[EpisodeResult], int] = {}
-    running: dict[int, Job] = {}  # by job index, until yielded (a job may carry a policy's weights)
-    submitted = 0
-    finished: dict[int, EpisodeResult] = {}
-    next_out, exhausted = 0, False  # next_out: the next job index an ordered stream yields
-
-    def refill() -> None:
-        # One episode per worker, none queued: a job is made when it can start, and Ctrl-C has only the
-        # running episodes to stop. Refilled before results are handed on, so no worker waits while the
-        # caller stores an episode (in waves of two, one idled behind the longer episode of each pair).
-        nonlocal exhausted, submitted
-        while not exhausted and len(pending) < capacity:
-            job = next(jobs, None)
-            if job is None:
-                exhausted = True
-                return
-            pending[submit(job)] = submitted
-            running[submitted] = job
-            submitted += 1
-
-    again: dict[int, int] = {}  # job index -> times it was run again
-
-    def settle(future: Future[EpisodeResult]) -> None:
-        index = pending.pop(future)
-        try:
-            finished[index] = future.result()
-        except Exception as exc:
-            if retry is None or not retry(exc) or again.get(index, 0) >= retries:
-                raise
-            again[index] = again.get(index, 0) + 1
-            pending[submit(running[index])] = index  # the same job: its seed, so the same episode
-
-    try:
-        refill()
-        while pending or finished:
-            if pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    settle(future)
-                refill()
-            if ordered:
-                while next_out in finished:
-                    yield running.pop(next_out), finished.pop(next_out)
-                    next_out += 1
-            else:
-                for index in sorted(finished):
-                    yield running.pop(index), finished.pop(index)
-    finally:
-        for future in pending:
-            if cancel is None:
-                future.cancel()
-            else:
-                cancel(future)
-
-
-#: [s] how often a stream waiting on `ready` looks again (and at the episodes in flight).
-READY_POLL_S = 0.05
-
-
-def _when_ready(jobs: Iterable[Job], ready: Callable[[], bool] | None) -> Iterator[Job]:
-    """The jobs, each taken only once ready() holds (as they come without a `ready`)."""
-    if ready is None:
-        yield from jobs
-        return
-    jobs = iter(jobs)
-    while True:
-        while not ready():
-            time.sleep(READY_POLL_S)
-        job = next(jobs, None)
-        if job is None:
-            return
-        yield job
-
-
-def _stream_when_ready(submit: Callable[[Job], Future[EpisodeResult]], capacity: int, jobs: Iterator[Job],
-                       ordered: bool, cancel: Callable[[Future[EpisodeResult]], None] | None,
-                       retry: Callable[[BaseException], bool] | None, retries: int,
-                       ready: Callable[[], bool]) -> Iterator[tuple[Job, EpisodeResult]]:
-    """stream_results with `ready`: a job is issued only while nothing finished is waiting to be handed on and
-    ready() holds, so the job is made from every result that has come back (a collector's version then covers
-    them); results are collected every READY_POLL_S while it waits."""
-    pending: dict[Future[EpisodeResult], int] = {}
-    running: dict[int, Job] = {}
-    finished: dict[int, EpisodeResult] = {}
-    again: dict[int, int] = {}
-    submitted, next_out, exhausted = 0, 0, False
-    try:
-        while True:
-            if pending:
-                done, _ = wait(pending, timeout=READY_POLL_S, return_when=FIRST_COMPLETED)
-                for future in done:
-                    index = pending.pop(future)
-                    try:
-                        finished[index] = future.result()
-                    except Exception as exc:
-                        if retry is None or not retry(exc) or again.get(index, 0) >= retries:
-                            raise
-                        again[index] = again.get(index, 0) + 1
-                        pending[submit(running[index])] = index
-            if ordered:
-                while next_out in finished:
-                    yield running.pop(next_out), finished.pop(next_out)
-                    next_out += 1
-            else:
-                for index in sorted(finished):
-                    yield running.pop(index), finished.pop(index)
-            while (not exhausted and len(pending) < capacity and not any(f.done() for f in pending)
-                   and (ordered or not finished) and ready()):
-                job = next(jobs, None)
-                if job is None:
-                    exhausted = True
-                    break
-                pending[submit(job)] = submitted
-                running[submitted] = job
-                submitted += 1
-            if exhausted and not pending and not finished:
-                return
-            if not pending and not exhausted:
-                time.sleep(READY_POLL_S)  # nothing in flight: waiting on ready()
-    finally:
-        for future in pending:
-            if cancel is None:
-                future.cancel()
-            else:
-                cancel(future)
 
 
 def run_jobs(jobs: Sequence[Job], setup: WorkerSetup, workers: int,

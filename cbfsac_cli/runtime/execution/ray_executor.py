@@ -31,8 +31,9 @@ from sqlalchemy.engine import Engine
 from cbfsac_cli import __version__
 from cbfsac_cli.errors import CbfsacError, ClusterError, UsageError
 from cbfsac_cli.runtime.episode.loop import EpisodeResult
-from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup, stream_results
+from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup
 from cbfsac_cli.runtime.execution.recording import record
+from cbfsac_cli.runtime.execution.streaming import stream_results
 from cbfsac_cli.store import episodes as episode_store
 from cbfsac_cli.store.engine import make_engine, parse_url, user_errors
 

@@ -26,9 +26,10 @@ def _short(iso: object) -> str:
 
 
 def _row(run, episodes: dict[int, int], versions: dict[int, int]) -> dict[str, object]:  # noqa: ANN001 - RunInfo
+    from cbfsac_cli.store.engine import masked_passwords
     from cbfsac_cli.store.runs import shown_status
 
-    return {"id": run.id, "kind": run.kind, "command": run.command, "status": shown_status(run),
+    return {"id": run.id, "kind": run.kind, "command": masked_passwords(run.command), "status": shown_status(run),
             "owner_host": run.owner_host, "owner_pid": run.owner_pid, "started_at": run.started_at.isoformat(),
             "ended_at": None if run.ended_at is None else run.ended_at.isoformat(), "alpha": run.alpha,
             "episodes": episodes.get(run.id, 0), "versions": versions.get(run.id, 0)}

@@ -141,8 +141,10 @@ def executor_spec(executor: ExecutorName, workers: int | None, ray_address: str 
 
 
 def command_line() -> str:
-    """The command as the user typed it, stored with each run."""
-    return shlex.join(["cbfsac", *sys.argv[1:]])
+    """The command as the user typed it, stored with each run, with any store password masked."""
+    from cbfsac_cli.store.engine import masked_passwords
+
+    return masked_passwords(shlex.join(["cbfsac", *sys.argv[1:]]))
 
 
 # `cbfsac <command>` where a message suggests one; "cbfsac.db" or "cbfsac_cli" never match.

@@ -16,6 +16,7 @@ from cbfsac_cli.report.gather import config_differences, source_commit
 from cbfsac_cli.report.notes import BARN_SCORE_NOTE, FEW_EPISODES, FEW_MARK, few_note, how_many_few
 from cbfsac_cli.report.render import Document, Section, TableBlock
 from cbfsac_cli.store import RunInfo
+from cbfsac_cli.store.engine import masked_passwords
 
 
 def _world_cell(table: pd.DataFrame | dict, name: str, digits: int = 3) -> list[str] | str:
@@ -173,7 +174,7 @@ def _runs_paragraph(runs: Sequence[RunInfo], frame: pd.DataFrame) -> str:
     """Which eval runs the report used, with their commands and episode counts."""
     counts = frame.groupby("run_id").size()
     parts = [f"{r.id} ({r.status}, {int(counts.get(r.id, 0))} episodes, {r.started_at:%Y-%m-%d %H:%M} UTC: "
-             f"{r.command})" for r in runs]
+             f"{masked_passwords(r.command)})" for r in runs]
     return "Eval runs used: " + "; ".join(parts) + "."
 
 

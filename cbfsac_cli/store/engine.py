@@ -292,6 +292,16 @@ def _masked(text: str) -> str:
     return _PASSWORD.sub(r"\1***@", text)
 
 
+#: A URL inside a line of text (a stored command line): a scheme, "://", then up to the next blank.
+_URL_IN_TEXT = re.compile(r"[A-Za-z][\w+.-]*://\S+")
+
+
+def masked_passwords(text: str) -> str:
+    """`text` (a command line, a message) with the password of every URL in it masked (display_url): what a run
+    stores as its command and what listings print of it, so `--db postgresql://user:secret@...` keeps no secret."""
+    return _URL_IN_TEXT.sub(lambda m: display_url(m.group(0)), text)
+
+
 def store_error(exc: BaseException, url: str) -> CbfsacError | None:
     """The one-line error for a database failure the user's setup causes (server unreachable, database
     missing, a file that is no database, a damaged file); None for anything else (a bug: keep its traceback)."""

@@ -148,3 +148,16 @@ def test_a_postgresql_role_that_may_only_read_can_inspect_the_store(pg_url: str)
         assert result.exit_code == 0, (args, result.stderr)
     assert json.loads(runner.invoke(app, ["--db", reader, "runs", "--json"]).output)[0]["status"] == "probably crashed"
     assert find_run(make_engine(pg_url), dead).status == "running"  # nothing was written
+
+
+def test_a_store_password_never_reaches_a_run_or_a_listing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from cbfsac_cli.cli.state import command_line
+
+    typed = ["cbfsac", "--db", "postgresql://cbf:s3cr@t@db.lab/store", "eval", "--controller", "pd"]
+    monkeypatch.setattr("sys.argv", typed)
+    assert command_line() == "cbfsac --db postgresql://cbf:***@db.lab/store eval --controller pd"
+    engine, url = _store(tmp_path)
+    start_run(engine, "eval", " ".join(typed), {}, "0.1.0")  # as a run of an older cbfsac stored it
+    for args in (["runs"], ["runs", "--json"], ["runs", "show", "1", "--json"]):
+        result = runner.invoke(app, ["--db", url, *args])
+        assert result.exit_code == 0 and "s3cr" not in result.output and "cbf:***@db.lab" in result.output

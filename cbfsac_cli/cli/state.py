@@ -102,7 +102,7 @@ def workers_option() -> Any:  # noqa: ANN401 - a Typer OptionInfo
 
 def executor_option() -> Any:  # noqa: ANN401
     return typer.Option(ExecutorName.local, "--executor", help="Where episodes run: local worker processes, or "
-                        "a Ray cluster (README: Many machines).")
+                        "a Ray cluster (docs/many-machines.md).")
 
 
 def ray_address_option() -> Any:  # noqa: ANN401

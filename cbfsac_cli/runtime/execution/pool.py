@@ -6,12 +6,8 @@ each in one transaction as it arrives, so an interruption keeps every finished e
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import functools
 import os
-import signal
-import sys
 import threading
 import time
 import zlib
@@ -29,7 +25,12 @@ from cbfsac_cli.runtime import params
 from cbfsac_cli.runtime.episode.alpha_sources import AlphaSource
 from cbfsac_cli.runtime.episode.loop import EpisodeResult, EpisodeRunner, EpisodeSpec
 from cbfsac_cli.runtime.execution.streaming import stream_results, when_ready
-from cbfsac_cli.runtime.execution.worker_start import prepare_workers, sigint_ignored, worker_context
+from cbfsac_cli.runtime.execution.worker_start import (
+    killed_with_parent,
+    prepare_workers,
+    sigint_ignored,
+    worker_context,
+)
 
 
 @dataclass(frozen=True)
@@ -137,7 +138,6 @@ class EpisodeWorker:
 _WORKER: EpisodeWorker | None = None
 #: [s]: how often a worker checks that the process that started it is still alive.
 PARENT_POLL_S = 0.5
-_PR_SET_PDEATHSIG = 1
 
 
 def _alive(pid: int) -> bool:
@@ -157,9 +157,7 @@ def die_with_parent(parent: int) -> None:
     when the pool's process does); everywhere a daemon thread also exits once `parent` is gone or this process
     was re-parented. Without it a killed `--workers 2` parent left both workers alive, 300 MB each, some still
     simulating at full CPU."""
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):  # the watchdog below still ends it
-            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    killed_with_parent()  # where it cannot, the watchdog below still ends it
     direct = os.getppid()
 
     def watch() -> None:

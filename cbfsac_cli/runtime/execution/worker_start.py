@@ -49,12 +49,9 @@ _PR_SET_PDEATHSIG = 1
 PARENT_ENV = "CBFSAC_FORK_SERVER_PARENT"
 
 
-def end_with_parent() -> None:
-    """On Linux, have the kernel SIGKILL this process the moment its parent dies (kill -9 included): for the fork
-    server, whose preload imports take seconds, during which it outlived a killed command by 5-7 s. A parent that
-    died before this ran (PARENT_ENV names it) ends the server at once. Elsewhere nothing: the server then
-    notices its parent gone when the imports are done."""
-    import os
+def killed_with_parent() -> None:
+    """On Linux, have the kernel SIGKILL this process the moment its parent dies (kill -9 included: prctl
+    PR_SET_PDEATHSIG); elsewhere, or where the call fails, nothing (the callers have their own fallbacks)."""
     import sys
 
     if not sys.platform.startswith("linux"):
@@ -64,7 +61,15 @@ def end_with_parent() -> None:
 
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
-    expected = os.environ.get(PARENT_ENV)
+
+
+def end_with_parent() -> None:
+    """The fork server ends with the command that started it: killed_with_parent, and at once if that command
+    (PARENT_ENV names it) died before this ran; its preload imports take seconds, during which it outlived a
+    killed command by 5-7 s. PARENT_ENV leaves the server's environment here, so no worker it forks inherits it.
+    Without the kernel's signal the server notices its parent gone when the imports are done."""
+    killed_with_parent()
+    expected = os.environ.pop(PARENT_ENV, None)
     if expected is not None and expected != str(os.getppid()):
         os._exit(1)
 

@@ -195,13 +195,6 @@ class LearnerProcess:
             self._finished.value += 1
         self.check()
 
-    def wait_for(self, updates: int, poll_s: float = POLL_S) -> None:
-        """Block until the learner has run `updates` updates in all, or cannot train yet (starved); raises
-        LearnerError when it failed meanwhile."""
-        while self.updates < updates and not self.starved:
-            self.check()
-            time.sleep(poll_s)
-
     def check(self) -> None:
         """Raise LearnerError when the learner has failed or died."""
         if self.error is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import socket
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -109,7 +110,7 @@ def reap_crashed(engine: Engine) -> list[int]:
     """Mark `crashed` every running run whose owner process on this host is gone (kill -9, a power cut, an
     out-of-memory kill: nothing ran to end it), with ended_at now; returns their ids. Runs owned on other hosts
     are left to those hosts (`cbfsac runs end`). On a store this user cannot write (a read-only file or role)
-    nothing is marked and [] comes back: readers show such a run as probably crashed (`probably_crashed`)."""
+    nothing is marked and [] comes back: readers show such a run as probably crashed (`shown_status`)."""
     with read_scope(engine) as conn:
         rows = conn.execute(select(_R.c.id, _R.c.owner_host, _R.c.owner_pid).where(_R.c.status == "running")).all()
     dead = [int(i) for i, host, pid in rows if not _owner_alive(host, pid)]
@@ -139,15 +140,24 @@ def refuses_writes(exc: DBAPIError) -> bool:
     return "readonly database" in text or ("read-only" in text and "transaction" in text)
 
 
-def probably_crashed(run: RunInfo) -> bool:
-    """A run still marked running whose owner process on this host is gone: crashed, though the store was not
-    written to say so (read-only). Another host's run cannot be judged from here."""
-    return run.status == "running" and not _owner_alive(run.owner_host, run.owner_pid)
+def _shown(status: str, host: str | None, pid: int | None) -> str:
+    """The stored status, or "probably crashed" for a run still marked running whose owner process on this host
+    is gone: crashed, though the store was not written to say so (read-only). Another host's run cannot be
+    judged from here."""
+    return "probably crashed" if status == "running" and not _owner_alive(host, pid) else status
 
 
 def shown_status(run: RunInfo) -> str:
-    """The status a listing shows: the stored one, or "probably crashed" (probably_crashed)."""
-    return "probably crashed" if probably_crashed(run) else run.status
+    """The status a listing shows for `run` (_shown)."""
+    return _shown(run.status, run.owner_host, run.owner_pid)
+
+
+@retrying
+def status_counts(engine: Engine) -> dict[str, int]:
+    """Runs per shown status, from the three columns it needs (not every run's config)."""
+    with read_scope(engine) as conn:
+        rows = conn.execute(select(_R.c.status, _R.c.owner_host, _R.c.owner_pid)).all()
+    return dict(sorted(Counter(_shown(status, host, pid) for status, host, pid in rows).items()))
 
 
 @retrying

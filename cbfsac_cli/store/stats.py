@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import Counter
 from dataclasses import dataclass
 
 from sqlalchemy import Engine, func, select
@@ -10,7 +9,7 @@ from sqlalchemy import Engine, func, select
 from cbfsac_cli.store.engine import display_url, read_scope
 from cbfsac_cli.store.models import Base
 from cbfsac_cli.store.policies import PolicyMeta, latest_policy
-from cbfsac_cli.store.runs import list_runs, reap_crashed, shown_status
+from cbfsac_cli.store.runs import reap_crashed, status_counts
 from cbfsac_cli.store.schema import current_revision, head_revision
 from cbfsac_cli.store.worlds import world_sets
 
@@ -54,5 +53,4 @@ def run_statuses(engine: Engine) -> dict[str, int]:
     """Runs per status, after marking crashed the running ones whose process on this host is gone; on a store
     this user cannot write, those count as "probably crashed" instead."""
     reap_crashed(engine)
-    counts = Counter(shown_status(run) for run in list_runs(engine))
-    return dict(sorted(counts.items()))
+    return status_counts(engine)

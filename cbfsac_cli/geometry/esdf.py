@@ -262,6 +262,6 @@ class IncrementalEsdf:
         fresh = np.full(targets.shape[0], self.max_distance)
         if box.any():
             offset = SURFACE_OFFSET_CELLS * self.resolution
-            centre = distance_at(box, ti - i0, tj - j0) * self.resolution
+            centre = distance_at(box, ti - i0, tj - j0, validate=False) * self.resolution  # box.any(): checked
             fresh = np.minimum(centre - offset, self.max_distance)
         self.values.reshape(-1)[targets] = fresh

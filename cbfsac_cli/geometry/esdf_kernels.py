@@ -26,14 +26,19 @@ def distance_to_occupied(occupied: np.ndarray) -> np.ndarray:
     return _distance_grid(_checked(occupied))
 
 
-def distance_at(occupied: np.ndarray, cells_i: np.ndarray, cells_j: np.ndarray) -> np.ndarray:
+def distance_at(occupied: np.ndarray, cells_i: np.ndarray, cells_j: np.ndarray, *,
+                validate: bool = True) -> np.ndarray:
     """distance_to_occupied(occupied) at the cells (cells_i[k], cells_j[k]) only: (k,) [cells]. The column pass
     runs over the whole grid, then each cell searches the columns outward from its own and stops once the
     column offset alone is no nearer than the best found; IncrementalEsdf._clear needs a few hundred to a few
-    thousand cells of a box, where the row pass over the targets' rows cost twice as much (docs/performance.md)."""
-    occupied = _checked(occupied)
+    thousand cells of a box, where the row pass over the targets' rows cost twice as much (docs/performance.md).
+    validate=False: the caller guarantees a 2-D grid holding an occupied cell and cells inside it (_clear has
+    checked both; the checks cost ~15 us of a ~90 us call)."""
     cells_i = np.ascontiguousarray(cells_i, dtype=np.int64)
     cells_j = np.ascontiguousarray(cells_j, dtype=np.int64)
+    if not validate:
+        return _distance_cells(np.ascontiguousarray(occupied, dtype=np.bool_), cells_i, cells_j)
+    occupied = _checked(occupied)
     nx, ny = occupied.shape
     if cells_i.shape != cells_j.shape or cells_i.ndim != 1:
         raise ValueError("distance_at needs two 1-D index arrays of one length")

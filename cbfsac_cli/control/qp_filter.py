@@ -172,11 +172,20 @@ def _classify(u_Lambda: np.ndarray, u: np.ndarray, lg: np.ndarray, c: float, bou
 
 
 def _normalised(lg: np.ndarray, c: float) -> tuple[np.ndarray, float]:
-    """(n, c / |L_g h|): the constraint row scaled so the slack is a distance in the input plane."""
+    """(n, c / |L_g h|): the constraint row scaled so the slack is a distance in the input plane (|L_g h| > 0:
+    a row free of u never reaches a solver, _input_free)."""
     norm = float(np.hypot(lg[0], lg[1]))
-    if norm <= _LG_ZERO:
-        return np.zeros(2), (1.0 if c > 0.0 else -1.0)  # 0 >= c: violated by 1 or satisfied
     return np.asarray(lg, dtype=float) / norm, c / norm
+
+
+def _input_free(u_Lambda: np.ndarray, row: ZcbfRow, bounds: Bounds) -> tuple[np.ndarray, FilterInfo] | None:
+    """The answer where the row does not depend on u (|L_g h| ~ 0): the box-clipped u_Lambda, as the closed form
+    gives it; None otherwise. The solver paths take it without solving: on that degenerate row Clarabel stopped
+    1.2e-4 inside the box bound (hypothesis: u_Lambda (3, 0), lf -1, lg 0, h 0)."""
+    if float(np.hypot(row.lg[0], row.lg[1])) > _LG_ZERO:
+        return None
+    u = np.clip(np.asarray(u_Lambda, dtype=float), [bounds.a_min, -bounds.omega_max], [bounds.a_max, bounds.omega_max])
+    return u, _classify(u_Lambda, u, row.lg, row.c, bounds)
 
 
 def _solver_row(row: ZcbfRow) -> tuple[float, np.ndarray, float]:
@@ -207,6 +216,9 @@ class ClarabelFilter:
         self._cones = [clarabel.NonnegativeConeT(6)]
 
     def certify(self, u_Lambda: np.ndarray, row: ZcbfRow, bounds: Bounds) -> tuple[np.ndarray, FilterInfo]:
+        free = _input_free(u_Lambda, row, bounds)
+        if free is not None:
+            return free
         c, n, c_n = _solver_row(row)
         A = np.array(
             [
@@ -246,6 +258,9 @@ class CvxpyFilter:
         self._solver = cp.CLARABEL
 
     def certify(self, u_Lambda: np.ndarray, row: ZcbfRow, bounds: Bounds) -> tuple[np.ndarray, FilterInfo]:
+        free = _input_free(u_Lambda, row, bounds)
+        if free is not None:
+            return free
         c, n, c_n = _solver_row(row)
         self._u_Lambda.value = np.asarray(u_Lambda, dtype=float)
         self._n.value, self._c.value = n, c_n

@@ -34,13 +34,7 @@ import math
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from cbfsac_cli.geometry.esdf_kernels import (
-    distance_at,
-    distance_to_occupied,
-    sourced_from,
-    stamp_discs,
-    stamp_reach,
-)
+from cbfsac_cli.geometry.esdf_kernels import clear_sourced, distance_to_occupied, stamp_discs, stamp_reach
 from cbfsac_cli.geometry.field import FieldSample
 
 #: Offset from occupied cell centres to the modelled surface [cells] (see module doc).
@@ -245,23 +239,6 @@ class IncrementalEsdf:
         return self._esdf
 
     def _clear(self, removed: np.ndarray, occupied: np.ndarray) -> None:
-        """Recompute the cells whose nearest occupied cell was one of `removed` (flat indices)."""
-        nx, ny = self.values.shape
-        stale = sourced_from(self.values, self._stamp, self._reach, removed, self.max_distance)
-        targets = np.flatnonzero(stale)
-        if targets.shape[0] == 0:
-            return
-        # Only occupied cells within the disc radius of a target can be its nearest unsaturated source, so the
-        # distances within the targets' box grown by that radius are exact for them; cheaper than a k-d tree
-        # over the box's sources once a mover has left (thousands of targets: bench/sim.py).
-        ti, tj = np.divmod(targets, ny)
-        r = self._radius
-        i0, i1 = max(int(ti.min()) - r, 0), min(int(ti.max()) + r + 1, nx)
-        j0, j1 = max(int(tj.min()) - r, 0), min(int(tj.max()) + r + 1, ny)
-        box = occupied[i0:i1, j0:j1]
-        fresh = np.full(targets.shape[0], self.max_distance)
-        if box.any():
-            offset = SURFACE_OFFSET_CELLS * self.resolution
-            centre = distance_at(box, ti - i0, tj - j0, validate=False) * self.resolution  # box.any(): checked
-            fresh = np.minimum(centre - offset, self.max_distance)
-        self.values.reshape(-1)[targets] = fresh
+        """Recompute the cells whose nearest occupied cell was one of `removed` (flat indices) from `occupied`."""
+        clear_sourced(self.values, self._stamp, self._reach, removed, self._occupied, occupied, self.max_distance,
+                      SURFACE_OFFSET_CELLS * self.resolution, self.resolution)

@@ -26,20 +26,13 @@ def distance_to_occupied(occupied: np.ndarray) -> np.ndarray:
     return _distance_grid(_checked(occupied))
 
 
-def distance_at(occupied: np.ndarray, cells_i: np.ndarray, cells_j: np.ndarray, *,
-                validate: bool = True) -> np.ndarray:
+def distance_at(occupied: np.ndarray, cells_i: np.ndarray, cells_j: np.ndarray) -> np.ndarray:
     """distance_to_occupied(occupied) at the cells (cells_i[k], cells_j[k]) only: (k,) [cells]. The column pass
-    runs over the whole grid, then each cell searches the columns outward from its own and stops once the
-    column offset alone is no nearer than the best found; IncrementalEsdf._clear needs a few hundred to a few
-    thousand cells of a box, where the row pass over the targets' rows cost twice as much (docs/performance.md).
-    validate=False: the caller guarantees a 2-D grid holding an occupied cell and cells inside it (_clear has
-    checked both; the checks cost ~15 us of a ~90 us call)."""
-    cells_i = np.ascontiguousarray(cells_i, dtype=np.int64)
-    cells_j = np.ascontiguousarray(cells_j, dtype=np.int64)
-    if not validate:
-        return _distance_cells(np.ascontiguousarray(occupied, dtype=np.bool_), cells_i, cells_j)
+    runs over the whole grid, then each cell searches the columns outward from its own (nearest_square)."""
     occupied = _checked(occupied)
     nx, ny = occupied.shape
+    cells_i = np.ascontiguousarray(cells_i, dtype=np.int64)
+    cells_j = np.ascontiguousarray(cells_j, dtype=np.int64)
     if cells_i.shape != cells_j.shape or cells_i.ndim != 1:
         raise ValueError("distance_at needs two 1-D index arrays of one length")
     if cells_i.shape[0] and (cells_i.min() < 0 or cells_i.max() >= nx or cells_j.min() < 0 or cells_j.max() >= ny):
@@ -57,20 +50,26 @@ def _checked(occupied: np.ndarray) -> np.ndarray:
 @numba.njit(cache=True, nogil=True)
 def _column_squares(occupied: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """(nx, ny) int: squared distance to the nearest occupied cell of the same column, nx^2 + ny^2 + 1 (more
-    than any squared distance on the grid) where the column holds none."""
+    than any squared distance on the grid) where the column holds none. Row by row, all columns at once: the
+    grid is row-major, and walking each column down its rows cost 1.5x more (strided loads; docs/performance.md)."""
     nx, ny = occupied.shape
-    far = nx * nx + ny * ny + 1
-    column = np.empty((nx, ny), np.int64)
-    for j in range(ny):
-        d = -1
-        for i in range(nx):
-            d = 0 if occupied[i, j] else (d + 1 if d >= 0 else -1)
-            column[i, j] = far if d < 0 else d * d
-        d = -1
-        for i in range(nx - 1, -1, -1):
-            d = 0 if occupied[i, j] else (d + 1 if d >= 0 else -1)
-            if d >= 0 and d * d < column[i, j]:
-                column[i, j] = d * d
+    far = np.int32(nx * nx + ny * ny + 1)
+    none = np.int32(nx + ny)  # a run this long is no occupied cell: none^2 > far
+    column = np.empty((nx, ny), np.int32)
+    run = np.full(ny, none, np.int32)  # distance to the nearest occupied cell met so far in each column
+    for i in range(nx):  # from above
+        cells, out = occupied[i], column[i]
+        for j in range(ny):
+            d = np.int32(0) if cells[j] else min(run[j] + np.int32(1), none)
+            run[j] = d
+            out[j] = min(d * d, far)
+    run[:] = none
+    for i in range(nx - 1, -1, -1):  # from below
+        cells, out = occupied[i], column[i]
+        for j in range(ny):
+            d = np.int32(0) if cells[j] else min(run[j] + np.int32(1), none)
+            run[j] = d
+            out[j] = min(out[j], d * d)
     return column
 
 
@@ -109,22 +108,30 @@ def _distance_grid(occupied: np.ndarray) -> np.ndarray:  # pragma: no cover - co
 
 
 @numba.njit(cache=True, nogil=True)
+def _nearest_square(row: np.ndarray, j: int) -> int:  # pragma: no cover - compiled
+    """The least squared distance [cells^2] from column j of a row of _column_squares to an occupied cell:
+    min over q of (q - j)^2 + row[q], searched outward from j until the column offset alone is no nearer
+    (a few hundred to a few thousand cells of a box, where a row pass over the targets' rows cost more:
+    docs/performance.md)."""
+    ny = row.shape[0]
+    best = row[j]
+    s = 1
+    while s * s < best and (j - s >= 0 or j + s < ny):
+        if j - s >= 0 and s * s + row[j - s] < best:
+            best = s * s + row[j - s]
+        if j + s < ny and s * s + row[j + s] < best:
+            best = s * s + row[j + s]
+        s += 1
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
 def _distance_cells(occupied: np.ndarray, cells_i: np.ndarray,
                     cells_j: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    ny = occupied.shape[1]
     column = _column_squares(occupied)
     out = np.empty(cells_i.shape[0])
     for k in range(cells_i.shape[0]):
-        row, j = column[cells_i[k]], cells_j[k]
-        best = row[j]
-        s = 1
-        while s * s < best and (j - s >= 0 or j + s < ny):
-            if j - s >= 0 and s * s + row[j - s] < best:
-                best = s * s + row[j - s]
-            if j + s < ny and s * s + row[j + s] < best:
-                best = s * s + row[j + s]
-            s += 1
-        out[k] = np.sqrt(float(best))
+        out[k] = np.sqrt(float(_nearest_square(column[cells_i[k]], cells_j[k])))
     return out
 
 
@@ -145,15 +152,26 @@ def stamp_discs(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray, cells:
     _stamp_discs(values, stamp, reach, np.ascontiguousarray(cells, dtype=np.int64))
 
 
-def sourced_from(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray, cells: np.ndarray,
-                 saturated: float) -> np.ndarray:
-    """(nx, ny) bool: the grid cells within reach (stamp_reach at `saturated`, the field's max distance) whose
-    value equals, within 1e-9, the stamp of one of `cells` (flat indices) at them and lies below `saturated`:
-    the cells whose nearest occupied cell may be one of `cells`. (A cell beyond reach with a value within 1e-9
-    below saturation took it from another source, so it needs no recomputing.)"""
-    out = np.zeros(values.shape, dtype=np.bool_)
-    _sourced_from(values, stamp, reach, np.ascontiguousarray(cells, dtype=np.int64), saturated, out)
-    return out
+def clear_sourced(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray, cells: np.ndarray,
+                  before: np.ndarray, occupied: np.ndarray, saturated: float, offset: float, resolution: float) -> int:
+    """Recompute in place the values that came from `cells` (flat indices), occupied in `before` and not in
+    `occupied` ((nx, ny) bool, the map before and after); returns how many were recomputed.
+
+    values (nx, ny) [m] is the field of `before`: min over its occupied cells of the stamp (2r + 1, 2r + 1; its
+    reach from stamp_reach at `saturated`, the field's max distance [m]), so a value that came from a removed
+    cell equals, within 1e-9, that cell's stamp at it and lies below `saturated`. Those cells are found, then
+    set to the distance to the nearest cell of `occupied` (at most r away, else saturated) with the distance
+    transform's arithmetic, sqrt(integer) * resolution - offset, from the column pass over the found cells' box
+    grown by r. One compiled call: the mask, its indices and the box cost ~40 us more in numpy (bench/sim.py).
+
+    Where one of a removed cell's eight neighbours is occupied in `before`, the half-plane of points nearer to
+    that neighbour is not searched: a value there is at most the neighbour's distance, below the cell's (square
+    roots of distinct integers), so it did not come from the cell, and where it ties one within 1e-9 it came
+    from a source that stays or is searched from that neighbour. An obstacle's edge cell has two to five such
+    neighbours, and the search shrinks ~3x (bench/sim.py)."""
+    return _clear_sourced(values, stamp, reach, np.ascontiguousarray(cells, dtype=np.int64),
+                          np.ascontiguousarray(before, dtype=np.bool_), np.ascontiguousarray(occupied, dtype=np.bool_),
+                          float(saturated), float(offset), float(resolution))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -171,16 +189,61 @@ def _stamp_discs(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray,
 
 
 @numba.njit(cache=True, nogil=True)
-def _sourced_from(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray, cells: np.ndarray, saturated: float,
-                  out: np.ndarray) -> None:  # pragma: no cover - compiled
+def _clear_sourced(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray, cells: np.ndarray, before: np.ndarray,
+                   occupied: np.ndarray, saturated: float, offset: float,
+                   resolution: float) -> int:  # pragma: no cover - compiled
     nx, ny = values.shape
     r = stamp.shape[0] // 2
+    mark = np.zeros((nx, ny), np.bool_)
+    targets = np.empty(nx * ny, np.int64)
+    n = 0
     for flat in cells:
         ci, cj = flat // ny, flat % ny
-        for i in range(max(ci - r, 0), min(ci + r + 1, nx)):
-            half = reach[i - ci + r]
-            row, line, mark = stamp[i - ci + r], values[i], out[i]
-            for j in range(max(cj - half, 0), min(cj + half + 1, ny)):
+        up, down, right, left = ci + 1 < nx, ci > 0, cj + 1 < ny, cj > 0
+        # A neighbour at (di, dj) is nearer than the cell at offsets (a, b) with a di + b dj > (di^2 + dj^2) / 2.
+        i_lo = ci if down and before[ci - 1, cj] else max(ci - r, 0)  # (-1, 0): a <= -1
+        i_hi = ci if up and before[ci + 1, cj] else min(ci + r, nx - 1)  # (1, 0): a >= 1
+        j_lo = cj if left and before[ci, cj - 1] else 0  # (0, -1): b <= -1
+        j_hi = cj if right and before[ci, cj + 1] else ny - 1  # (0, 1): b >= 1
+        pp = up and right and before[ci + 1, cj + 1]  # (1, 1): a + b >= 2
+        mp = down and right and before[ci - 1, cj + 1]  # (-1, 1): b - a >= 2
+        pm = up and left and before[ci + 1, cj - 1]  # (1, -1): a - b >= 2
+        mm = down and left and before[ci - 1, cj - 1]  # (-1, -1): a + b <= -2
+        for i in range(i_lo, i_hi + 1):
+            a = i - ci
+            half = reach[a + r]
+            lo, hi = max(cj - half, j_lo), min(cj + half, j_hi)
+            if pp:
+                hi = min(hi, cj + 1 - a)
+            if mp:
+                hi = min(hi, cj + 1 + a)
+            if pm:
+                lo = max(lo, cj - 1 + a)
+            if mm:
+                lo = max(lo, cj - 1 - a)
+            row, line, seen = stamp[a + r], values[i], mark[i]
+            for j in range(lo, hi + 1):
                 v = line[j]
-                if abs(v - row[j - cj + r]) <= 1e-9 and v < saturated:
-                    mark[j] = True
+                if not seen[j] and abs(v - row[j - cj + r]) <= 1e-9 and v < saturated:
+                    seen[j] = True
+                    targets[n] = i * ny + j
+                    n += 1
+    if n == 0:
+        return 0
+    i0, i1, j0, j1 = nx, -1, ny, -1
+    for k in range(n):
+        ti, tj = targets[k] // ny, targets[k] % ny
+        i0, i1, j0, j1 = min(i0, ti), max(i1, ti), min(j0, tj), max(j1, tj)
+    # Only occupied cells within r of a target can be its nearest unsaturated source.
+    i0, i1, j0, j1 = max(i0 - r, 0), min(i1 + r + 1, nx), max(j0 - r, 0), min(j1 + r + 1, ny)
+    box = occupied[i0:i1, j0:j1]
+    if not box.any():
+        for k in range(n):
+            values[targets[k] // ny, targets[k] % ny] = saturated
+        return n
+    column = _column_squares(np.ascontiguousarray(box))
+    for k in range(n):
+        ti, tj = targets[k] // ny, targets[k] % ny
+        centre = np.sqrt(float(_nearest_square(column[ti - i0], tj - j0))) * resolution
+        values[ti, tj] = min(centre - offset, saturated)
+    return n

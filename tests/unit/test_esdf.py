@@ -123,6 +123,29 @@ def test_incremental_esdf_equals_the_full_transform_after_any_changes(seed: int,
     assert field.update(occupied.copy()) is not None
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), steps=st.integers(1, 10), discs=st.integers(1, 6))
+def test_incremental_esdf_stays_exact_as_solid_obstacles_move(seed: int, steps: int, discs: int) -> None:
+    """Solid discs that move a cell or two each step (movers) and lose edge cells (a scan's noise): the removed
+    cells have occupied neighbours, so the search for their dependants is cut to the half-planes they can
+    still be nearest in (esdf_kernels.sourced_from); a cut too far leaves a stale value here."""
+    rng = np.random.default_rng(seed)
+    shape = (60, 45)
+    field = IncrementalEsdf(shape, ORIGIN, RES, max_distance=0.8, rebuild_cells=10_000)
+    centres = rng.uniform(0, shape, size=(discs, 2))
+    radii = rng.uniform(0.8, 4.0, size=discs)
+    ii, jj = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+    for _ in range(steps + 1):
+        occupied = np.zeros(shape, bool)
+        for (ci, cj), rad in zip(centres, radii, strict=True):
+            occupied |= (ii - ci) ** 2 + (jj - cj) ** 2 <= rad**2
+        occupied &= rng.random(shape) > 0.1  # holes and ragged edges
+        esdf = field.update(occupied)
+        np.testing.assert_array_equal(esdf.values, esdf_from_occupied(occupied, ORIGIN, RES, 0.8).values)
+        centres += rng.integers(-2, 3, size=centres.shape)
+    assert field.rebuilds == 0  # every map went through the increments
+
+
 def test_incremental_esdf_hands_back_the_same_field_while_the_map_is_unchanged() -> None:
     occupied = np.zeros((40, 40), bool)
     occupied[10, 12] = True

@@ -72,9 +72,12 @@ class TwinQNetwork(nn.Module):
     """The twin critics Q_phi1, Q_phi2 as one module: (obs, action) -> (2, batch).
 
     Layer l of critic j is weight{l}[j] (in, out) and bias{l}[j] (1, out): the critics' weights are stacked on
-    a leading critic axis, so each layer of both critics is one batched matrix product (torch.baddbmm) rather
-    than two calls, and the optimiser and the Polyak average see 2 L tensors instead of 4 L. Mathematically
-    it is two independent ReLU MLPs; nothing is shared between the critics but the input.
+    a leading critic axis, so the optimiser and the Polyak average see 2 L tensors instead of 4 L. The forward
+    pass runs each critic's layers as plain matrix products on views of the stacked tensors: one batched
+    product per layer (baddbmm) made the update ~15 % slower here (bench/sac.py), its backward copying the
+    (2, B, 256) activations and doing the head's (B x 1) x (1 x 256) input gradient as a slow batched product
+    (torch.profiler). Mathematically it is two independent ReLU MLPs; nothing is shared between
+    the critics but the input.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: tuple[int, ...], n_critics: int = 2) -> None:
@@ -103,14 +106,17 @@ class TwinQNetwork(nn.Module):
         computes no weight gradients, and nothing toggles requires_grad on the parameters.
         """
         x = torch.cat([obs, action], dim=-1)
-        h = x.expand(self.n_critics, *x.shape)
-        for k, (weight, bias) in enumerate(self.layers()):
-            if detached:
-                weight, bias = weight.detach(), bias.detach()
-            h = torch.baddbmm(bias, h, weight)
-            if k < self.n_layers - 1:
-                h = h.relu_()  # in place: baddbmm's backward needs its inputs, not its output
-        return h.squeeze(-1)
+        tensors = [(w.detach(), b.detach()) if detached else (w, b) for w, b in self.layers()]
+        layers = [(w.unbind(0), b.unbind(0)) for w, b in tensors]  # views, critic by critic
+        q = []
+        for j in range(self.n_critics):
+            h = x
+            for k, (weight, bias) in enumerate(layers):
+                h = torch.addmm(bias[j], h, weight[j])
+                if k < self.n_layers - 1:
+                    h = h.relu_()  # in place: addmm's backward needs its inputs, not its output
+            q.append(h)
+        return torch.stack(q).squeeze(-1)
 
     def critic_state_dict(self, j: int) -> dict[str, torch.Tensor]:
         """Critic j's weights (copies) in the layout of a single Linear-ReLU critic (`trunk.{2k}.weight` (out, in),

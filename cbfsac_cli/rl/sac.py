@@ -17,7 +17,7 @@ to alpha_dot.
 
 Speed without a change to the algorithm (issue 13; bench/sac.py times it against bench/sac_reference.py, the
 plain two-module form, and tests/unit/test_rl_sac.py checks that one update of each gives the same losses
-and weights): both critics are one TwinQNetwork (stacked weights, one batched product per layer) and so are
+and weights): both critics are one TwinQNetwork (stacked weights: one optimiser tensor per layer) and so are
 their targets; Adam runs fused (one kernel per step over all tensors; foreach where torch lacks the fused CPU
 kernel); the Polyak average is one torch._foreach_lerp_; the actor step reads the critics' weights detached
 instead of toggling requires_grad; ReLUs work in place; beta's gradient is written directly (beta_loss is its

@@ -30,6 +30,9 @@ BISECTIONS = 8
 #: outside C the simulator's v of about -1e-5 m/s made standing still miss "h must not fall" by 1-5e-6 m, 537
 #: cycles of one MPC episode at alpha 0.3).
 TOLERANCE = 1e-5
+#: Bisections answered by one batched query of the model (2^4 - 1 = 15 inputs): a query costs ~0.17 ms for one
+#: input and ~0.19 ms for 15, ~1 ms for 255 (docs/performance.md).
+BATCH_LEVELS = 4
 
 
 @dataclass(frozen=True)
@@ -84,12 +87,26 @@ class OneStepCertificate:
         nearest = np.flatnonzero(meets)[int(np.argmin(np.sum((candidates[meets] - u_desired) ** 2, axis=1)))]
         safe, margin = candidates[nearest], float(margins[nearest])
         lo, hi = 0.0, 1.0  # fraction of the way from the answer to `safe`: hi meets the target
-        for _ in range(BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            tried = float(self.h_after(x, u + mid * (safe - u), field)) - target
-            if tried >= -TOLERANCE:
-                hi, margin = mid, tried
-            else:
-                lo = mid
+        for levels in _bisection_rounds():
+            # The midpoints the next `levels` bisections can visit are the 2^levels - 1 dyadic fractions inside
+            # [lo, hi]: one batched model query for all, then the bisection reads its own. The same inputs and
+            # values as one query per step (a row's arithmetic does not depend on the batch), in 2 queries of 15
+            # rows instead of 8 of one (~0.2 ms each: tests/unit/test_one_step.py, docs/performance.md).
+            n = 2**levels
+            fractions = lo + (hi - lo) * np.arange(1, n) / n  # exact: dyadic
+            tried_all = self.h_after(x, u + fractions[:, None] * (safe - u), field) - target
+            for _ in range(levels):
+                mid = 0.5 * (lo + hi)
+                tried = float(tried_all[int(np.searchsorted(fractions, mid))])
+                if tried >= -TOLERANCE:
+                    hi, margin = mid, tried
+                else:
+                    lo = mid
         return u + hi * (safe - u), dataclasses.replace(info, intervened=True, infeasible=False,
                                                         constraint=margin / self.dt)
+
+
+def _bisection_rounds() -> list[int]:
+    """BISECTIONS split into rounds of at most BATCH_LEVELS bisections, each one batched model query."""
+    full, rest = divmod(BISECTIONS, BATCH_LEVELS)
+    return [BATCH_LEVELS] * full + ([rest] if rest else [])

@@ -14,7 +14,7 @@ Local grids (base_local_planner MapGrid): 4-connected breadth-first distance [ce
 footprint are passable for the path distance only. Unreachable cells hold inf.
 
 Grid convention as geometry/occupancy.py: cell (i, j) covers x in [x0 + i res, ...), y in [y0 + j res, ...).
-Pure: numpy, scipy.ndimage, skimage.graph.
+Pure: numpy, skimage.graph, geometry/esdf_kernels.py (numba).
 """
 
 from __future__ import annotations
@@ -23,10 +23,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 from skimage.graph import MCP, MCP_Geometric
 
 from cbfsac_cli.control.interface import ScanPoints
+from cbfsac_cli.geometry.esdf_kernels import distance_to_occupied
 
 LETHAL = 254
 INSCRIBED = 253
@@ -75,7 +75,7 @@ def inflate(occupied: np.ndarray, resolution: float, params: CostmapParams) -> n
     occupied = np.asarray(occupied, dtype=bool)
     if not occupied.any():
         return np.zeros(occupied.shape, dtype=np.uint8)
-    cells = ndimage.distance_transform_edt(~occupied)
+    cells = distance_to_occupied(occupied)  # scipy's distance_transform_edt(~occupied) bit for bit, ~4x faster
     d = cells * resolution
     r_in = inscribed_radius(params.footprint)
     reach = math.ceil(params.inflation_radius / resolution - 1e-9)  # costmap_2d's cell_inflation_radius

@@ -3,7 +3,7 @@
 Grid convention (as geometry/occupancy.py): `occupied[i, j]` is the cell covering
 x in [x0 + i res, x0 + (i+1) res), y in [y0 + j res, y0 + (j+1) res); unknown cells count as free (optimistic).
 
-Pure: numpy, scipy.ndimage, skimage.graph.
+Pure: numpy, scipy.ndimage, skimage.graph, geometry/esdf_kernels.py (numba).
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 from skimage.graph import MCP_Geometric
+
+from cbfsac_cli.geometry.esdf_kernels import distance_to_occupied
 
 
 @dataclass(frozen=True)
@@ -83,11 +85,9 @@ def build_search_grid(
 def search_grid_from_coarse(coarse: np.ndarray, origin: np.ndarray, res: float, inflation: float,
                             proximity_cost: float, proximity_band: float) -> SearchGrid:
     """The search grid of an already coarsened occupancy `coarse` with cells of `res` [m] (see build_search_grid)."""
-    if coarse.any():
-        # Distance between centres, less half a cell: the distance to the occupied cell's nearest edge.
-        clearance = ndimage.distance_transform_edt(~coarse) * res - 0.5 * res
-    else:
-        clearance = np.full(coarse.shape, np.inf)
+    # Distance between centres, less half a cell: the distance to the occupied cell's nearest edge.
+    # distance_to_occupied is scipy's distance_transform_edt(~coarse) bit for bit, ~4x faster (esdf_kernels).
+    clearance = distance_to_occupied(coarse) * res - 0.5 * res if coarse.any() else np.full(coarse.shape, np.inf)
     blocked = clearance < inflation
     closeness = np.clip(1.0 - (clearance - inflation) / max(proximity_band, 1e-9), 0.0, 1.0)
     cost = np.where(blocked, np.inf, 1.0 + proximity_cost * closeness)

@@ -22,8 +22,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-from skimage.graph import MCP, MCP_Geometric
+from skimage.graph import MCP_Geometric
 
 from cbfsac_cli.control.interface import ScanPoints
 from cbfsac_cli.geometry.esdf_kernels import distance_to_occupied
@@ -137,15 +138,39 @@ class GlobalPlanner:
 
 def breadth_first_distance(passable: np.ndarray, sources: np.ndarray) -> np.ndarray:
     """4-connected step count (nx, ny) [cells] from the nearest of `sources` (n, 2) through `passable` cells
-    (the sources count as passable); inf where unreachable."""
-    passable = np.asarray(passable, dtype=bool).copy()
-    sources = np.asarray(sources, dtype=int).reshape(-1, 2)
-    if sources.size == 0:
-        return np.full(passable.shape, np.inf)
-    passable[sources[:, 0], sources[:, 1]] = True
-    mcp = MCP(np.where(passable, 1.0, np.inf), fully_connected=False)
-    steps, _ = mcp.find_costs([tuple(s) for s in sources])
-    return steps - 1.0  # MCP counts the source cell's own unit cost
+    (the sources count as passable); inf where unreachable. A compiled breadth-first search: the same counts as
+    skimage's MCP with unit costs (tests/unit/test_costmap.py), which took ~3.5 ms a call, twice a DWA cycle."""
+    passable = np.ascontiguousarray(passable, dtype=np.bool_)
+    sources = np.asarray(sources, dtype=np.int64).reshape(-1, 2)
+    nx, ny = passable.shape
+    if sources.size and (sources.min() < 0 or (sources[:, 0] >= nx).any() or (sources[:, 1] >= ny).any()):
+        raise ValueError(f"sources outside the {nx} x {ny} grid")
+    return _breadth_first_steps(passable, np.ascontiguousarray(sources[:, 0]), np.ascontiguousarray(sources[:, 1]))
+
+
+@numba.njit(cache=True, nogil=True)
+def _breadth_first_steps(passable: np.ndarray, si: np.ndarray,
+                         sj: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    nx, ny = passable.shape
+    steps = np.full((nx, ny), np.inf)
+    queue = np.empty(nx * ny, np.int64)  # each cell enters once, when first reached
+    tail = 0
+    for k in range(si.shape[0]):
+        if steps[si[k], sj[k]] != 0.0:
+            steps[si[k], sj[k]] = 0.0
+            queue[tail] = si[k] * ny + sj[k]
+            tail += 1
+    head = 0
+    while head < tail:
+        i, j = queue[head] // ny, queue[head] % ny
+        head += 1
+        d = steps[i, j] + 1.0
+        for ni, nj in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)):
+            if 0 <= ni < nx and 0 <= nj < ny and passable[ni, nj] and steps[ni, nj] == np.inf:
+                steps[ni, nj] = d
+                queue[tail] = ni * ny + nj
+                tail += 1
+    return steps
 
 
 def footprint_cells(pose: np.ndarray, footprint: np.ndarray, origin: np.ndarray, resolution: float,

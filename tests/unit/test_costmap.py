@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from skimage.graph import MCP
 
 from cbfsac_cli.control.interface import ScanPoints
 from cbfsac_cli.dwa import costmap as cm
@@ -46,6 +47,26 @@ def test_breadth_first_distance_counts_4_connected_steps_around_obstacles() -> N
     walled = passable.copy()
     walled[2, 6] = False
     assert np.isinf(cm.breadth_first_distance(walled, np.array([[0, 0]]))[4, 0])
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), density=st.sampled_from([0.0, 0.2, 0.45]), n_sources=st.integers(1, 4))
+def test_breadth_first_distance_equals_unit_cost_mcp(seed: int, density: float, n_sources: int) -> None:
+    """The compiled search against skimage's minimum-cost path with unit costs (what it replaced)."""
+    rng = np.random.default_rng(seed)
+    passable = rng.random((int(rng.integers(1, 40)), int(rng.integers(1, 40)))) >= density
+    sources = np.column_stack([rng.integers(0, passable.shape[0], n_sources),
+                               rng.integers(0, passable.shape[1], n_sources)])
+    with_sources = passable.copy()
+    with_sources[sources[:, 0], sources[:, 1]] = True
+    mcp_steps, _ = MCP(np.where(with_sources, 1.0, np.inf), fully_connected=False).find_costs(
+        [tuple(s) for s in sources])
+    assert np.array_equal(cm.breadth_first_distance(passable, sources), mcp_steps - 1.0)
+
+
+def test_breadth_first_distance_refuses_sources_off_the_grid() -> None:
+    with pytest.raises(ValueError, match="outside the 3 x 4 grid"):
+        cm.breadth_first_distance(np.ones((3, 4), bool), np.array([[3, 0]]))
 
 
 def test_navfn_plan_keeps_the_centre_out_of_inscribed_cells_and_fails_on_an_enclosed_goal() -> None:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from cbfsac_cli.control.unicycle import wrap_angle
@@ -183,10 +184,25 @@ def outline_cost(poses: np.ndarray, local: LocalMap, footprint: np.ndarray) -> n
     # outline then reads the border.
     cx = np.clip((poses[:, 0] - local.origin[0]) / local.resolution + border, border - 1, nx - border)
     cy = np.clip((poses[:, 1] - local.origin[1]) / local.resolution + border, border - 1, ny - border)
-    c, s = np.cos(poses[:, 2]).astype(np.float32)[:, None], np.sin(poses[:, 2]).astype(np.float32)[:, None]
-    ix = (cx.astype(np.float32)[:, None] + c * ring[:, 0] - s * ring[:, 1]).astype(np.int32)  # floor: all > 0
-    iy = (cy.astype(np.float32)[:, None] + s * ring[:, 0] + c * ring[:, 1]).astype(np.int32)
-    return grid.ravel()[ix * ny + iy].max(axis=1)
+    c, s = np.cos(poses[:, 2]).astype(np.float32), np.sin(poses[:, 2]).astype(np.float32)
+    return _outline_max(grid, cx.astype(np.float32), cy.astype(np.float32), c, s, np.ascontiguousarray(ring))
+
+
+@numba.njit(cache=True, nogil=True)
+def _outline_max(grid: np.ndarray, cx: np.ndarray, cy: np.ndarray, c: np.ndarray, s: np.ndarray,
+                 ring: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Per pose k: the largest grid cell under the ring points rotated by (c, s)[k] about (cx, cy)[k] [cells],
+    in float32 as numpy computed it (cx + c x - s y, cy + s x + c y, truncated: all > 0); the (n, m) index
+    arrays numpy built cost ~1 ms a call, twice a cycle (tests/unit/test_dwa.py)."""
+    out = np.zeros(cx.shape[0], np.uint8)
+    for k in range(cx.shape[0]):
+        best = np.uint8(0)
+        for q in range(ring.shape[0]):
+            i = int(cx[k] + c[k] * ring[q, 0] - s[k] * ring[q, 1])
+            j = int(cy[k] + s[k] * ring[q, 0] + c[k] * ring[q, 1])
+            best = max(best, grid[i, j])
+        out[k] = best
+    return out
 
 
 def scale_weights(params: DWAParams, resolution: float) -> tuple[float, float, float]:

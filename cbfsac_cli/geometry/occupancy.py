@@ -29,8 +29,10 @@ Pure: numpy only. Units: metres.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 #: Log-odds added to a beam's end-point cell (p = 0.70 per hit) [-].
@@ -124,18 +126,9 @@ class OccupancyGrid:
         hit_cells = self._hit_cells(origin, trig[0][hit], trig[1][hit], ranges[hit])  # repeats: same value
         phase = (self._scans * SAMPLE_PHASE_STEP) % 1.0
         self._scans += 1
-        free_mask = self._free_mask(origin, trig, reach, self._trace_start(angles), phase).reshape(-1)
-        # Whole-grid float32 passes: a scan touches ~1/3 of a BARN map, where gathering and scattering the
-        # touched cells costs ~3x more than sweeping them all.
-        delta = np.where(free_mask, np.float32(L_FREE), np.float32(0.0))
-        delta[hit_cells] = L_HIT  # once per cell, however many beams end in it; not freed by its own scan
-        flat = self.log_odds.reshape(-1)
-        flat += delta
-        np.minimum(flat, np.float32(L_CLAMP_OCCUPIED), out=flat)
-        np.maximum(flat, np.float32(-L_CLAMP), out=flat)
-        known = self.known.reshape(-1)
-        known |= free_mask
-        known[hit_cells] = True
+        first, last, u0, step_x, step_y = self._samples(origin, trig, reach, self._trace_start(angles), phase)
+        _fuse_scan(self.log_odds.reshape(-1), self.known.reshape(-1), self.shape[0], self.shape[1], first, last,
+                   np.float32(phase), u0[0], u0[1], step_x, step_y, hit_cells)
 
     def _trace_start(self, angles: np.ndarray) -> np.ndarray:
         """Range [m] from which each beam is traced for free space (module doc); zeros unless evenly spaced."""
@@ -166,42 +159,59 @@ class OccupancyGrid:
             t_far = far if t_far is None else np.minimum(t_far, far)
         return np.maximum(t_far, 0.0)
 
-    def _free_mask(self, origin: np.ndarray, trig: tuple[np.ndarray, np.ndarray], reach: np.ndarray,
-                   trace_start: np.ndarray, phase: float = 0.0) -> np.ndarray:
-        """(nx, ny) bool: cells holding a sample strictly before some beam's reach (beams as cos, sin).
-
-        Sample k of a beam lies at floor(u0 + (k + phase) du) (float32, phase in [0, 1) [samples],
-        k0 <= k < ceil(reach / step - phase), k0 the first sample at or beyond the beam's trace_start [m]).
-        """
-        step = SAMPLE_STEP_CELLS
-        size = step * self.resolution  # [m]
-        last = np.maximum(np.ceil(reach / size - phase), 0).astype(np.int64)  # samples (k + phase) step, k < last
+    def _samples(self, origin: np.ndarray, trig: tuple[np.ndarray, np.ndarray], reach: np.ndarray,
+                 trace_start: np.ndarray,
+                 phase: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Each beam's free-space samples (beams as cos, sin): sample k lies at floor(u0 + (k + phase) du) [cells]
+        (float32, phase in [0, 1) [samples]) for first <= k < last, where last = ceil(reach / step - phase) and
+        first is the first sample at or beyond the beam's trace_start [m]; returns (first, last) (n,) int64,
+        u0 (2,) float32 [cells] and du per axis (n,) float32 [cells]."""
+        size = SAMPLE_STEP_CELLS * self.resolution  # [m]
+        last = np.maximum(np.ceil(reach / size - phase), 0).astype(np.int64)
         first = np.minimum(np.maximum(np.ceil(trace_start / size - phase), 0).astype(np.int64), last)
-        counts = last - first
-        # k = first + (position within the beam's run); exact in float32: sample counts stay far below 2**24
-        offsets = (np.cumsum(counts) - counts - first).astype(np.float32)
-        k = np.arange(int(counts.sum()), dtype=np.float32)
-        k -= np.repeat(offsets, counts)
-        if phase:
-            k += np.float32(phase)  # after: k is small here, so the fraction keeps its float32 precision
-        u0 = (origin - self.origin) / self.resolution  # [cells]
-        nx, ny = self.shape
-        index = []
-        for axis, (d, n) in enumerate(((trig[0], nx), (trig[1], ny))):
-            u = k * np.repeat((step * d).astype(np.float32), counts)
-            u += np.float32(u0[axis])
-            # Reach is clipped to the map's exit, so only rounding at the far edge can step outside: clip.
-            cell = np.floor(u, out=u).astype(np.int64)  # int64: numpy scatters with intp indices ~2x faster
-            np.maximum(cell, 0, out=cell)  # not np.clip: its Python wrapper costs more than the work here
-            index.append(np.minimum(cell, n - 1, out=cell))
-        flat = index[0] * ny
-        flat += index[1]
-        mask = np.zeros(nx * ny, dtype=bool)
-        mask[flat] = True
-        return mask.reshape(nx, ny)
+        u0 = ((origin - self.origin) / self.resolution).astype(np.float32)
+        return (first, last, u0, (SAMPLE_STEP_CELLS * trig[0]).astype(np.float32),
+                (SAMPLE_STEP_CELLS * trig[1]).astype(np.float32))
 
     def _hit_cells(self, origin: np.ndarray, cos: np.ndarray, sin: np.ndarray, ranges: np.ndarray) -> np.ndarray:
         """Flat indices of the cells holding the end points of the beams (cos, sin of their angles) on the map."""
         xy = origin + ranges[:, None] * np.stack([cos, sin], axis=1)
         i, j, inside = self.cell_index(xy)
         return i[inside] * self.shape[1] + j[inside]
+
+
+@numba.njit(cache=True, nogil=True)
+def _fuse_scan(log_odds: np.ndarray, known: np.ndarray, nx: int, ny: int, first: np.ndarray, last: np.ndarray,
+               phase: np.float32, u0x: np.float32, u0y: np.float32, step_x: np.ndarray, step_y: np.ndarray,
+               hits: np.ndarray) -> None:  # pragma: no cover - compiled
+    """One scan into the flat log-odds and known arrays: L_FREE once to every cell holding a free sample
+    (OccupancyGrid._samples), L_HIT once to each cell of `hits` (flat indices) instead, then the clamps. One
+    pass over the samples and the cells they touch, in float32 with numpy's rounding (sample positions
+    k + phase, times du, plus u0; the add, then min and max): the same map as the whole-grid numpy passes it
+    replaced (tests/unit/test_occupancy.py), ~3x faster (bench/sim.py)."""
+    touched = np.empty(nx * ny, np.int64)
+    mark = np.zeros(nx * ny, np.uint8)  # 1 free, 2 hit
+    n = 0
+    for b in range(first.shape[0]):
+        sx, sy = step_x[b], step_y[b]
+        for k in range(first[b], last[b]):
+            kk = np.float32(k) + phase if phase else np.float32(k)
+            i = min(max(int(math.floor(kk * sx + u0x)), 0), nx - 1)  # the far edge's rounding may step out
+            j = min(max(int(math.floor(kk * sy + u0y)), 0), ny - 1)
+            c = i * ny + j
+            if mark[c] == 0:
+                mark[c] = 1
+                touched[n] = c
+                n += 1
+    for c in hits:
+        if mark[c] == 0:
+            touched[n] = c
+            n += 1
+        mark[c] = 2
+    free, hit = np.float32(L_FREE), np.float32(L_HIT)
+    high, low = np.float32(L_CLAMP_OCCUPIED), np.float32(-L_CLAMP)
+    for t in range(n):
+        c = touched[t]
+        value = log_odds[c] + (hit if mark[c] == 2 else free)
+        log_odds[c] = max(min(value, high), low)
+        known[c] = True

@@ -172,3 +172,31 @@ def test_rotates_toward_the_goal_unless_that_direction_is_barred() -> None:
     moved = pose - np.array([0.0, 0.06, 0.0])  # 0.06 m from where it last rotated: the flags reset
     barred.find_best(moved, np.zeros(2), local, 2.0)
     assert not barred.state.stuck_right
+
+
+def _numpy_outline_cost(poses: np.ndarray, local: LocalMap, footprint: np.ndarray) -> np.ndarray:
+    """outline_cost as whole-array numpy (what the compiled loop replaced), kept as the reference."""
+    ring = (dwa.outline_points(footprint, local.resolution) / local.resolution).astype(np.float32)
+    border = int(np.ceil(np.abs(ring).max())) + 2
+    grid = dwa._padded(local.cost, dwa.OFF_MAP, np.uint8, border)
+    nx, ny = grid.shape
+    cx = np.clip((poses[:, 0] - local.origin[0]) / local.resolution + border, border - 1, nx - border)
+    cy = np.clip((poses[:, 1] - local.origin[1]) / local.resolution + border, border - 1, ny - border)
+    c, s = np.cos(poses[:, 2]).astype(np.float32)[:, None], np.sin(poses[:, 2]).astype(np.float32)[:, None]
+    ix = (cx.astype(np.float32)[:, None] + c * ring[:, 0] - s * ring[:, 1]).astype(np.int32)
+    iy = (cy.astype(np.float32)[:, None] + s * ring[:, 0] + c * ring[:, 1]).astype(np.int32)
+    return grid.ravel()[ix * ny + iy].max(axis=1)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_outline_cost_equals_the_whole_array_form(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    occupied = rng.random((120, 120)) < 0.01
+    local = local_map(occupied, (-3.0, -3.0), (2.5, 2.5))
+    # poses on, near and off the local costmap, any heading
+    poses = np.column_stack([rng.uniform(-4.0, 4.0, 2000), rng.uniform(-4.0, 4.0, 2000),
+                             rng.uniform(-math.pi, math.pi, 2000)])
+    got = dwa.outline_cost(poses, local, P.footprint)
+    assert got.dtype == np.uint8
+    assert np.array_equal(got, _numpy_outline_cost(poses, local, P.footprint))
+    assert (got >= cm.LETHAL).any() and (got < cm.LETHAL).any()

@@ -108,3 +108,51 @@ def test_thinned_free_space_trace_frees_what_the_dense_scan_frees(monkeypatch) -
     assert not np.any(thinned.free & ~dense.free)  # never frees a cell the dense trace does not
     # Misses sit along shadow edges and fill in as the robot moves: 1.8 % after one scan, 0.3 % after three.
     assert (dense.free & ~thinned.free).sum() < 0.01 * dense.free.sum()
+
+
+def _numpy_update(grid: OccupancyGrid, log_odds: np.ndarray, known: np.ndarray, origin: np.ndarray,
+                  angles: np.ndarray, ranges: np.ndarray, range_max: float, phase: float) -> None:
+    """The whole-grid numpy passes the compiled _fuse_scan replaced, kept as the reference: every sample's cell
+    marked, L_FREE where marked, L_HIT at the end points, then the clamps, over the whole grid."""
+    trig = (np.cos(angles), np.sin(angles))
+    hit = ranges < range_max
+    reach = np.minimum(np.where(hit, ranges, range_max), grid._exit_distance(origin, trig))
+    hit_cells = grid._hit_cells(origin, trig[0][hit], trig[1][hit], ranges[hit])
+    first, last, u0, step_x, step_y = grid._samples(origin, trig, reach, grid._trace_start(angles), phase)
+    counts = last - first
+    k = np.arange(int(counts.sum()), dtype=np.float32)
+    k -= np.repeat((np.cumsum(counts) - counts - first).astype(np.float32), counts)
+    if phase:
+        k += np.float32(phase)
+    nx, ny = grid.shape
+    cells = [np.clip(np.floor(k * np.repeat(d, counts) + u0[axis]).astype(np.int64), 0, n - 1)
+             for axis, (d, n) in enumerate(((step_x, nx), (step_y, ny)))]
+    free = np.zeros(nx * ny, dtype=bool)
+    free[cells[0] * ny + cells[1]] = True
+    delta = np.where(free, np.float32(occupancy.L_FREE), np.float32(0.0))
+    delta[hit_cells] = occupancy.L_HIT
+    flat = log_odds.reshape(-1)
+    flat += delta
+    np.minimum(flat, np.float32(occupancy.L_CLAMP_OCCUPIED), out=flat)
+    np.maximum(flat, np.float32(-occupancy.L_CLAMP), out=flat)
+    known.reshape(-1)[free] = True
+    known.reshape(-1)[hit_cells] = True
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), scans=st.integers(1, 6))
+def test_the_compiled_scan_fusion_gives_the_numpy_passes_map_bit_for_bit(seed: int, scans: int) -> None:
+    rng = np.random.default_rng(seed)
+    world = open_world(rng.uniform([-2.5, 1.0], [2.5, 11.0], size=(int(rng.integers(0, 40)), 2)),
+                       walls=[[[-3.0, -2.0], [-3.0, 12.0]]])
+    grid = OccupancyGrid(world.bounds, RES, 0.5)
+    log_odds, known = grid.log_odds.copy(), grid.known.copy()
+    for k in range(scans):
+        origin = rng.uniform([-1.5, -1.0], [1.5, 6.0])
+        angles, ranges = _scan(world, origin, float(rng.uniform(-math.pi, math.pi)))
+        ranges = np.where(rng.random(ranges.shape) < 0.1, 30.0, ranges)  # some beams without a return
+        phase = (k * occupancy.SAMPLE_PHASE_STEP) % 1.0
+        _numpy_update(grid, log_odds, known, origin, angles, ranges, 30.0, phase)
+        grid.update(origin, angles, ranges, 30.0)
+        assert np.array_equal(grid.log_odds, log_odds)
+        assert np.array_equal(grid.known, known)

@@ -39,6 +39,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from cbfsac_cli.control.stopping_kernels import softmin_h, stopping_points
 from cbfsac_cli.control.unicycle import linearise_dynamics, predict_step
 from cbfsac_cli.geometry.field import DistanceField, FieldSample, bounded_curvature, field_samples
 
@@ -347,35 +348,14 @@ class StoppingBarrier(Barrier):
         self.tau = float(softmin_scale)
         self.half_length = float(half_length)
 
-    def stopping_distance(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(L(v) [m], dL/dv [s]) for speeds v (n,) [m/s]; a robot at rest or backing has none ahead."""
-        ahead = np.maximum(v, 0.0)
-        moving = v > 0.0
-        return ahead * self.reaction_time + ahead * ahead / (2.0 * self.a_brake), np.where(
-            moving, self.reaction_time + ahead / self.a_brake, 0.0)
-
     def linearise(self, x: np.ndarray, field: DistanceField) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        n, k = x.shape[0], self.s.size
-        cos_t, sin_t = np.cos(x[:, 2]), np.sin(x[:, 2])
-        length, dlength = self.stopping_distance(x[:, 3])
-        # (n, K) signed distance of each point ahead of the centre [m]: from the capsule's rear end to its front
-        # end at the stop (with l = 0, s_i L(v) exactly)
-        half = self.half_length
-        reach = (self.s[None, :] * (length[:, None] + 2.0 * half) - half if half > 0.0
-                 else self.s[None, :] * length[:, None])
-        points = np.stack([x[:, :1] + reach * cos_t[:, None], x[:, 1:2] + reach * sin_t[:, None]], axis=2)
-        d, grad, _ = field_samples(field, points.reshape(n * k, 2))
-        d, gx, gy = d.reshape(n, k), grad[:, 0].reshape(n, k), grad[:, 1].reshape(n, k)
-        least = d.min(axis=1)
-        z = np.exp(-(d - least[:, None]) / self.tau)
-        w = z / z.sum(axis=1, keepdims=True)  # d softmin / d d_i
-        h = least - self.tau * np.log(z.mean(axis=1)) - self.r_v
-        along = gx * cos_t[:, None] + gy * sin_t[:, None]  # grad d_o . e_theta at each point
-        across = gy * cos_t[:, None] - gx * sin_t[:, None]  # grad d_o . e_perp
-        s = self.s[None, :]
-        grad_h = np.stack([(w * gx).sum(1), (w * gy).sum(1), (w * reach * across).sum(1),
-                           dlength * (w * s * along).sum(1)], axis=1)
-        return h, grad_h, least
+        # The points from the capsule's rear end to its front end at the stop (with l = 0, s_i L(v) exactly), d_o
+        # and its gradient there in one batched query, then the soft minimum: control/stopping_kernels.py.
+        points, reach, cos_t, sin_t, dlength = stopping_points(np.ascontiguousarray(x, dtype=float), self.s,
+                                                               self.half_length, self.reaction_time, self.a_brake)
+        d, grad, _ = field_samples(field, points)
+        return softmin_h(np.ascontiguousarray(d, dtype=float), np.ascontiguousarray(grad, dtype=float), reach,
+                         cos_t, sin_t, dlength, self.s, self.tau, self.r_v)
 
 
 def capsule_half_length(length: float, width: float, radius: float) -> float:

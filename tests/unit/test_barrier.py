@@ -26,6 +26,7 @@ from cbfsac_cli.control.barrier import (
 )
 from cbfsac_cli.control.unicycle import predict_step
 from cbfsac_cli.errors import ConfigError
+from cbfsac_cli.geometry.esdf import esdf_from_occupied
 from cbfsac_cli.geometry.field import FieldSample
 
 A_B = 2.0
@@ -355,3 +356,43 @@ def test_the_config_builds_the_capsule_for_the_stopping_form_only() -> None:
     assert params.barrier(circle).half_length == 0.0
     with pytest.raises(ConfigError, match=r"zcbf.capsule_radius \(0.2\) must lie in \(robot.width / 2"):
         load_config(overrides=["zcbf.capsule_radius=0.2"])
+
+
+def _numpy_linearise(barrier: StoppingBarrier, x: np.ndarray, field: object) -> tuple[np.ndarray, ...]:
+    """StoppingBarrier.linearise as the numpy expressions the compiled kernels replaced, kept as the reference."""
+    n, k = x.shape[0], barrier.s.size
+    cos_t, sin_t = np.cos(x[:, 2]), np.sin(x[:, 2])
+    ahead = np.maximum(x[:, 3], 0.0)
+    length = ahead * barrier.reaction_time + ahead * ahead / (2.0 * barrier.a_brake)
+    dlength = np.where(x[:, 3] > 0.0, barrier.reaction_time + ahead / barrier.a_brake, 0.0)
+    half = barrier.half_length
+    reach = (barrier.s[None, :] * (length[:, None] + 2.0 * half) - half if half > 0.0
+             else barrier.s[None, :] * length[:, None])
+    points = np.stack([x[:, :1] + reach * cos_t[:, None], x[:, 1:2] + reach * sin_t[:, None]], axis=2)
+    d, grad, _ = field.samples(points.reshape(n * k, 2))
+    d, gx, gy = d.reshape(n, k), grad[:, 0].reshape(n, k), grad[:, 1].reshape(n, k)
+    least = d.min(axis=1)
+    z = np.exp(-(d - least[:, None]) / barrier.tau)
+    w = z / z.sum(axis=1, keepdims=True)
+    h = least - barrier.tau * np.log(z.mean(axis=1)) - barrier.r_v
+    along = gx * cos_t[:, None] + gy * sin_t[:, None]
+    across = gy * cos_t[:, None] - gx * sin_t[:, None]
+    s = barrier.s[None, :]
+    grad_h = np.stack([(w * gx).sum(1), (w * gy).sum(1), (w * reach * across).sum(1),
+                       dlength * (w * s * along).sum(1)], axis=1)
+    return h, grad_h, least
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 25), points=st.sampled_from([2, 5, 7, 9, 12, 20, 140]),
+       half_length=st.sampled_from([0.0, 0.126]))
+def test_the_compiled_stopping_form_equals_its_numpy_form_bit_for_bit(seed: int, n: int, points: int,
+                                                                      half_length: float) -> None:
+    rng = np.random.default_rng(seed)
+    field = esdf_from_occupied(rng.random((80, 80)) < 0.02, np.zeros(2), 0.05, 2.0)
+    barrier = StoppingBarrier(0.25, 2.5, 0.1, 1.0, points=points, half_length=half_length)
+    x = np.column_stack([rng.uniform(0.0, 4.0, n), rng.uniform(0.0, 4.0, n), rng.uniform(-4.0, 4.0, n),
+                         rng.choice([-0.3, -0.0, 0.0, 0.7, 2.0], n) * rng.uniform(0.5, 1.0, n)])
+    got = barrier.linearise(x, field)
+    for value, expected in zip(got, _numpy_linearise(barrier, x, field), strict=True):
+        assert np.array_equal(value, expected)

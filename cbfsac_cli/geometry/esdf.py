@@ -32,17 +32,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
-from cbfsac_cli.geometry.esdf_kernels import clear_sourced, distance_to_occupied, stamp_discs, stamp_reach
+from cbfsac_cli.geometry.esdf_kernels import (
+    clear_sourced,
+    distance_to_occupied,
+    gather_stencil,
+    stamp_discs,
+    stamp_reach,
+)
 from cbfsac_cli.geometry.field import FieldSample
 
 #: Offset from occupied cell centres to the modelled surface [cells] (see module doc).
 SURFACE_OFFSET_CELLS: float = 0.25
-#: Up to this many points a query gathers its 4 x 4 stencils directly; beyond, through a padded block view of the
-#: whole grid, whose one-off padding (~0.1 ms for a BARN map) pays for itself only on large queries (DWA).
-_DIRECT_GATHER_MAX: int = 256
-_OFFSETS = np.arange(-1, 3)  # stencil rows/columns relative to the base cell
 
 
 def _value_weights(t: np.ndarray) -> np.ndarray:
@@ -91,32 +92,12 @@ class Esdf:
         self.values = np.asarray(values, dtype=float)
         self.origin = np.asarray(origin, dtype=float)
         self.resolution = float(resolution)
-        self._blocks: np.ndarray | None = None  # 4 x 4 neighbourhoods as a strided view, built on first use
-
-    def _block_view(self) -> np.ndarray:
-        """(nx, ny, 4, 4) view: [i, j] = values at rows i-1..i+2, columns j-1..j+2, edge values repeated.
-
-        Gathering whole 4 x 4 blocks by base cell is ~2x faster than indexing 16 clipped (row, column) pairs, and
-        the edge padding reproduces the clipping exactly (base cells stay within 0..n-2).
-        """
-        if self._blocks is None:
-            padded = np.pad(self.values, ((1, 2), (1, 2)), mode="edge")
-            self._blocks = sliding_window_view(padded, (4, 4))
-        return self._blocks
 
     def _stencil(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """4 x 4 neighbour values (n, 4, 4) and fractional offsets tx, ty (n,) of points xy (n, 2)."""
-        nx, ny = self.values.shape
-        u = (np.asarray(xy, dtype=float).reshape(-1, 2) - self.origin) / self.resolution - 0.5
-        u = np.minimum(np.maximum(u, 0.0), (nx - 1.0, ny - 1.0))  # not np.clip: its wrapper costs more here
-        base = np.maximum(np.minimum(u.astype(np.int64), (nx - 2, ny - 2)), 0)  # u >= 0: truncation is floor
-        frac = u - base
-        if base.shape[0] <= _DIRECT_GATHER_MAX:  # few points: gather the clipped rows and columns directly
-            rows = np.minimum(np.maximum(base[:, :1] + _OFFSETS, 0), nx - 1)
-            cols = np.minimum(np.maximum(base[:, 1:] + _OFFSETS, 0), ny - 1)
-            return self.values[rows[:, :, None], cols[:, None, :]], frac[:, 0], frac[:, 1]
-        patch = self._block_view()[base[:, 0], base[:, 1]]  # edge values repeat beyond the grid
-        return patch, frac[:, 0], frac[:, 1]
+        """4 x 4 neighbour values (n, 4, 4) and fractional offsets tx, ty (n,) of points xy (n, 2): one compiled
+        gather (esdf_kernels.gather_stencil; numpy's index arrays cost ~20 us a query, several queries a cycle)."""
+        xy = np.ascontiguousarray(np.asarray(xy, dtype=float).reshape(-1, 2))
+        return gather_stencil(self.values, float(self.origin[0]), float(self.origin[1]), self.resolution, xy)
 
     def distance(self, xy: np.ndarray) -> np.ndarray:
         """d_o at points xy (n, 2) [m] -> (n,) [m]."""

@@ -247,3 +247,30 @@ def _clear_sourced(values: np.ndarray, stamp: np.ndarray, reach: np.ndarray, cel
         centre = np.sqrt(float(_nearest_square(column[ti - i0], tj - j0))) * resolution
         values[ti, tj] = min(centre - offset, saturated)
     return n
+
+
+@numba.njit(cache=True, nogil=True)
+def gather_stencil(values: np.ndarray, origin_x: float, origin_y: float, resolution: float,
+                   xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """For points xy (n, 2) [m] on the grid `values` (nx, ny) whose cell (0, 0) has its corner at the origin
+    [m]: the 4 x 4 values around each point (n, 4, 4), rows and columns base - 1 .. base + 2 clipped to the
+    grid (edge values repeat beyond it), and the offsets tx, ty (n,) [cells] from the base cell's centre.
+    The base is the cell centre at or below the point, held within 0..n-2, the point within the centres."""
+    nx, ny = values.shape
+    n = xy.shape[0]
+    patch = np.empty((n, 4, 4))
+    tx, ty = np.empty(n), np.empty(n)
+    for p in range(n):
+        u = (xy[p, 0] - origin_x) / resolution - 0.5
+        v = (xy[p, 1] - origin_y) / resolution - 0.5
+        u = u if u >= 0.0 else 0.0  # numpy's maximum(u, 0.0), then minimum(u, n - 1)
+        v = v if v >= 0.0 else 0.0
+        u = u if u <= nx - 1.0 else nx - 1.0
+        v = v if v <= ny - 1.0 else ny - 1.0
+        bi, bj = max(min(int(u), nx - 2), 0), max(min(int(v), ny - 2), 0)  # u, v >= 0: truncation is floor
+        tx[p], ty[p] = u - bi, v - bj
+        for a in range(4):
+            row = min(max(bi - 1 + a, 0), nx - 1)
+            for b in range(4):
+                patch[p, a, b] = values[row, min(max(bj - 1 + b, 0), ny - 1)]
+    return patch, tx, ty

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.ndimage import distance_transform_edt
 
-from cbfsac_cli.geometry.esdf import SURFACE_OFFSET_CELLS, IncrementalEsdf, esdf_from_occupied
+from cbfsac_cli.geometry.esdf import SURFACE_OFFSET_CELLS, Esdf, IncrementalEsdf, esdf_from_occupied
 from cbfsac_cli.geometry.esdf_kernels import distance_at, distance_to_occupied
 from cbfsac_cli.geometry.occupancy import OccupancyGrid
 from cbfsac_cli.geometry.raycast import beam_angles, cast_world
@@ -176,3 +176,28 @@ def test_sensed_esdf_is_within_a_cell_of_the_true_clearance() -> None:
     assert keep.sum() > 100
     assert np.max(np.abs(err)) < RES  # bias under one cell
     assert -RES < np.mean(err) < 0.0  # slightly conservative on average
+
+
+def _numpy_stencil(field: Esdf, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The numpy gather the compiled gather_stencil replaced, kept as the reference."""
+    nx, ny = field.values.shape
+    u = (np.asarray(xy, dtype=float).reshape(-1, 2) - field.origin) / field.resolution - 0.5
+    u = np.minimum(np.maximum(u, 0.0), (nx - 1.0, ny - 1.0))
+    base = np.maximum(np.minimum(u.astype(np.int64), (nx - 2, ny - 2)), 0)
+    frac = u - base
+    offsets = np.arange(-1, 3)
+    rows = np.minimum(np.maximum(base[:, :1] + offsets, 0), nx - 1)
+    cols = np.minimum(np.maximum(base[:, 1:] + offsets, 0), ny - 1)
+    return field.values[rows[:, :, None], cols[:, None, :]], frac[:, 0], frac[:, 1]
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), nx=st.integers(1, 30), ny=st.integers(1, 30), n=st.integers(1, 400))
+def test_the_compiled_stencil_gathers_what_numpy_indexing_does(seed: int, nx: int, ny: int, n: int) -> None:
+    rng = np.random.default_rng(seed)
+    field = Esdf(rng.normal(size=(nx, ny)), np.array([-1.0, 2.0]), RES)
+    # inside, on the edges and beyond the grid on every side
+    xy = field.origin + rng.uniform(-0.2, 1.2, size=(n, 2)) * np.array([nx, ny]) * RES
+    xy[: n // 4] = np.round(xy[: n // 4] / RES) * RES  # on cell corners and centres
+    for got, expected in zip(field._stencil(xy), _numpy_stencil(field, xy), strict=True):
+        assert np.array_equal(got, expected)

@@ -1,6 +1,6 @@
 """SAC cost on this CPU: the package's update side by side with the plain reference update (bench/sac_reference.py,
 the pre-issue-13 form), ms per update at batch 512 and 256 with the shipped 2x256 networks, at 1 and 2 torch
-threads; the floor of the 15 matrix products an update cannot avoid; and the actor's cost for one state
+threads; the floor of the 16 matrix products an update cannot avoid; and the actor's cost for one state
 (agent.act and the exported torch.export module) in microseconds.
 
 Run: .venv/bin/python bench/sac.py [--repeats 60]. Prints a table, then exactly one JSON line.
@@ -83,14 +83,14 @@ def side_by_side(batch_size: int, threads: int, repeats: int, warmup: int = 5) -
 
 
 def gemm_floor_ms(batch_size: int, threads: int, repeats: int) -> float:
-    """CPU ms of the 15 (batch x 256) x (256 x 256) products one update needs whatever its form: 7 forward (actor
+    """CPU ms of the 16 (batch x 256) x (256 x 256) products one update needs whatever its form: 8 forward (actor
     at s' and s, two target critics, two critics at (s, a) and at (s, a~)), 5 input gradients (two critics in
     the critic loss, two in the actor step, the actor), 3 weight gradients (two critics, the actor)."""
     torch.set_num_threads(threads)
     x, g, w = torch.randn(batch_size, 256), torch.randn(batch_size, 256), torch.randn(256, 256)
 
     def products() -> None:
-        for _ in range(7):
+        for _ in range(8):
             torch.mm(x, w)
         for _ in range(5):
             torch.mm(g, w.t())

@@ -1,14 +1,15 @@
 """The ESDF's per-cycle loops, compiled (numba): the exact distance transform, the stamps of new occupied cells,
-and the cells a removed one was the nearest source of.
+the recomputation of the cells a removed one was the nearest source of, and the interpolation's stencils.
 
 distance_to_occupied(occupied) equals scipy.ndimage.distance_transform_edt(~occupied) bit for bit (both take
 the square root of the exact integer squared distance; tests/unit/test_esdf.py compares them on random grids)
 at a quarter of its time on the ESDF's boxes: scipy computes the whole feature transform (the nearest cell's
 indices) and the distances from it; this computes only the squared distances, by Felzenszwalb and
 Huttenlocher's lower envelope of parabolas (Theory of Computing 8, 2012), one pass per axis. distance_at gives
-the same values at chosen cells only, which is all IncrementalEsdf._clear needs (bench/sim.py; docs/results.md).
+the same values at chosen cells only, by the search clear_sourced runs for the cells it recomputes (its checked
+entry point: the tests compare it with scipy).
 
-stamp_discs and sourced_from do per cell what IncrementalEsdf did with numpy window operations (~20 us a cell,
+stamp_discs and clear_sourced do per cell what IncrementalEsdf did with numpy window operations (~20 us a cell,
 a dozen cells a cycle), with the same comparisons, so the same values.
 
 Pure: numpy and numba only. Units: cells, except where a docstring says metres.

@@ -21,7 +21,7 @@ and weights): both critics are one TwinQNetwork (stacked weights: one optimiser 
 their targets; Adam runs fused (one kernel per step over all tensors; foreach where torch lacks the fused CPU
 kernel); the Polyak average is one torch._foreach_lerp_; the actor step reads the critics' weights detached
 instead of toggling requires_grad; ReLUs work in place; beta's gradient is written directly (beta_loss is its
-own derivative in log beta). Most of what remains is the 15 (B x 256) x (256 x 256) matrix products every
+own derivative in log beta). Most of what remains is the 16 (B x 256) x (256 x 256) matrix products every
 form of the update needs (bench/sac.py prints their cost as the floor).
 """
 

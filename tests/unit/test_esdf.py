@@ -128,7 +128,7 @@ def test_incremental_esdf_equals_the_full_transform_after_any_changes(seed: int,
 def test_incremental_esdf_stays_exact_as_solid_obstacles_move(seed: int, steps: int, discs: int) -> None:
     """Solid discs that move a cell or two each step (movers) and lose edge cells (a scan's noise): the removed
     cells have occupied neighbours, so the search for their dependants is cut to the half-planes they can
-    still be nearest in (esdf_kernels.sourced_from); a cut too far leaves a stale value here."""
+    still be nearest in (esdf_kernels.clear_sourced); a cut too far leaves a stale value here."""
     rng = np.random.default_rng(seed)
     shape = (60, 45)
     field = IncrementalEsdf(shape, ORIGIN, RES, max_distance=0.8, rebuild_cells=10_000)

@@ -337,7 +337,8 @@ class SAC(_Section):
 
 
 class Reward(_Section):
-    """Reward R = mu_d d_o + mu_rho rho - mu_r alpha_dot^2 - mu_b b(alpha) - mu_h psi(h) (paper V-C)."""
+    """Reward R = mu_d d_o + mu_rho rho - mu_r alpha_dot^2 - mu_b b(alpha) - mu_h psi(h) (paper V-C), with the
+    d_o term level or shaped, plus goal on arriving and time_cost each step (rl/reward.py)."""
 
     mu_d: NonNeg
     mu_rho: NonNeg
@@ -346,8 +347,17 @@ class Reward(_Section):
     mu_h: NonNeg
     collision: Annotated[float, Field(le=0)]
     progress: Literal["trajectory", "speed"]
+    d_o_form: Literal["level", "shaped"]
     d_o_cap: NonNeg
     psi_input: Literal["applied", "wanted"]
+    goal: NonNeg
+    time_cost: NonNeg
+
+    @model_validator(mode="after")
+    def _cap_is_the_level_forms(self) -> Reward:
+        if self.d_o_form == "shaped" and self.d_o_cap > 0.0:
+            raise ValueError("reward.d_o_cap caps the level d_o term: set it to 0 with d_o_form = \"shaped\"")
+        return self
 
 
 class Unstick(_Section):

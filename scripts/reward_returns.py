@@ -6,11 +6,12 @@ the returns must rank success > stall > collision, or a learner is taught to sta
                                                [--trial 0] [--set key=value ...]
 
 Runs the episodes in this process through the real EpisodeWorker (the code path of `cbfsac eval`) and reads
-every step's inputs to the reward, then scores each reward variant (progress form, d_o cap, the input psi
-reads, the collision reward) on the same steps (a timeout's tail is not bootstrapped, so a stall's figure is
-what its 100 s earned). Rows without a ZCBF score alpha at its upper bound with alpha_dot 0 and psi read at
-the input they applied (their collisions are the ones a learner's reward must price). Prints a table, then
-ONE line of JSON.
+every step's inputs to the reward, then scores each reward variant of VARIANTS (a ladder from the paper's
+reward to the shipped default, one departure at a time: progress form, the input psi reads, the collision
+reward, the d_o term's form, the goal and time cost) on the same steps (a timeout's tail is not bootstrapped,
+so a stall's figure is what its 100 s earned). Rows without a ZCBF score alpha at its upper bound with alpha_dot
+0 and psi read at the input they applied (their collisions are the ones a learner's reward must price). Prints
+a table, then ONE line of JSON.
 """
 
 from __future__ import annotations
@@ -38,10 +39,35 @@ from cbfsac_cli.rl.reward import compute_reward, discounted_return  # noqa: E402
 from cbfsac_cli.runtime import params  # noqa: E402
 from cbfsac_cli.runtime.episode.loop import EpisodeLoop  # noqa: E402
 from cbfsac_cli.runtime.execution.pool import EpisodeWorker, Job, WorkerSetup, episode_seed  # noqa: E402
+from cbfsac_cli.sim.env import Status  # noqa: E402
 
 OUTCOMES = ("success", "timeout", "collision")
-#: Reward variants scored on the same recorded steps: (progress, d_o_cap [m], psi_input, collision reward).
-Variant = tuple[str, float, str, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """A reward to score: the progress form, the d_o term's form and cap [m], the input psi reads, the collision
+    reward, the goal reward and the time cost per step (the reward.* values of those names)."""
+
+    progress: str
+    d_o_form: str
+    d_o_cap: float
+    psi_input: str
+    collision: float
+    goal: float
+    time_cost: float
+
+
+#: From the paper's reward to the shipped default, one departure at a time (docs/reward-and-state.md).
+VARIANTS = {
+    "the paper's": Variant("trajectory", "level", 0.0, "applied", -100.0, 0.0, 0.0),
+    "progress speed": Variant("speed", "level", 0.0, "applied", -100.0, 0.0, 0.0),
+    "+ psi wanted": Variant("speed", "level", 0.0, "wanted", -100.0, 0.0, 0.0),
+    "+ collision -500 (last default)": Variant("speed", "level", 0.0, "wanted", -500.0, 0.0, 0.0),
+    "+ d_o shaped": Variant("speed", "shaped", 0.0, "wanted", -500.0, 0.0, 0.0),
+    "+ goal 500, time 1": Variant("speed", "shaped", 0.0, "wanted", -500.0, 500.0, 1.0),
+    "+ collision -1000 (default)": Variant("speed", "shaped", 0.0, "wanted", -1000.0, 500.0, 1.0),
+}
 
 _steps: list[dict[str, object]] = []
 _CERTIFICATE: OneStepCertificate | None = None
@@ -49,7 +75,7 @@ _original_reward = EpisodeLoop.reward
 _BOX = None  # the robot's input bounds (params.input_bounds), set by _record
 
 
-def _recording_reward(self, nxt, step, decision, collided):  # noqa: ANN001, ANN202
+def _recording_reward(self, now, nxt, step, decision, status):  # noqa: ANN001, ANN202
     """EpisodeLoop.reward, keeping what every variant needs of this step."""
     p, s, bounds, dt = nxt.p, nxt.state, self.ep.alpha_bounds, self.dt
     c_wanted = step.cbf_constraint_wanted
@@ -57,24 +83,28 @@ def _recording_reward(self, nxt, step, decision, collided):  # noqa: ANN001, ANN
         # no ZCBF acted: the condition at alpha's upper bound, read at the input applied (= the one wanted)
         box = tightened_bounds(_BOX, float(p.x[3]), dt)
         c_wanted = wanted_constraint(_CERTIFICATE, p, step.u, bounds.alpha_max, box)
-    _steps.append({"d_o": p.d_o, "h": p.h, "collided": collided, "bounds": bounds, "dt": dt,
+    _steps.append({"d_o": p.d_o, "d_o_before": now.p.d_o, "h": p.h, "collided": status is Status.COLLISION,
+                   "arrived": status is Status.SUCCESS, "manoeuvre": step.manoeuvre, "bounds": bounds, "dt": dt,
                    "rho_trajectory": s.rho, "rho_speed": route_speed(p.traj, p.x, self.ep.v_max),
                    "c_applied": step.cbf_constraint, "c_wanted": c_wanted,
                    "alpha_dot": decision.alpha_dot if decision is not None else 0.0,
                    "unclipped": float(decision.alpha_unclipped or 0.0) if decision is not None else s.alpha})
-    return _original_reward(self, nxt, step, decision, collided)
+    return _original_reward(self, now, nxt, step, decision, status)
 
 
 def variant_return(steps: list[dict[str, object]], variant: Variant, base, gamma: float) -> float:  # noqa: ANN001
-    progress, cap, psi, collision = variant
-    weights = dataclasses.replace(base, d_o_cap=cap, collision_reward=collision)
+    weights = dataclasses.replace(base, d_o_form=variant.d_o_form, d_o_cap=variant.d_o_cap,
+                                  collision_reward=variant.collision, goal_reward=variant.goal,
+                                  time_cost=variant.time_cost, gamma=gamma)
     rewards = []
     for k in steps:
-        c = float(k["c_wanted"] if psi == "wanted" else k["c_applied"])  # type: ignore[arg-type]
-        r, _ = compute_reward(d_o=k["d_o"], rho=k[f"rho_{progress}"], alpha_dot=k["alpha_dot"],  # type: ignore[arg-type]
+        c = float(k["c_wanted"] if variant.psi_input == "wanted" else k["c_applied"])  # type: ignore[arg-type]
+        r, _ = compute_reward(d_o=k["d_o"], rho=k[f"rho_{variant.progress}"], alpha_dot=k["alpha_dot"],  # type: ignore[arg-type]
                               alpha_unclipped=k["unclipped"], bounds=k["bounds"], dt=k["dt"],  # type: ignore[arg-type]
                               cbf_constraint=c if math.isfinite(c) else 0.0, h=k["h"],  # type: ignore[arg-type]
-                              collided=bool(k["collided"]), weights=weights)
+                              collided=bool(k["collided"]), weights=weights,
+                              d_o_before=float(k["d_o_before"]), arrived=bool(k["arrived"]),  # type: ignore[arg-type]
+                              manoeuvre=bool(k["manoeuvre"]))
         rewards.append(r)
     return discounted_return(rewards, gamma)
 
@@ -107,39 +137,32 @@ def main() -> None:
     parser.add_argument("--worlds", default="train", help="own world spec: test, train, all or ids")
     parser.add_argument("--trial", type=int, default=0)
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--collisions", default="-100,-500", help="collision rewards to score, comma-separated")
-    parser.add_argument("--caps", default="0,0.5", help="d_o caps [m] to score, comma-separated")
     parser.add_argument("--save", type=Path, help="keep the recorded steps here (pickle), to rescore with --load")
     parser.add_argument("--load", type=Path, help="rescore steps recorded by an earlier --save (runs nothing)")
     args = parser.parse_args()
     cfg = load_config(overrides=args.overrides)
-    variants: list[Variant] = [(prog, float(cap), psi, float(coll)) for prog in ("trajectory", "speed")
-                               for cap in args.caps.split(",") for psi in ("applied", "wanted")
-                               for coll in args.collisions.split(",")]
     start = time.perf_counter()
     episodes = pickle.loads(args.load.read_bytes()) if args.load else _record(cfg, args)
     if args.save:
         args.save.write_bytes(pickle.dumps(episodes))
     base, gamma = params.reward_weights(cfg), cfg.sac.gamma
-    returns: dict[Variant, dict[str, list[float]]] = {v: defaultdict(list) for v in variants}
+    returns: dict[str, dict[str, list[float]]] = {name: defaultdict(list) for name in VARIANTS}
     for outcome, steps in episodes:
-        for variant in variants:
-            returns[variant][outcome].append(variant_return(steps, variant, base, gamma))
+        for name, variant in VARIANTS.items():
+            returns[name][outcome].append(variant_return(steps, variant, base, gamma))
     source = f"steps from {args.load}" if args.load else f"rows {args.rows} on {args.worlds}, trial {args.trial}"
     print(f"gamma {gamma}; {source}; mean [min, max] n per outcome")
-    print(f"{'progress':<11}{'cap':>5} {'psi':<8}{'coll':>6}" + "".join(f"{o:>28}" for o in OUTCOMES) + "  ranks")
+    print(f"{'reward':<33}" + "".join(f"{o:>28}" for o in OUTCOMES) + "  ranks")
     figures = []
-    for variant in variants:
-        by_outcome = returns[variant]
+    for name, variant in VARIANTS.items():
+        by_outcome = returns[name]
         means = {o: statistics.fmean(by_outcome[o]) for o in OUTCOMES if by_outcome.get(o)}
         pairs = zip(OUTCOMES, OUTCOMES[1:], strict=False)
         ranks = all(means.get(a, math.inf) > means.get(b, -math.inf) for a, b in pairs)
         cells = [f"{means[o]:9.1f} [{min(by_outcome[o]):7.1f},{max(by_outcome[o]):7.1f}] n{len(by_outcome[o]):<3d}"
                  if o in means else "-" for o in OUTCOMES]
-        progress, cap, psi, collision = variant
-        print(f"{progress:<11}{cap:5.1f} {psi:<8}{collision:6.0f}" + "".join(f"{c:>28}" for c in cells)
-              + f"  {'yes' if ranks else 'no'}")
-        figures.append({"progress": progress, "d_o_cap": cap, "psi_input": psi, "collision": collision,
+        print(f"{name:<33}" + "".join(f"{c:>28}" for c in cells) + f"  {'yes' if ranks else 'no'}")
+        figures.append({"reward": name, **dataclasses.asdict(variant),
                         "mean": {o: round(m, 1) for o, m in means.items()},
                         "n": {o: len(by_outcome[o]) for o in means}, "ranks": ranks})
     wall = time.perf_counter() - start

@@ -65,7 +65,8 @@ class ControlStep:
     MPC: (h(x_k+1) - target) / dt on the prediction model; an uncertified MPC: minus the first stage's slack);
     cbf_constraint_wanted: the same condition at u_Lambda, the input the controller wanted before the barrier
     [m/s] (reward.psi_input = "wanted"; nan where no barrier acts); v_floor: the least speed this step may reach
-    [m/s] where it is below robot.v_min (a deadlock manoeuvre backing up), else None."""
+    [m/s] where it is below robot.v_min (a deadlock manoeuvre backing up), else None; manoeuvre: a deadlock
+    manoeuvre, not the tracker under alpha, chose u (the reward does not charge psi's condition then)."""
 
     u: np.ndarray
     intervened: bool = False
@@ -75,6 +76,7 @@ class ControlStep:
     cbf_constraint: float = float("nan")
     cbf_constraint_wanted: float = float("nan")
     v_floor: float | None = None
+    manoeuvre: bool = False
 
 
 class Controller(Protocol):

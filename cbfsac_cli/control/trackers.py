@@ -310,4 +310,4 @@ class UnstickWrapper:
             if margin < -H_TOLERANCE:
                 return None
         return dataclasses.replace(step, u=u, intervened=True, infeasible=False, cbf_constraint=margin / self.dt,
-                                   v_floor=-self.params.speed)
+                                   v_floor=-self.params.speed, manoeuvre=True)

@@ -265,7 +265,9 @@ def run_alpha(rows: Sequence[Mapping[str, Any]], config: Mapping[str, Any]) -> s
 
 
 def reward_weights(cfg: Config) -> RewardWeights:
-    return _build(RewardWeights, cfg.reward, collision_reward=cfg.reward.collision)
+    """The reward's weights and forms; the shaped d_o term discounts with the SAC's gamma."""
+    r = cfg.reward
+    return _build(RewardWeights, r, collision_reward=r.collision, gamma=cfg.sac.gamma, goal_reward=r.goal)
 
 
 def dwa_footprint(cfg: Config) -> np.ndarray:

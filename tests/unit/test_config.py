@@ -106,11 +106,19 @@ def test_missing_file() -> None:
         load_config([Path("/definitely/not/here.toml")])
 
 
+def test_a_cap_on_the_shaped_distance_term_is_refused() -> None:
+    with pytest.raises(ConfigError, match="d_o_cap caps the level d_o term"):
+        load_config(overrides=["reward.d_o_cap=0.5"])
+    assert load_config(overrides=["reward.d_o_cap=0.5", "reward.d_o_form=level"]).reward.d_o_cap == 0.5
+
+
 def test_a_shipped_overlay_is_reachable_by_name() -> None:
     """`--config paper` is the shipped configs/paper.toml (the paper's state and reward) wherever cbfsac runs;
     the defaults depart from it only in the values it sets."""
     paper, default = load_config([Path("paper")]), load_config()
     assert (paper.reward.progress, paper.reward.d_o_cap, paper.reward.psi_input) == ("trajectory", 0.0, "applied")
+    assert (paper.reward.d_o_form, paper.reward.goal, paper.reward.time_cost) == ("level", 0.0, 0.0)
+    assert (default.reward.d_o_form, default.reward.goal > 0, default.reward.time_cost > 0) == ("shaped", True, True)
     assert paper.reward.collision == -100.0 and default.reward.collision < paper.reward.collision
     assert paper.sac.relative_bearing is False
     assert paper.zcbf.mpc.alpha_dot_max == 1.8 and paper.zcbf.pd.alpha_dot_max == 1.4

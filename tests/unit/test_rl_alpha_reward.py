@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,7 +30,9 @@ from cbfsac_cli.rl.reward import (
 
 MPC = AlphaBounds(alpha_min=0.025, alpha_max=0.5, alpha_dot_min=-0.3, alpha_dot_max=0.3)
 PD = AlphaBounds(alpha_min=1.5, alpha_max=8.0, alpha_dot_min=-4.0, alpha_dot_max=4.0)
-WEIGHTS = RewardWeights(mu_d=5.0, mu_rho=12.0, mu_r=0.1, mu_b=20.0, mu_h=10.0, collision_reward=-100.0, d_o_cap=0.0)
+#: The paper's weights and forms (the level d_o term, no goal, no time cost).
+WEIGHTS = RewardWeights(mu_d=5.0, mu_rho=12.0, mu_r=0.1, mu_b=20.0, mu_h=10.0, collision_reward=-100.0,
+                        d_o_form="level", d_o_cap=0.0, gamma=0.99, goal_reward=0.0, time_cost=0.0)
 DT = 0.1
 
 
@@ -146,3 +149,85 @@ def test_discounted_return_hand_computed() -> None:
     assert discounted_return([1.0, 1.0, 1.0], 0.5) == pytest.approx(1.75)
     assert discounted_return([], 0.99) == 0.0
     assert discounted_return([0.0, 0.0, -100.0], 0.9) == pytest.approx(-81.0)
+
+
+# ------------------------------------------------------------------ the returns each reward gives each outcome
+ROUTE_M, V_MAX, CLEAR_M = 11.0, 2.0, 2.0  # a BARN-like route, the Jackal's top speed, 2 m from any obstacle
+
+
+def _run_return(weights: RewardWeights, speed: float, steps: int, ending: str) -> float:
+    """Discounted return (gamma 0.99) of `steps` cycles at constant `speed` [m/s] along the route, CLEAR_M from
+    obstacles, alpha steady: ending "goal" (the last step arrives), "collision" (the last step collides, from
+    0.3 m) or "timeout" (the steps simply stop; a stall's bootstrap would add < 1e-4 of a step's reward)."""
+    rewards = []
+    for k in range(steps):
+        last = k == steps - 1
+        collided = last and ending == "collision"
+        r, _ = compute_reward(d_o=0.0 if collided else CLEAR_M, rho=speed / V_MAX, alpha_dot=0.0, alpha_unclipped=0.3,
+                              bounds=MPC, dt=DT, cbf_constraint=0.5, h=1.0, collided=collided, weights=weights,
+                              d_o_before=0.3 if collided else CLEAR_M, arrived=last and ending == "goal")
+        rewards.append(r)
+    return discounted_return(rewards, 0.99)
+
+
+def _outcomes(weights: RewardWeights) -> dict[str, float]:
+    cycles = lambda v: round(ROUTE_M / (v * DT))  # noqa: E731 - cycles to cover the route at v
+    returns = {"success at 2 m/s": _run_return(weights, 2.0, cycles(2.0), "goal"),
+               "success at 0.5 m/s": _run_return(weights, 0.5, cycles(0.5), "goal"),
+               "timeout, standing": _run_return(weights, 0.0, 1000, "timeout"),
+               "timeout, crawling at 0.1 m/s": _run_return(weights, 0.1, 1000, "timeout")}
+    for fraction in (0.1, 0.5, 0.98):  # collisions early, halfway and just short of the goal, at 2 m/s
+        returns[f"collision at {fraction:.0%} of the route"] = _run_return(
+            weights, 2.0, max(1, round(fraction * cycles(2.0))), "collision")
+    return returns
+
+
+def test_the_shipped_reward_ranks_fast_success_then_slow_success_then_timeout_then_collision() -> None:
+    from cbfsac_cli.config import load_config
+    from cbfsac_cli.runtime import params
+
+    r = _outcomes(params.reward_weights(load_config()))
+    assert r["success at 2 m/s"] > r["success at 0.5 m/s"]
+    worst_timeout = min(r["timeout, standing"], r["timeout, crawling at 0.1 m/s"])
+    best_timeout = max(r["timeout, standing"], r["timeout, crawling at 0.1 m/s"])
+    assert r["success at 0.5 m/s"] > best_timeout
+    assert worst_timeout > max(v for k, v in r.items() if k.startswith("collision"))
+
+
+def test_the_papers_reward_pays_more_for_arriving_slowly_and_for_standing_still() -> None:
+    """What the shaped term, the goal and the time cost are for (issue 34's calculation: 1,158 against 934)."""
+    from cbfsac_cli.config import load_config
+    from cbfsac_cli.runtime import params
+
+    r = _outcomes(params.reward_weights(load_config([Path("paper")])))
+    assert r["success at 0.5 m/s"] == pytest.approx(1158.4, abs=1.0)
+    assert r["success at 2 m/s"] == pytest.approx(934.2, abs=1.0)
+    assert r["timeout, standing"] > r["success at 2 m/s"]  # 2 m clear for 100 s out-earns arriving fast
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), steps=st.integers(1, 60), ends=st.booleans())
+def test_the_shaped_distance_term_sums_to_the_same_whatever_the_path(seed: int, steps: int, ends: bool) -> None:
+    """sum gamma^k mu_d (gamma d_k+1 - d_k) = gamma^T mu_d d_T - mu_d d_0, with d_T = 0 where the episode ends."""
+    shaped = dataclasses.replace(WEIGHTS, d_o_form="shaped")
+    d = np.random.default_rng(seed).uniform(0.0, 2.0, steps + 1)
+    terms = [distance_term(d[k + 1], shaped, d[k], ends=ends and k == steps - 1) for k in range(steps)]
+    end = 0.0 if ends else 0.99**steps * d[-1]
+    assert discounted_return(terms, 0.99) == pytest.approx(5.0 * (end - d[0]), abs=1e-9)
+
+
+def test_a_manoeuvre_cycle_is_not_charged_the_condition_it_did_not_choose() -> None:
+    assert cbf_violation(cbf_constraint=-0.4, h=0.5, manoeuvre=True) == 0.0
+    assert cbf_violation(cbf_constraint=-0.4, h=-0.2, manoeuvre=True) == pytest.approx(0.2)  # outside C still counts
+    _, charged = _reward(cbf_constraint=-0.4)
+    _, spared = _reward(cbf_constraint=-0.4, manoeuvre=True)
+    assert charged["r_psi"] == pytest.approx(-4.0) and spared["r_psi"] == 0.0
+
+
+def test_the_goal_and_the_time_cost_are_their_own_terms() -> None:
+    weights = dataclasses.replace(WEIGHTS, goal_reward=500.0, time_cost=1.0)
+    reward, terms = _reward(weights=weights, arrived=True)
+    assert terms["r_goal"] == 500.0 and terms["r_time"] == -1.0
+    assert reward == pytest.approx(sum(v for k, v in terms.items() if k.startswith("r_")))
+    _, passing = _reward(weights=weights)
+    assert passing["r_goal"] == 0.0 and passing["r_time"] == -1.0

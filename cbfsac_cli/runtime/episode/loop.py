@@ -237,7 +237,7 @@ class EpisodeLoop:
         nxt = self.observe(result.sensed, result.time, alpha_now if alpha_now is not None else self.alpha0)
         self.truth = result.state
         self.odometry.add(np.array([result.state.x, result.state.y]), result.clearance)
-        reward, terms = self.reward(nxt, step, decision, result.status is Status.COLLISION)
+        reward, terms = self.reward(now, nxt, step, decision, result.status)
         self.rewards.append(reward)
         for key, value in terms.items():
             self.reward_sums[key] = self.reward_sums.get(key, 0.0) + value
@@ -304,10 +304,11 @@ class EpisodeLoop:
                           sensed=SensedMap(occupied, self.outside, grid.origin, grid.resolution, returns))
 
     # -------------------------------------------------------------------------------------------- reward
-    def reward(self, nxt: Observation, step: ControlStep, decision: AlphaDecision | None,
-               collided: bool) -> tuple[float, dict[str, float]]:
-        """r_k and its terms for the step into nxt, in the reward's configured forms (reward.progress,
-        reward.psi_input). Rows without alpha: alpha_dot 0, alpha at its bound, psi from h alone."""
+    def reward(self, now: Observation, nxt: Observation, step: ControlStep, decision: AlphaDecision | None,
+               status: Status) -> tuple[float, dict[str, float]]:
+        """r_k and its terms for the step from now into nxt ending in `status`, in the reward's configured forms
+        (reward.progress, reward.psi_input, reward.d_o_form). Rows without alpha: alpha_dot 0, alpha at its bound,
+        psi from h alone."""
         ep, p, s = self.ep, nxt.p, nxt.state
         rho = route_speed(p.traj, p.x, ep.v_max) if ep.progress == "speed" else s.rho
         c = step.cbf_constraint_wanted if ep.psi_input == "wanted" else step.cbf_constraint
@@ -315,7 +316,8 @@ class EpisodeLoop:
         unclipped = float(decision.alpha_unclipped or 0.0) if decision is not None else s.alpha
         return compute_reward(d_o=p.d_o, rho=rho, alpha_dot=alpha_dot, alpha_unclipped=unclipped,
                               bounds=ep.alpha_bounds, dt=self.dt, cbf_constraint=c if math.isfinite(c) else 0.0,
-                              h=p.h, collided=collided, weights=ep.reward)
+                              h=p.h, collided=status is Status.COLLISION, weights=ep.reward, d_o_before=now.p.d_o,
+                              arrived=status is Status.SUCCESS, manoeuvre=step.manoeuvre)
 
 
 def _outside(grid: OccupancyGrid, bounds: tuple[float, float, float, float]) -> np.ndarray:

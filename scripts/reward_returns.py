@@ -66,7 +66,8 @@ VARIANTS = {
     "+ collision -500 (last default)": Variant("speed", "level", 0.0, "wanted", -500.0, 0.0, 0.0),
     "+ d_o shaped": Variant("speed", "shaped", 0.0, "wanted", -500.0, 0.0, 0.0),
     "+ goal 500, time 1": Variant("speed", "shaped", 0.0, "wanted", -500.0, 500.0, 1.0),
-    "+ collision -1000 (default)": Variant("speed", "shaped", 0.0, "wanted", -1000.0, 500.0, 1.0),
+    "+ collision -1000": Variant("speed", "shaped", 0.0, "wanted", -1000.0, 500.0, 1.0),
+    "+ psi applied (the default)": Variant("speed", "shaped", 0.0, "applied", -1000.0, 500.0, 1.0),
 }
 
 _steps: list[dict[str, object]] = []

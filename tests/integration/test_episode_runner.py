@@ -91,14 +91,17 @@ def test_sac_collection_logs_whole_transitions(worker: EpisodeWorker) -> None:
 
 def test_the_default_reward_ranks_a_run_to_the_goal_above_a_wait_at_a_wall(worker: EpisodeWorker) -> None:
     """Each episode logs its discounted return under the configured reward. With the defaults (progress as
-    speed along the route, psi at the input the tracker wanted) the PD that reaches the goal returns more than
-    the filtered PD held at rest before a wall, which the paper's reward ranked the other way round (+mu_d d_o
-    every step while nothing moves); the wall's psi term fires because the nominal keeps pushing into it."""
+    speed along the route, the shaped d_o term, a goal reward and a time cost) the PD that reaches the goal
+    returns more than the filtered PD held at rest before a wall, which the paper's reward ranked the other way
+    round (+mu_d d_o every step while nothing moves): the wait pays the time cost every cycle and never the goal."""
     goal = worker.run(Job(world=empty_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.0))
     wait = worker.run(Job(world=wall_world(), controller="pd", cbf="const", trial=0, seed=1, alpha=1.0))
     assert (goal.meta["outcome"], wait.meta["outcome"]) == ("success", "timeout")
-    assert goal.meta["extra"]["return"] > wait.meta["extra"]["return"]
-    assert wait.meta["extra"]["reward_terms"]["r_psi"] < 0.0 and goal.meta["extra"]["reward_terms"]["r_rho"] > 0.0
+    assert goal.meta["extra"]["return"] > 2.0 * wait.meta["extra"]["return"]
+    terms, wait_terms = goal.meta["extra"]["reward_terms"], wait.meta["extra"]["reward_terms"]
+    cfg = worker.config("jackal")
+    assert terms["r_goal"] == cfg.reward.goal and wait_terms["r_goal"] == 0.0 and terms["r_rho"] > 0.0
+    assert wait_terms["r_time"] == pytest.approx(-cfg.reward.time_cost * wait.meta["steps"], abs=0.01)
     # the paper's loop on the ideal robot, held at the wall (no deadlock manoeuvre: its steps meet their own
     # floor, not the row); under realism psi also charges what the pose estimate and the latency do to h
     paper = EpisodeWorker(WorkerSetup.of(load_config([Path("paper"), Path("ideal")],
@@ -109,5 +112,4 @@ def test_the_default_reward_ranks_a_run_to_the_goal_above_a_wait_at_a_wall(worke
     cfg_p = paper.config("jackal")
     round_off = cfg_p.reward.mu_h * wait_p.meta["steps"] * TOLERANCE / cfg_p.rates.control_dt
     assert abs(wait_p.meta["extra"]["reward_terms"]["r_psi"]) <= round_off
-    assert abs(wait_p.meta["extra"]["reward_terms"]["r_psi"]) < 0.01 * abs(wait.meta["extra"]["reward_terms"]["r_psi"])
     assert wait_p.meta["extra"]["return"] > 0.5 * goal_p.meta["extra"]["return"]  # a wait earns like a run

@@ -52,7 +52,8 @@ def _checked(occupied: np.ndarray) -> np.ndarray:
 def _column_squares(occupied: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """(nx, ny) int: squared distance to the nearest occupied cell of the same column, nx^2 + ny^2 + 1 (more
     than any squared distance on the grid) where the column holds none. Row by row, all columns at once: the
-    grid is row-major, and walking each column down its rows cost 1.5x more (strided loads; docs/performance.md)."""
+    grid is row-major, and walking each column down its rows cost 1.5x more (strided loads; docs/performance.md).
+    int32: grids up to 32,000 cells a side (far and none^2 stay below 2^31)."""
     nx, ny = occupied.shape
     far = np.int32(nx * nx + ny * ny + 1)
     none = np.int32(nx + ny)  # a run this long is no occupied cell: none^2 > far

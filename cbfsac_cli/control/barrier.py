@@ -29,7 +29,7 @@ queries the ESDF once; they also give the continuous-time rows. Three forms:
   h = d_o - r_v. Its gradient needs only grad d_o at the K points (no Hessian). With a capsule footprint
   (half_length l > 0) the points run from -l to l + L(v) along the heading and r_v is the capsule's radius.
 
-Pure: numpy only.
+Pure: numpy and control/stopping_kernels.py (numba).
 """
 
 from __future__ import annotations

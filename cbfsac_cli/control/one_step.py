@@ -30,8 +30,8 @@ BISECTIONS = 8
 #: outside C the simulator's v of about -1e-5 m/s made standing still miss "h must not fall" by 1-5e-6 m, 537
 #: cycles of one MPC episode at alpha 0.3).
 TOLERANCE = 1e-5
-#: Bisections answered by one batched query of the model (2^4 - 1 = 15 inputs): a query costs ~0.17 ms for one
-#: input and ~0.19 ms for 15, ~1 ms for 255 (docs/performance.md).
+#: Bisections answered by one batched query of the model (2^4 - 1 = 15 inputs): a query costs ~76 us for one
+#: input, ~117 us for 15 and ~830 us for 255 (the capsule, 7 points a state), so two of 15 beat eight of one.
 BATCH_LEVELS = 4
 
 
@@ -90,8 +90,8 @@ class OneStepCertificate:
         for levels in _bisection_rounds():
             # The midpoints the next `levels` bisections can visit are the 2^levels - 1 dyadic fractions inside
             # [lo, hi]: one batched model query for all, then the bisection reads its own. The same inputs and
-            # values as one query per step (a row's arithmetic does not depend on the batch), in 2 queries of 15
-            # rows instead of 8 of one (~0.2 ms each: tests/unit/test_one_step.py, docs/performance.md).
+            # values as one query per step (a row's arithmetic does not depend on the batch:
+            # tests/unit/test_one_step.py), in 2 queries of 15 rows instead of 8 of one (BATCH_LEVELS).
             n = 2**levels
             fractions = lo + (hi - lo) * np.arange(1, n) / n  # exact: dyadic
             tried_all = self.h_after(x, u + fractions[:, None] * (safe - u), field) - target

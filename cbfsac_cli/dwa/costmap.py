@@ -14,7 +14,7 @@ Local grids (base_local_planner MapGrid): 4-connected breadth-first distance [ce
 footprint are passable for the path distance only. Unreachable cells hold inf.
 
 Grid convention as geometry/occupancy.py: cell (i, j) covers x in [x0 + i res, ...), y in [y0 + j res, ...).
-Pure: numpy, skimage.graph, geometry/esdf_kernels.py (numba).
+Pure: numpy, numba, skimage.graph, geometry/esdf_kernels.py.
 """
 
 from __future__ import annotations

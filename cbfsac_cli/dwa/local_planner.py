@@ -23,7 +23,7 @@ Each control cycle (findBestPath / createTrajectories):
 Oscillation flags: choosing a rotation twice in one direction bars the other direction until the robot has moved
 oscillation_reset_dist from where it last rotated.
 
-Pure: numpy only. Poses are (x, y, theta) [m, m, rad]; velocities (vx, vtheta) [m/s, rad/s].
+Pure: numpy and numba only. Poses are (x, y, theta) [m, m, rad]; velocities (vx, vtheta) [m/s, rad/s].
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ m the largest power of two (<= MAX_THINNING) that keeps neighbouring traced beam
 dividing b) is first needed. The traced lines stay at most a cell apart everywhere, as the dense scan's
 are within 7.6 m, for ~half the samples in clutter; hits are registered for every beam.
 
-Pure: numpy only. Units: metres.
+Pure: numpy and numba only. Units: metres.
 """
 
 from __future__ import annotations
@@ -187,8 +187,9 @@ def _fuse_scan(log_odds: np.ndarray, known: np.ndarray, nx: int, ny: int, first:
     """One scan into the flat log-odds and known arrays: L_FREE once to every cell holding a free sample
     (OccupancyGrid._samples), L_HIT once to each cell of `hits` (flat indices) instead, then the clamps. One
     pass over the samples and the cells they touch, in float32 with numpy's rounding (sample positions
-    k + phase, times du, plus u0; the add, then min and max): the same map as the whole-grid numpy passes it
-    replaced (tests/unit/test_occupancy.py), ~3x faster (bench/sim.py)."""
+    k + phase, times du, plus u0; k is exact in float32, a beam's samples staying far below 2^24; the add, then
+    min and max): the same map as the whole-grid numpy passes it replaced (tests/unit/test_occupancy.py), a
+    little faster (0.48 -> 0.45 ms a scan, bench/sim.py): the samples themselves are the work."""
     touched = np.empty(nx * ny, np.int64)
     mark = np.zeros(nx * ny, np.uint8)  # 1 free, 2 hit
     n = 0

@@ -106,8 +106,8 @@ def compute_reward(
     h: float,
     collided: bool,
     weights: RewardWeights,
-    d_o_before: float = 0.0,
-    arrived: bool = False,
+    d_o_before: float,
+    arrived: bool,
     manoeuvre: bool = False,
 ) -> tuple[float, dict[str, float]]:
     """Reward r_t and its signed terms (which sum to r_t) plus the raw b and psi, for logging.

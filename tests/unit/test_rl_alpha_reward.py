@@ -92,7 +92,8 @@ def test_psi_penalises_violation_not_satisfaction() -> None:
 
 def _reward(**overrides: object) -> tuple[float, dict[str, float]]:
     kwargs: dict[str, object] = dict(d_o=1.0, rho=0.5, alpha_dot=0.2, alpha_unclipped=0.3, bounds=MPC, dt=DT,
-                                     cbf_constraint=1.0, h=0.4, collided=False, weights=WEIGHTS)
+                                     cbf_constraint=1.0, h=0.4, collided=False, weights=WEIGHTS, d_o_before=1.0,
+                                     arrived=False)
     kwargs.update(overrides)
     return compute_reward(**kwargs)  # type: ignore[arg-type]
 

@@ -14,9 +14,11 @@ Choices the paper leaves open (documented here, tested in tests/unit/test_rl_alp
   force, at the input reward.psi_input names), and leaving the safe set h < 0:
       psi = max(0, -c) + max(0, -h)
   It is zero while the constraint holds (the reference code penalised satisfaction: a sign slip). Which input c
-  is read at is the caller's (reward.psi_input): shipped, the one the controller wanted before filtering
-  (u_Lambda, "wanted"), which the paper's "penalises the violation" needs to carry a signal; or the applied one
-  ("applied", the paper's), which the filter makes meet c >= 0 so psi only sees h < 0.
+  is read at is the caller's (reward.psi_input): shipped, the applied one ("applied", the paper's), which the
+  filter makes meet c >= 0, so psi charges leaving C and the certificate's misses; or the one the controller
+  wanted before filtering (u_Lambda, "wanted"), which charges how far alpha holds back the tracker: the goal
+  and the time cost price that now, and it made clean successes return less than collisions
+  (docs/reward-and-state.md).
 * d_o term (reward.d_o_form): "level", mu_d d_o as the paper writes it (d_o_cap = 0), or mu_d (min(d_o,
   d_o_cap) - d_o_cap) <= 0; or "shaped", mu_d (gamma d_o' - d_o) over the step from d_o to d_o' (d_o' = 0 when
   the step ends the episode: a collision or the goal), a potential-based shaping (Ng, Harada and Russell,

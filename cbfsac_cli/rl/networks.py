@@ -74,7 +74,7 @@ class TwinQNetwork(nn.Module):
     Layer l of critic j is weight{l}[j] (in, out) and bias{l}[j] (1, out): the critics' weights are stacked on
     a leading critic axis, so the optimiser and the Polyak average see 2 L tensors instead of 4 L. The forward
     pass runs each critic's layers as plain matrix products on views of the stacked tensors: one batched
-    product per layer (baddbmm) made the update ~15 % slower here (bench/sac.py), its backward copying the
+    product per layer (baddbmm) made the update ~10 % slower here (bench/sac.py), its backward copying the
     (2, B, 256) activations and doing the head's (B x 1) x (1 x 256) input gradient as a slow batched product
     (torch.profiler). Mathematically it is two independent ReLU MLPs; nothing is shared between
     the critics but the input.

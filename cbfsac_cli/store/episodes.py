@@ -148,8 +148,8 @@ def record_episode(
     return write_once(engine, write)
 
 
-#: The columns that name an episode inside its run (models.Episode's unique key).
-_IDENTITY = ("run_id", "world_set", "world_id", "controller", "cbf_mode", "robot", "trial")
+#: The columns that name an episode inside its run (models.Episode's unique key): the run and EpisodeKey's fields.
+_IDENTITY = ("run_id", *EpisodeKey._fields)
 
 
 def _identity(values: Mapping[str, Any]) -> list[Any]:
@@ -181,20 +181,17 @@ def episodes_frame(engine: Engine, run_ids: Iterable[int] | None = None) -> pd.D
 @retrying
 def finished_keys(engine: Engine, run_id: int) -> set[EpisodeKey]:
     """Keys of the episodes a run already recorded; a resumed run skips them."""
-    columns = [_E.c.world_set, _E.c.world_id, _E.c.controller, _E.c.cbf_mode, _E.c.robot, _E.c.trial]
+    columns = [_E.c[name] for name in EpisodeKey._fields]
     with engine.connect() as conn:
         rows = conn.execute(select(*columns).where(_E.c.run_id == run_id)).all()
     return {EpisodeKey(*row) for row in rows}
-
 
 
 @retrying
 def stored_meta(engine: Engine, run_id: int, key: EpisodeKey | tuple[Any, ...]) -> dict[str, Any] | None:
     """The stored row of run `run_id`'s episode `key` (EpisodeKey fields) as an episode's meta, None when the run
     has not recorded it: what a retried Ray task returns when its first attempt recorded the episode."""
-    world_set, world_id, controller, cbf_mode, robot, trial = key
-    values = {"run_id": run_id, "world_set": world_set, "world_id": world_id, "controller": controller,
-              "cbf_mode": cbf_mode, "robot": robot, "trial": trial}
+    values = {"run_id": run_id, **dict(zip(EpisodeKey._fields, key, strict=True))}
     with read_scope(engine) as conn:
         row = conn.execute(select(_E).where(*_identity(values))).first()
     if row is None:
